@@ -1,0 +1,3 @@
+from momsafe_cli.cli import main
+
+main()

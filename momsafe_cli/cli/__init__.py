@@ -1,0 +1,74 @@
+"""The ``momsafe`` command line: a thin layer that parses, calls the library and prints.
+
+Subcommands live in their own modules and are imported only when used, so that
+``momsafe --help`` stays fast (no numpy/numba/h5py import).  Library errors
+(:class:`momsafe_cli.errors.MomsafeError`) become one clean line and an exit code here.
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+
+import click
+
+from momsafe_cli import __version__
+
+#: name -> "module:attribute" of every subcommand (imported lazily).
+COMMANDS = {
+    "synth": "momsafe_cli.cli.synth:synth",
+    "ingest": "momsafe_cli.cli.ingest:ingest",
+    "fit": "momsafe_cli.cli.fit:fit",
+}
+
+
+class _CleanError(click.ClickException):
+    """A MomsafeError shown as one line with its own exit code."""
+
+    def __init__(self, message: str, exit_code: int):
+        super().__init__(message)
+        self.exit_code = exit_code
+
+
+class LazyGroup(click.Group):
+    """A click group that imports a subcommand's module only when it is needed."""
+
+    def list_commands(self, ctx):
+        return sorted(set(super().list_commands(ctx)) | set(COMMANDS))
+
+    def get_command(self, ctx, name):
+        if name in COMMANDS:
+            module, attr = COMMANDS[name].split(":")
+            return getattr(importlib.import_module(module), attr)
+        return super().get_command(ctx, name)
+
+    def invoke(self, ctx):
+        from momsafe_cli.errors import MomsafeError
+
+        try:
+            return super().invoke(ctx)
+        except MomsafeError as exc:
+            raise _CleanError(str(exc), exc.exit_code) from None
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="momsafe")
+@click.option("-v", "--verbose", count=True, help="More logging (-v info, -vv debug).")
+def cli(verbose: int) -> None:
+    """momsafe: is a clamped human kept safe by a momentum-bounding robot controller?
+
+    \b
+    Typical session on the bundled data:
+      momsafe ingest data/raw -o out/store.h5
+      momsafe fit data/raw -o out/fits
+      momsafe criteria --body-region upper_arm_elbow --transient
+      momsafe simulate --tissue out/fits/S01/fit.json --json
+    """
+    level = logging.WARNING - 10 * verbose
+    logging.basicConfig(level=max(level, logging.DEBUG),
+                        format="%(levelname)s %(name)s: %(message)s")
+
+
+def main() -> None:
+    """Console-script entry point."""
+    cli(prog_name="momsafe")

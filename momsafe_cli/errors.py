@@ -1,0 +1,69 @@
+"""The project's exception hierarchy.
+
+Every error a user can cause derives from :class:`MomsafeError`; the CLI turns it into one
+line on stderr and the exit code in :attr:`MomsafeError.exit_code`, never a traceback.
+Each class also subclasses the matching built-in so library callers can catch either
+(``except ValueError`` keeps working), as python-control does.
+"""
+
+from __future__ import annotations
+
+
+class MomsafeError(Exception):
+    """Base class of all momsafe errors."""
+
+    exit_code = 1
+
+    def __init__(self, message: str, *, path=None, line: int | None = None,
+                 column: str | int | None = None):
+        self.message = message
+        self.path = None if path is None else str(path)
+        self.line = line
+        self.column = column
+        super().__init__(self.__str__())
+
+    def __str__(self) -> str:
+        where = []
+        if self.path is not None:
+            loc = self.path
+            if self.line is not None:
+                loc += f":{self.line}"
+            where.append(loc)
+        if self.column is not None:
+            where.append(f"column {self.column}")
+        prefix = ", ".join(where)
+        return f"{prefix}: {self.message}" if prefix else self.message
+
+
+class InputError(MomsafeError, ValueError):
+    """Bad input data or options (a file, a value, a parameter). Exit code 2."""
+
+    exit_code = 2
+
+
+class IngestError(InputError):
+    """A raw log or subject description that cannot be read or fails validation."""
+
+
+class ConfigError(InputError):
+    """A malformed configuration: subject.toml, fit.json, pipeline file, CLI option."""
+
+
+class ParameterError(InputError):
+    """A non-physical model parameter (negative mass, zero gain, L_index <= 0, ...)."""
+
+
+class FitError(MomsafeError, RuntimeError):
+    """The optimiser failed or did not converge; carries the optimiser's message."""
+
+    exit_code = 3
+
+
+class SimulationError(MomsafeError, RuntimeError):
+    """The closed-loop simulation diverged or could not be run; names the time."""
+
+    exit_code = 3
+
+
+class StageMissingError(InputError):
+    """A directory lacks the output of a stage that must run first (names the stage)."""

@@ -1,0 +1,11 @@
+"""Human soft-tissue model: the nonlinear 5-element viscoelastic model (MODEL.md §1)."""
+
+from momsafe_cli.tissue.model import (  # noqa: F401
+    PARAM_NAMES,
+    PARAM_UNITS,
+    TABLE_I,
+    TissueParams,
+    closed_form_force,
+    ramp_hold_compression,
+    rate_form_force,
+)
