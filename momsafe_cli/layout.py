@@ -1,0 +1,46 @@
+"""Where each stage puts its output inside a run directory (one home for these names).
+
+A run directory (RUN_DIR) is what ``momsafe report`` reads and ``momsafe run`` writes::
+
+    RUN_DIR/store.h5                     ingest: validated trials (HDF5)
+    RUN_DIR/fits/<subject>/fit.json      fit: one per subject
+    RUN_DIR/criteria.json                criteria: E_index, v_c, L_index and their source
+    RUN_DIR/sims/<subject>/<case>.h5     simulate: one closed-loop run per subject and case
+    RUN_DIR/sims/<subject>/<case>.json   its JSON summary
+
+A *case* names a strategy variant: ``adjust``, ``none``, ``no-compensator``, ``safe-stop``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+STORE_NAME = "store.h5"
+FITS_DIR = "fits"
+FIT_NAME = "fit.json"
+CRITERIA_NAME = "criteria.json"
+SIMS_DIR = "sims"
+
+#: The strategy comparison every report shows: case -> (strategy, compensator on?).
+CASES = {
+    "adjust": ("adjust", True),
+    "none": ("none", True),
+    "no-compensator": ("adjust", False),
+    "safe-stop": ("safe-stop", True),
+}
+
+
+def store_path(run_dir) -> Path:
+    return Path(run_dir) / STORE_NAME
+
+
+def fit_path(run_dir, subject: str) -> Path:
+    return Path(run_dir) / FITS_DIR / subject / FIT_NAME
+
+
+def criteria_path(run_dir) -> Path:
+    return Path(run_dir) / CRITERIA_NAME
+
+
+def sim_path(run_dir, subject: str, case: str, suffix: str = ".h5") -> Path:
+    return Path(run_dir) / SIMS_DIR / subject / f"{case}{suffix}"
