@@ -25,7 +25,7 @@ SIMS_DIR = "sims"
 CASES = {
     "adjust": ("adjust", True),
     "none": ("none", True),
-    "no-compensator": ("adjust", False),
+    "no-compensator": ("none", False),  # MODEL.md §4: `none` without the compensator
     "safe-stop": ("safe-stop", True),
 }
 
