@@ -1,0 +1,123 @@
+"""Stage caching by content hash, with the reason for every rerun.
+
+Each stage item (e.g. ``fit/S01``) is keyed by the hashes of its inputs, its options and the
+momsafe version.  After an item's outputs are written a *stamp* is written atomically to
+``OUT/.momsafe/stamps/<stage>/<item>.json`` holding the key, each input's hash, the options and
+each output's size and modification time.  A later run reuses the item only if the key matches
+and every output is still the file the stamp describes; otherwise it says why it reruns
+(DVC/Snakemake users' main complaint is unexplained reruns).
+
+Downstream stages take an upstream item's *key* as the hash of that input, so a change
+propagates without rehashing large files.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from momsafe_cli import __version__
+from momsafe_cli.atomic import write_text_atomic
+
+STAMPS_DIR = Path(".momsafe") / "stamps"
+
+
+def canonical_hash(obj) -> str:
+    """sha256 of an object's canonical JSON form (sorted keys, no whitespace)."""
+    text = json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def make_key(inputs: dict, options: dict, version: str = __version__) -> str:
+    """The cache key of a stage item: inputs' hashes + options + momsafe version."""
+    return canonical_hash({"inputs": inputs, "options": options, "version": version})
+
+
+@dataclass(frozen=True)
+class Decision:
+    """Whether a stage item must run, and why (a human-readable reason)."""
+
+    run: bool
+    reason: str
+    key: str
+
+
+def _output_fingerprint(path: Path) -> dict | None:
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return {"size": st.st_size, "mtime_ns": st.st_mtime_ns}
+
+
+def _diff(old: dict, new: dict, what: str) -> str | None:
+    for name in sorted(set(old) | set(new)):
+        if name not in old:
+            return f"new {what} {name}"
+        if name not in new:
+            return f"{what} {name} removed"
+        if old[name] != new[name]:
+            if what == "option":
+                return f"option {name} changed ({old[name]!r} -> {new[name]!r})"
+            return f"{what} {name} changed"
+    return None
+
+
+class Cache:
+    """Stamps of finished stage items under one output directory."""
+
+    def __init__(self, out_dir):
+        self.out_dir = Path(out_dir)
+        self.root = self.out_dir / STAMPS_DIR
+
+    def _stamp_path(self, stage: str, item: str) -> Path:
+        return self.root / stage / f"{item}.json"
+
+    def read(self, stage: str, item: str) -> dict | None:
+        try:
+            return json.loads(self._stamp_path(stage, item).read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return None  # absent or unreadable: treated as never run
+
+    def decide(self, stage: str, item: str, inputs: dict, options: dict, outputs,
+               force: bool = False) -> Decision:
+        """Decide whether ``stage/item`` must run; ``outputs`` are the files it writes."""
+        key = make_key(inputs, options)
+        if force:
+            return Decision(True, "forced (--force)", key)
+        stamp = self.read(stage, item)
+        if stamp is None:
+            return Decision(True, "no previous run", key)
+        if stamp.get("version") != __version__:
+            return Decision(True, f"momsafe version changed ({stamp.get('version')} -> "
+                                  f"{__version__})", key)
+        reason = (_diff(stamp.get("inputs", {}), inputs, "input")
+                  or _diff(stamp.get("options", {}), options, "option"))
+        if reason:
+            return Decision(True, reason, key)
+        if stamp.get("key") != key:
+            return Decision(True, "cache key changed", key)
+        recorded = stamp.get("outputs", {})
+        for out in outputs:
+            rel = str(Path(out).relative_to(self.out_dir))
+            now = _output_fingerprint(Path(out))
+            if now is None:
+                return Decision(True, f"output {rel} missing", key)
+            if recorded.get(rel) != now:
+                return Decision(True, f"output {rel} changed since it was written", key)
+        return Decision(False, "up to date", key)
+
+    def record(self, stage: str, item: str, inputs: dict, options: dict, outputs) -> str:
+        """Write the stamp of a finished item (after its outputs are in place); return its key."""
+        key = make_key(inputs, options)
+        stamp = {
+            "stage": stage, "item": item, "key": key, "version": __version__,
+            "inputs": inputs, "options": options,
+            "outputs": {str(Path(o).relative_to(self.out_dir)): _output_fingerprint(Path(o))
+                        for o in outputs},
+        }
+        write_text_atomic(self._stamp_path(stage, item), json.dumps(stamp, indent=1,
+                                                                    sort_keys=True))
+        return key

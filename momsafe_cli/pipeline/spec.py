@@ -1,0 +1,293 @@
+"""Pipeline specification: the TOML file that describes a study, validated on load.
+
+Example (``pipelines/upper_arm_validation.toml``)::
+
+    [pipeline]
+    name = "upper_arm_validation"
+
+    [data]
+    raw = "data/raw"          # relative to the pipeline file's repository root
+    subjects = "*"            # glob over subject folder names
+
+    [fit]
+    model = "ode"             # ode | closed-form
+    bootstrap = 0
+
+    [criteria]
+    body_region = "upper_arm_elbow"   # or: energy_J = 1.5   or: l_index_Ns = [10, 10]
+    contact = "transient"             # transient | quasi-static
+    velocity_m_s = 0.25
+
+    [simulate]
+    scenario = "paper-clamp"
+    cases = ["adjust", "none", "no-compensator", "safe-stop"]
+    tissue = "fit"            # fit (each subject's fitted tissue) | table1
+
+    [sweep]                   # optional: summary-only runs of the adjust case
+    l_index_Ns = [5.0, 10.0, 15.0]
+    v_c_m_s = { start = 0.1, stop = 0.4, num = 4 }
+    monte_carlo = { samples = 20, seed = 1 }   # tissue drawn from each fit's 95 % CIs
+
+    [report]
+    output = "reports/upper_arm_validation.pdf"
+
+Every unknown key and every bad value is reported with the file and the expected form.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from momsafe_cli.errors import ConfigError
+from momsafe_cli.layout import CASES
+
+_FIT_MODELS = ("ode", "closed-form")
+_CONTACTS = ("transient", "quasi-static")
+_TISSUES = ("fit", "table1")
+
+
+@dataclass(frozen=True)
+class SweepRange:
+    """A sweep axis: explicit values, or ``{start, stop, num}`` (inclusive linspace)."""
+
+    values: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class PipelineSpec:
+    """A validated pipeline file. Paths are absolute (resolved against ``root``)."""
+
+    path: Path
+    root: Path
+    name: str
+    raw: Path
+    subjects: str = "*"
+    fit_model: str = "ode"
+    fit_bootstrap: int = 0
+    fit_seed: int = 0
+    criteria: dict = field(default_factory=dict)
+    scenario: str = "paper-clamp"
+    cases: tuple[str, ...] = tuple(CASES)
+    tissue: str = "fit"
+    dt_s: float | None = None
+    sweep_l_index: tuple[float, ...] = ()
+    sweep_v_c: tuple[float, ...] = ()
+    sweep_gains: dict = field(default_factory=dict)
+    monte_carlo_samples: int = 0
+    monte_carlo_seed: int = 0
+    sweep_chunk: int = 50
+    report_output: Path | None = None
+
+    @property
+    def has_sweep(self) -> bool:
+        return bool(self.sweep_l_index or self.sweep_v_c or self.monte_carlo_samples
+                    or self.sweep_gains)
+
+    def sweep_points(self) -> list[dict]:
+        """The Cartesian product of the sweep axes, each point a dict (deterministic order).
+
+        Monte Carlo samples add an index ``mc`` (0..samples-1); the tissue draw for a sample is
+        made from the subject's fit with a seed derived from ``monte_carlo_seed`` and ``mc``.
+        """
+        axes = []
+        if self.sweep_l_index:
+            axes.append([("l_index_Ns", v) for v in self.sweep_l_index])
+        if self.sweep_v_c:
+            axes.append([("v_c_m_s", v) for v in self.sweep_v_c])
+        for gain, values in sorted(self.sweep_gains.items()):
+            axes.append([(gain, v) for v in values])
+        if self.monte_carlo_samples:
+            axes.append([("mc", i) for i in range(self.monte_carlo_samples)])
+        if not axes:
+            return []
+        return [dict(combo) for combo in itertools.product(*axes)]
+
+
+def _err(path, message):
+    return ConfigError(message, path=path)
+
+
+def _take(table: dict, allowed: dict, path, section: str) -> dict:
+    """Check a table's keys against ``allowed`` (key -> expected form) and return it."""
+    if not isinstance(table, dict):
+        raise _err(path, f"[{section}] must be a table")
+    for key in table:
+        if key not in allowed:
+            forms = ", ".join(f"{k} ({v})" for k, v in allowed.items())
+            raise _err(path, f"unknown key '{key}' in [{section}]; expected one of: {forms}")
+    return table
+
+
+def _number(value, path, where, *, positive=True, integer=False) -> float:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if integer:
+        ok = ok and float(value).is_integer()
+    if ok and positive:
+        ok = value > 0
+    if not ok:
+        form = "a positive" if positive else "a"
+        raise _err(path, f"{where} must be {form} {'integer' if integer else 'number'}, "
+                         f"got {value!r}")
+    return int(value) if integer else float(value)
+
+
+def _choice(value, choices, path, where) -> str:
+    if value not in choices:
+        raise _err(path, f"{where} must be one of {', '.join(choices)}; got {value!r}")
+    return value
+
+
+def _sweep_axis(value, path, where) -> tuple[float, ...]:
+    if isinstance(value, list):
+        if not value:
+            raise _err(path, f"{where} must not be empty")
+        return tuple(_number(v, path, f"{where} entries") for v in value)
+    if isinstance(value, dict):
+        _take(value, {"start": "number", "stop": "number", "num": "integer >= 2"}, path, where)
+        try:
+            start, stop, num = value["start"], value["stop"], value["num"]
+        except KeyError as exc:
+            raise _err(path, f"{where} needs start, stop and num (missing {exc.args[0]})") from None
+        start = _number(start, path, f"{where}.start")
+        stop = _number(stop, path, f"{where}.stop")
+        num = _number(num, path, f"{where}.num", integer=True)
+        if num < 2:
+            raise _err(path, f"{where}.num must be >= 2, got {num}")
+        return tuple(start + (stop - start) * i / (num - 1) for i in range(num))
+    raise _err(path, f"{where} must be a list of numbers or {{start, stop, num}}, got {value!r}")
+
+
+def find_root(path: Path) -> Path:
+    """The project root for a pipeline file: the parent of ``pipelines/``, else its folder."""
+    folder = path.parent
+    return folder.parent if folder.name == "pipelines" else folder
+
+
+def load_spec(path) -> PipelineSpec:
+    """Read and validate a pipeline TOML file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The pipeline file.
+
+    Raises
+    ------
+    ConfigError
+        Unreadable or malformed TOML (with line and column), an unknown key, or a bad value.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise _err(path, "pipeline file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise _err(path, f"cannot read pipeline file: {exc}") from None
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise _err(path, f"invalid TOML: {exc}") from None
+
+    _take(doc, {"pipeline": "table", "data": "table", "fit": "table", "criteria": "table",
+                "simulate": "table", "sweep": "table", "report": "table"}, path, "top level")
+    root = find_root(path.resolve())
+
+    pipe = _take(doc.get("pipeline", {}), {"name": "string", "description": "string"},
+                 path, "pipeline")
+    name = pipe.get("name", path.stem)
+    if not isinstance(name, str) or not name.strip() or "/" in name:
+        raise _err(path, f"[pipeline] name must be a non-empty string without '/', got {name!r}")
+
+    data = _take(doc.get("data", {}), {"raw": "path", "subjects": "glob"}, path, "data")
+    raw = data.get("raw", "data/raw")
+    subjects = data.get("subjects", "*")
+    if not isinstance(raw, str) or not isinstance(subjects, str):
+        raise _err(path, "[data] raw and subjects must be strings")
+
+    fit = _take(doc.get("fit", {}), {"model": "|".join(_FIT_MODELS),
+                                     "bootstrap": "integer >= 0", "seed": "integer"},
+                path, "fit")
+    model = _choice(fit.get("model", "ode"), _FIT_MODELS, path, "[fit] model")
+    bootstrap = _number(fit.get("bootstrap", 0), path, "[fit] bootstrap",
+                        positive=False, integer=True)
+    if bootstrap < 0:
+        raise _err(path, "[fit] bootstrap must be >= 0")
+    seed = _number(fit.get("seed", 0), path, "[fit] seed", positive=False, integer=True)
+
+    crit = _take(doc.get("criteria", {}),
+                 {"body_region": "ISO/TS 15066 region", "energy_J": "number > 0",
+                  "l_index_Ns": "number or [x, y]", "contact": "|".join(_CONTACTS),
+                  "velocity_m_s": "number > 0"}, path, "criteria")
+    given = [k for k in ("body_region", "energy_J", "l_index_Ns") if k in crit]
+    if len(given) > 1:
+        raise _err(path, f"[criteria] takes one of body_region, energy_J, l_index_Ns; got {given}")
+    criteria = {"velocity_m_s": _number(crit.get("velocity_m_s", 0.25), path,
+                                        "[criteria] velocity_m_s"),
+                "contact": _choice(crit.get("contact", "transient"), _CONTACTS, path,
+                                   "[criteria] contact")}
+    if "energy_J" in crit:
+        criteria["energy_J"] = _number(crit["energy_J"], path, "[criteria] energy_J")
+    elif "l_index_Ns" in crit:
+        value = crit["l_index_Ns"]
+        values = value if isinstance(value, list) else [value, value]
+        if len(values) != 2:
+            raise _err(path, "[criteria] l_index_Ns must be a number or [x, y]")
+        criteria["l_index_Ns"] = [_number(v, path, "[criteria] l_index_Ns") for v in values]
+    else:
+        region = crit.get("body_region", "upper_arm_elbow")
+        if not isinstance(region, str):
+            raise _err(path, f"[criteria] body_region must be a string, got {region!r}")
+        criteria["body_region"] = region
+
+    sim = _take(doc.get("simulate", {}), {"scenario": "paper-clamp", "cases": "list of cases",
+                                          "tissue": "|".join(_TISSUES), "dt_s": "number > 0"},
+                path, "simulate")
+    scenario = _choice(sim.get("scenario", "paper-clamp"), ("paper-clamp",), path,
+                       "[simulate] scenario")
+    cases = sim.get("cases", list(CASES))
+    if not isinstance(cases, list) or not cases:
+        raise _err(path, f"[simulate] cases must be a non-empty list from {', '.join(CASES)}")
+    for case in cases:
+        _choice(case, tuple(CASES), path, "[simulate] cases entries")
+    tissue = _choice(sim.get("tissue", "fit"), _TISSUES, path, "[simulate] tissue")
+    dt_s = _number(sim["dt_s"], path, "[simulate] dt_s") if "dt_s" in sim else None
+
+    sweep = _take(doc.get("sweep", {}),
+                  {"l_index_Ns": "list or {start, stop, num}", "v_c_m_s": "list or range",
+                   "gains": "table of gain -> list or range",
+                   "monte_carlo": "{samples, seed}", "chunk": "points per task"},
+                  path, "sweep")
+    l_axis = _sweep_axis(sweep["l_index_Ns"], path, "[sweep] l_index_Ns") \
+        if "l_index_Ns" in sweep else ()
+    v_axis = _sweep_axis(sweep["v_c_m_s"], path, "[sweep] v_c_m_s") if "v_c_m_s" in sweep else ()
+    gains = {}
+    if "gains" in sweep:
+        gain_names = {"Kp": "list or range", "Kd": "list or range", "K1": "list or range",
+                      "K2": "list or range", "gc": "list or range"}
+        for gname, axis in _take(sweep["gains"], gain_names, path, "sweep.gains").items():
+            gains[gname] = _sweep_axis(axis, path, f"[sweep.gains] {gname}")
+    mc = _take(sweep.get("monte_carlo", {}), {"samples": "integer > 0", "seed": "integer"},
+               path, "sweep.monte_carlo")
+    mc_samples = _number(mc["samples"], path, "[sweep.monte_carlo] samples", integer=True) \
+        if "samples" in mc else 0
+    mc_seed = _number(mc.get("seed", 0), path, "[sweep.monte_carlo] seed",
+                      positive=False, integer=True)
+    chunk = _number(sweep.get("chunk", 50), path, "[sweep] chunk", integer=True)
+
+    rep = _take(doc.get("report", {}), {"output": "path to a .pdf"}, path, "report")
+    output = rep.get("output", f"reports/{name}.pdf")
+    if not isinstance(output, str) or not output.endswith(".pdf"):
+        raise _err(path, f"[report] output must be a path ending in .pdf, got {output!r}")
+
+    return PipelineSpec(
+        path=path.resolve(), root=root, name=name, raw=(root / raw).resolve(),
+        subjects=subjects, fit_model=model, fit_bootstrap=bootstrap, fit_seed=seed,
+        criteria=criteria, scenario=scenario, cases=tuple(cases), tissue=tissue, dt_s=dt_s,
+        sweep_l_index=l_axis, sweep_v_c=v_axis, sweep_gains=gains,
+        monte_carlo_samples=mc_samples, monte_carlo_seed=mc_seed, sweep_chunk=chunk,
+        report_output=(root / output).resolve(),
+    )
