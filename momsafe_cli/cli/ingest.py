@@ -1,0 +1,47 @@
+"""``momsafe ingest``: validate raw compression logs and write the HDF5 store."""
+
+from __future__ import annotations
+
+import click
+
+
+@click.command()
+@click.argument("raw", type=click.Path(exists=True))
+@click.option("-o", "--out", "out", type=click.Path(dir_okay=False), default=None,
+              help="Store to write [default: out/store.h5].")
+@click.option("--check", is_flag=True, help="Validate every trial; write nothing.")
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON summary.")
+def ingest(raw, out, check, as_json):
+    """Validate RAW (a subject folder or a tree of them) and write an HDF5 store.
+
+    Removes each trial's sensor bias (mean of the pre-contact force), computes the
+    compression and records every source file's sha256.  Re-ingesting unchanged files
+    leaves the store untouched.
+
+    \b
+    Examples:
+      momsafe ingest data/raw -o out/store.h5
+      momsafe ingest data/raw --check
+    """
+    import json
+
+    from momsafe_cli.tissue.stages import run_ingest
+
+    report = run_ingest(raw, out, check=check)
+    for line in report.failure_lines():
+        click.echo(line, err=True)
+    n_trials = sum(len(s.trials) for s in report.subjects)
+    target = str(report.written[0]) if report.written else None
+    if as_json:
+        click.echo(json.dumps({
+            "status": report.status, "store": target,
+            "subjects": [{"subject": s.subject_id, "trials": [t.name for t in s.trials]}
+                         for s in report.subjects],
+            "failures": [{"source": name, "error": str(exc)} for name, exc in report.failures]}))
+    elif check:
+        click.echo(f"OK: {len(report.subjects)} subjects, {n_trials} trials valid"
+                   + (f"; {len(report.failures)} invalid" if report.failures else ""))
+    elif target:
+        click.echo(f"{report.status}: {target} ({len(report.subjects)} subjects, "
+                   f"{n_trials} trials)")
+    report.raise_for_failures("ingest")

@@ -1,0 +1,48 @@
+"""``momsafe synth``: write synthetic compression/force logs in the canonical raw format."""
+
+from __future__ import annotations
+
+import click
+
+
+@click.command()
+@click.argument("out", type=click.Path(file_okay=False))
+@click.option("--subjects", "n_subjects", type=click.IntRange(min=1), default=6, show_default=True,
+              help="Number of subjects.")
+@click.option("--seed", type=int, default=0, show_default=True,
+              help="Random seed (output is deterministic from it).")
+@click.option("--trials", "n_trials", type=click.IntRange(min=1), default=3, show_default=True,
+              help="Trials per subject.")
+@click.option("--rate", "rate_hz", type=click.FloatRange(1000, 2000), default=1000.0,
+              show_default=True, help="Sampling rate [Hz].")
+@click.option("--hold", "hold_s", type=click.FloatRange(min=6.0), default=6.0, show_default=True,
+              help="Minimum hold duration [s] (each trial draws from [hold, hold + 0.5]).")
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON summary.")
+def synth(out, n_subjects, seed, n_trials, rate_hz, hold_s, as_json):
+    """Write synthetic subjects (rate-form model + bias + noise, truth in subject.toml).
+
+    Parameters are spread log-normally (15 %) around the paper's Table I; each trial is a
+    250 mm/s ramp to 32 mm with a hold, an approach and a retraction.
+
+    \b
+    Example (the bundled data set):
+      momsafe synth data/raw --subjects 6 --seed 2026
+    """
+    import json
+
+    from momsafe_cli.tissue.synth import SynthConfig, write_synth
+
+    cfg = SynthConfig(n_trials=n_trials, rate_hz=rate_hz, hold_s=(hold_s, hold_s + 0.5))
+    cmd = f"momsafe synth {out} --subjects {n_subjects} --seed {seed}"
+    if n_trials != 3:
+        cmd += f" --trials {n_trials}"
+    if rate_hz != 1000.0:
+        cmd += f" --rate {rate_hz:g}"
+    if hold_s != 6.0:
+        cmd += f" --hold {hold_s:g}"
+    folders = write_synth(out, n_subjects, seed, cfg, command=cmd)
+    if as_json:
+        click.echo(json.dumps({"out": str(out), "subjects": [f.name for f in folders],
+                               "seed": seed, "trials_per_subject": n_trials}))
+    else:
+        click.echo(f"wrote {len(folders)} synthetic subjects x {n_trials} trials to {out}")

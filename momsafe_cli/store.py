@@ -1,0 +1,205 @@
+"""The HDF5 store written by ``momsafe ingest`` (self-describing; docs/model.md §1.1).
+
+Layout::
+
+    /                                   attrs: format, format_version, fingerprint (JSON), source
+    /subjects/<subject>                 attrs: subject_id, body_region, protocol (JSON),
+                                               truth (JSON or "null"), synthetic, source,
+                                               toml_sha256
+    /subjects/<subject>/trials/<trial>  datasets t [s], delta [mm], force [N] (bias removed),
+                                        each with a ``units`` attribute; attrs: source, sha256,
+                                        bias_N, noise_N, fit_start, fit_stop, sample_rate_hz
+    /subjects/<subject>/fit             attrs: fit_json (the subject's fit.json), written by fit
+
+The *fingerprint* lists every subject's subject.toml hash and every trial's source sha256.
+Re-ingesting sources with the same fingerprint leaves the file untouched (not even rewritten).
+Every write goes to a temporary file renamed onto the target (:func:`momsafe_cli.atomic.atomic_path`).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from momsafe_cli import __version__
+from momsafe_cli.atomic import atomic_path, guard_not_raw
+from momsafe_cli.errors import IngestError
+
+STORE_FORMAT = "momsafe-store"
+STORE_FORMAT_VERSION = 1
+_UNITS = {"t": "s", "delta": "mm", "force": "N"}
+
+
+def fingerprint(subjects) -> str:
+    """JSON fingerprint of the sources of ``subjects`` (subject.toml and trial sha256)."""
+    items = sorted(
+        [s.subject_id, s.toml_sha256, sorted([tr.name, tr.sha256] for tr in s.trials)]
+        for s in subjects)
+    return json.dumps(items, separators=(",", ":"))
+
+
+def stored_fingerprint(path) -> str | None:
+    """The fingerprint of an existing store, or None if there is none readable."""
+    import h5py
+
+    p = Path(path)
+    if not p.is_file():
+        return None
+    try:
+        with h5py.File(p, "r") as h5:
+            if h5.attrs.get("format") != STORE_FORMAT:
+                return None
+            return str(h5.attrs.get("fingerprint", ""))
+    except (OSError, ValueError):
+        return None
+
+
+def write_store(subjects, path, source: str = "") -> str:
+    """Write validated subjects to an HDF5 store, atomically.
+
+    Parameters
+    ----------
+    subjects : list of Subject
+        Validated subjects (see :mod:`momsafe_cli.rawdata`).
+    path : path-like
+        Store file (must not be under data/raw).
+    source : str
+        Where the subjects came from (recorded as an attribute).
+
+    Returns
+    -------
+    str
+        ``"unchanged"`` if the store already holds exactly these sources (file not touched),
+        else ``"written"``.
+    """
+    import h5py
+
+    guard_not_raw(path)
+    fp = fingerprint(subjects)
+    if stored_fingerprint(path) == fp:
+        return "unchanged"
+    with atomic_path(path, suffix=".h5.tmp") as tmp:
+        with h5py.File(tmp, "w") as h5:
+            h5.attrs["format"] = STORE_FORMAT
+            h5.attrs["format_version"] = STORE_FORMAT_VERSION
+            h5.attrs["fingerprint"] = fp
+            h5.attrs["source"] = str(source)
+            h5.attrs["created_by"] = f"momsafe {__version__}"
+            root = h5.create_group("subjects")
+            for s in subjects:
+                g = root.create_group(s.subject_id)
+                g.attrs["subject_id"] = s.subject_id
+                g.attrs["body_region"] = s.body_region
+                g.attrs["protocol"] = json.dumps(s.protocol)
+                g.attrs["truth"] = json.dumps(s.truth)
+                g.attrs["synthetic"] = bool(s.synthetic)
+                g.attrs["source"] = str(s.source)
+                g.attrs["toml_sha256"] = s.toml_sha256
+                tg = g.create_group("trials")
+                for tr in s.trials:
+                    d = tg.create_group(tr.name)
+                    for name, unit in _UNITS.items():
+                        ds = d.create_dataset(name, data=np.asarray(getattr(tr, name), float),
+                                              compression="gzip", compression_opts=4,
+                                              shuffle=True)
+                        ds.attrs["units"] = unit
+                    d.attrs["source"] = tr.source
+                    d.attrs["sha256"] = tr.sha256
+                    d.attrs["bias_N"] = float(tr.bias_N)
+                    d.attrs["noise_N"] = float(tr.noise_N)
+                    d.attrs["fit_start"] = int(tr.fit_start)
+                    d.attrs["fit_stop"] = int(tr.fit_stop)
+                    d.attrs["sample_rate_hz"] = tr.sample_rate_hz
+                    d.attrs["n_samples"] = int(tr.t.size)
+    return "written"
+
+
+def read_store(path):
+    """Subjects from a store written by :func:`write_store`.
+
+    Parameters
+    ----------
+    path : path-like
+        Store file.
+
+    Returns
+    -------
+    list of Subject
+
+    Raises
+    ------
+    IngestError
+        Not a momsafe store, or a malformed one.
+    """
+    import h5py
+
+    from momsafe_cli.rawdata import Subject, Trial
+
+    subjects = []
+    try:
+        with h5py.File(path, "r") as h5:
+            if h5.attrs.get("format") != STORE_FORMAT:
+                raise IngestError("not a momsafe store (missing format attribute)", path=path)
+            if "subjects" not in h5:
+                raise IngestError("store has no /subjects group", path=path)
+            for sid, g in h5["subjects"].items():
+                trials = []
+                for name, d in g["trials"].items():
+                    trials.append(Trial(
+                        name=name, t=d["t"][()], delta=d["delta"][()], force=d["force"][()],
+                        sha256=str(d.attrs["sha256"]), source=str(d.attrs["source"]),
+                        bias_N=float(d.attrs["bias_N"]), noise_N=float(d.attrs["noise_N"]),
+                        fit_start=int(d.attrs["fit_start"]), fit_stop=int(d.attrs["fit_stop"])))
+                if not trials:
+                    raise IngestError(f"subject {sid} has no trials", path=path)
+                subjects.append(Subject(
+                    subject_id=str(g.attrs["subject_id"]), body_region=str(g.attrs["body_region"]),
+                    protocol=json.loads(g.attrs["protocol"]), trials=trials,
+                    truth=json.loads(g.attrs["truth"]), synthetic=bool(g.attrs["synthetic"]),
+                    source=str(path), toml_sha256=str(g.attrs["toml_sha256"])))
+    except IngestError:
+        raise
+    except (OSError, KeyError, ValueError, TypeError) as exc:
+        raise IngestError(f"malformed store: {exc}", path=path) from None
+    if not subjects:
+        raise IngestError("store holds no subjects", path=path)
+    return subjects
+
+
+def write_fits_to_store(path, fits: dict) -> None:
+    """Attach fit documents to their subjects in the store (copy, update, rename: atomic).
+
+    Parameters
+    ----------
+    path : path-like
+        Existing store.
+    fits : dict
+        subject_id -> fit.json text.
+    """
+    import h5py
+
+    if not fits:
+        return
+    with atomic_path(path, suffix=".h5.tmp") as tmp:
+        shutil.copyfile(path, tmp)
+        with h5py.File(tmp, "r+") as h5:
+            for sid, text in fits.items():
+                g = h5["subjects"][sid]
+                if "fit" in g:
+                    del g["fit"]
+                fg = g.create_group("fit")
+                fg.attrs["fit_json"] = text
+
+
+def read_fit_from_store(path, subject_id: str) -> str | None:
+    """The fit.json text stored for ``subject_id``, or None."""
+    import h5py
+
+    with h5py.File(path, "r") as h5:
+        g = h5["subjects"].get(subject_id)
+        if g is None or "fit" not in g:
+            return None
+        return str(g["fit"].attrs["fit_json"])
