@@ -55,7 +55,8 @@ AT_BOUND_LOG = 1e-3
 
 CI_NOTE_JACOBIAN = (
     "95 % CI from the Jacobian, cov = s^2 (J^T J)^-1 in log-parameters, inflated by the residual "
-    "integrated autocorrelation time (effective sample size n/tau_int). Plain Jacobian CIs "
+    "integrated autocorrelation time (effective sample size n/tau_int), plus the propagated "
+    "uncertainty of each trial's removed sensor bias. Plain Jacobian CIs "
     "(ci95_jacobian_iid) assume independent samples and are optimistic for autocorrelated force "
     "traces; use --bootstrap N for resampling intervals.")
 CI_NOTE_BOOTSTRAP = (
@@ -84,11 +85,17 @@ def _series(trial, model: str, protocol: dict, decimate: int = 1) -> _Series:
     f = np.asarray(trial.force[w], float)
     if t.size < 10:
         raise InputError(f"trial {trial.name}: only {t.size} samples in contact", path=trial.source)
+    # Contact instant by linear interpolation of the first crossing of δ = 0: the window's
+    # first sample (the last one before contact) is moved onto it, so the first integration
+    # interval starts at contact instead of smearing the ramp over a pre-contact interval.
+    d0, d1 = d[0], d[1]
+    tc = t[0] + (0.0 - d0) / (d1 - d0) * (t[1] - t[0]) if d1 > d0 and d0 <= 0 else t[0]
+    if tc < t[1]:
+        t = t.copy()
+        d = d.copy()
+        t[0], d[0] = tc, 0.0
     s = _Series(trial.name, t, d, f, xmax=float(d.max()))
     if model == "closed-form":
-        # contact instant by linear interpolation of the first crossing of δ = 0
-        d0, d1 = d[0], d[1]
-        tc = t[0] + (0.0 - d0) / (d1 - d0) * (t[1] - t[0]) if d1 != d0 else t[0]
         s.tau = t - tc
     if decimate > 1:
         # keep the full-rate integration of the ODE; decimate only the residual samples
@@ -132,7 +139,7 @@ def residual_autocorrelation(residuals, max_lag: int = 500):
         Lag-1 autocorrelation [-].
     tau_int : float
         Integrated autocorrelation time 1 + 2 Σ_k ρ_k, summed until ρ_k first drops below
-        0.05 (initial-positive-sequence rule) [samples], >= 1.
+        0.02 (initial-positive-sequence rule) [samples], >= 1.
     """
     lens = np.array([r.size for r in residuals], float)
     rhos = [_autocorr(np.asarray(r, float), max_lag) for r in residuals]
@@ -141,7 +148,7 @@ def residual_autocorrelation(residuals, max_lag: int = 500):
     rho1 = float(rho[1]) if m > 1 else 0.0
     tau = 1.0
     for k in range(1, m):
-        if rho[k] < 0.05:
+        if rho[k] < 0.02:
             break
         tau += 2.0 * rho[k]
     return rho1, max(tau, 1.0)
@@ -300,19 +307,42 @@ def _stats(residuals, forces):
     return math.sqrt(ssr / r.size), 1.0 - ssr / sst if sst > 0 else float("nan"), ssr, r.size
 
 
-def _jacobian_se(jac, ssr, n, tau_int):
+def _jacobian_se(jac, ssr, n, tau_int, bias_var=None, sizes=None):
+    """Standard errors of the log-parameters.
+
+    Returns ``se_iid`` (plain Jacobian), ``se`` (ESS-inflated, plus the propagated uncertainty
+    of each trial's removed sensor bias when ``bias_var`` is given) and the correlation matrix.
+    A bias error b_k in trial k shifts its force data by b_k; to first order the estimate moves
+    by g_k b_k with g_k = (JᵀJ)⁻¹ J_kᵀ 1, so cov += Σ_k var(b_k) g_k g_kᵀ.
+    """
     p = jac.shape[1]
     s2 = ssr / max(n - p, 1)
     jtj = jac.T @ jac
     try:
-        cov = np.linalg.inv(jtj) * s2
+        inv = np.linalg.inv(jtj)
     except np.linalg.LinAlgError:
-        cov = np.linalg.pinv(jtj) * s2
+        inv = np.linalg.pinv(jtj)
+    var_iid = np.clip(np.diag(inv * s2), 0.0, None)
+    cov = inv * s2 * tau_int
+    if bias_var is not None and sizes is not None:
+        i = 0
+        for vb, m in zip(bias_var, sizes):
+            g = inv @ jac[i:i + m].sum(axis=0)
+            cov = cov + vb * np.outer(g, g)
+            i += m
     var = np.clip(np.diag(cov), 0.0, None)
-    se_iid = np.sqrt(var)
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.sqrt(np.outer(var, var))
-    return se_iid, se_iid * math.sqrt(tau_int), np.nan_to_num(corr)
+    return np.sqrt(var_iid), np.sqrt(var), np.nan_to_num(corr)
+
+
+def _bias_variance(trials, tau_int):
+    """Variance of each trial's bias estimate: noise² τ_int / n_pre-contact [N²]."""
+    out = []
+    for tr in trials:
+        noise = tr.noise_N if math.isfinite(tr.noise_N) else 0.0
+        out.append(noise ** 2 * tau_int / max(tr.fit_start + 1, 1))
+    return out
 
 
 def _bootstrap(fit, trials, protocol, model, n_boot, method, seed, exponents, decimate, tau_int):
@@ -430,7 +460,9 @@ def fit_subject(subject, model: str = "ode", *, n_bootstrap: int = 0,
                        path=subject.source or None) from None
     rmse, r2, ssr, n = _stats(fit["residuals"], fit["forces"])
     rho1, tau_int = residual_autocorrelation(fit["residuals"])
-    se_iid, se_ess, corr = _jacobian_se(fit["jac"], ssr, n, tau_int)
+    sizes = [f.size for f in fit["forces"]]
+    se_iid, se_ess, corr = _jacobian_se(fit["jac"], ssr, n, tau_int,
+                                        _bias_variance(trials, tau_int), sizes)
     ci_iid = _ci_from_log(fit["x"], se_iid)
     ci_ess = _ci_from_log(fit["x"], se_ess)
     extras = {}
@@ -457,7 +489,8 @@ def fit_subject(subject, model: str = "ode", *, n_bootstrap: int = 0,
                 continue
             r_, r2_, ssr_, n_ = _stats(f1["residuals"], f1["forces"])
             _, tau_ = residual_autocorrelation(f1["residuals"])
-            _, se_, _ = _jacobian_se(f1["jac"], ssr_, n_, tau_)
+            _, se_, _ = _jacobian_se(f1["jac"], ssr_, n_, tau_, _bias_variance([tr], tau_),
+                                     [f1["forces"][0].size])
             ci_ = _ci_from_log(f1["x"], se_)
             trial_rows.append({
                 "trial": tr.name, "converged": True,
