@@ -1,0 +1,9 @@
+"""Control blocks of the momentum-based safety controller (MODEL.md §4; paper §II).
+
+Each block is a small numba-compiled function with the paper's equation numbers:
+:mod:`.controller` (momentum reference, pseudo-derivative, compensator C_ff),
+:mod:`.observer` (external-momentum observer), :mod:`.adjustment` (adjustment loop).
+:class:`Gains` holds their parameters.
+"""
+
+from momsafe_cli.control.controller import PAPER_GAINS, Gains  # noqa: F401

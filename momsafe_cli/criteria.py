@@ -1,0 +1,147 @@
+"""Injury criterion: energy → momentum (MODEL.md §2; paper §I).
+
+::
+
+    L_index = 2 E_index / v_c                           [N*s]
+
+with E_index [J] given directly or from an ISO/TS 15066 body region,
+
+    E = (f_t F_max)² / (2 k)                            [J]  (F_max [N], k [N/m])
+
+f_t = 2 for transient contact and 1 for quasi-static (clamping) contact.  Since 2E/v = μv for
+E = ½ μ v², the conversion is consistent with the body model's reduced mass.
+
+:data:`ISO_TS_15066_BODY_MODEL` is the body model of ISO/TS 15066:2016 Tables A.2/A.3 as widely
+reproduced (F_max [N], k [N/mm], m_H [kg]).  Transient contact with the skull/forehead and the
+face is not permissible: :func:`region_energy` refuses with that reason.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from momsafe_cli.errors import ParameterError
+
+#: Default contact velocity v_c [m/s] (the experiment's 250 mm/s).
+DEFAULT_VELOCITY = 0.25
+
+#: Transient factor f_t by contact type [-].
+TRANSIENT_FACTOR = {"transient": 2.0, "quasi-static": 1.0}
+
+
+@dataclass(frozen=True)
+class BodyRegion:
+    """One body region of the ISO/TS 15066 body model.
+
+    Parameters
+    ----------
+    name : str
+        Region key.
+    f_max : float
+        Quasi-static force limit F_max [N].
+    k : float
+        Effective spring constant [N/mm].
+    m_h : float
+        Effective mass of the body region [kg].
+    transient_permissible : bool
+        Whether transient contact is allowed at all.
+    """
+
+    name: str
+    f_max: float
+    k: float
+    m_h: float
+    transient_permissible: bool = True
+
+
+#: ISO/TS 15066:2016 Tables A.2/A.3 as widely reproduced (MODEL.md §2).
+ISO_TS_15066_BODY_MODEL = {r.name: r for r in (
+    BodyRegion("skull_forehead", 130.0, 150.0, 4.4, transient_permissible=False),
+    BodyRegion("face", 65.0, 75.0, 4.4, transient_permissible=False),
+    BodyRegion("neck", 150.0, 50.0, 1.2),
+    BodyRegion("back_shoulders", 210.0, 35.0, 40.0),
+    BodyRegion("chest", 140.0, 25.0, 40.0),
+    BodyRegion("abdomen", 110.0, 10.0, 40.0),
+    BodyRegion("pelvis", 180.0, 25.0, 40.0),
+    BodyRegion("upper_arm_elbow", 150.0, 30.0, 3.0),
+    BodyRegion("lower_arm_wrist", 160.0, 40.0, 2.0),
+    BodyRegion("hand_finger", 140.0, 75.0, 0.6),
+    BodyRegion("thigh_knee", 220.0, 50.0, 75.0),
+    BodyRegion("lower_leg", 130.0, 60.0, 75.0),
+)}
+
+
+def get_region(name: str) -> BodyRegion:
+    """Look a region up; an unknown name lists the valid ones."""
+    try:
+        return ISO_TS_15066_BODY_MODEL[name]
+    except KeyError:
+        raise ParameterError(f"unknown body region {name!r}; valid regions: "
+                             f"{', '.join(ISO_TS_15066_BODY_MODEL)}") from None
+
+
+def region_energy(region: str, contact: str = "transient") -> float:
+    """Energy limit E = (f_t F_max)² / (2k) of a body region [J].
+
+    Parameters
+    ----------
+    region : str
+        Key of :data:`ISO_TS_15066_BODY_MODEL`.
+    contact : {"transient", "quasi-static"}
+        Contact type (f_t = 2 or 1) [-].
+
+    Returns
+    -------
+    float
+        E_index [J].
+    """
+    r = get_region(region)
+    if contact not in TRANSIENT_FACTOR:
+        raise ParameterError(f"contact must be one of {list(TRANSIENT_FACTOR)}, got {contact!r}")
+    if contact == "transient" and not r.transient_permissible:
+        raise ParameterError(f"transient contact with {region} is not permissible "
+                             "(ISO/TS 15066); no energy limit exists")
+    f = TRANSIENT_FACTOR[contact] * r.f_max           # [N]
+    k = r.k * 1000.0                                   # [N/m]
+    return f * f / (2.0 * k)
+
+
+def momentum_index(energy: float, velocity: float = DEFAULT_VELOCITY) -> float:
+    """L_index = 2 E_index / v_c [N*s].
+
+    Parameters
+    ----------
+    energy : float
+        E_index [J], > 0.
+    velocity : float
+        Contact velocity v_c [m/s], > 0.
+    """
+    if not (isinstance(energy, (int, float)) and math.isfinite(energy) and energy > 0):
+        raise ParameterError(f"energy must be a finite number > 0 [J], got {energy!r}")
+    if not (isinstance(velocity, (int, float)) and math.isfinite(velocity) and velocity > 0):
+        raise ParameterError(f"velocity v_c must be a finite number > 0 [m/s], got {velocity!r}")
+    return 2.0 * energy / velocity
+
+
+def criteria(energy: float | None = None, region: str | None = None,
+             contact: str = "transient", velocity: float = DEFAULT_VELOCITY) -> dict:
+    """E_index, v_c and L_index with their source (the ``momsafe criteria --json`` record).
+
+    Exactly one of ``energy`` [J] or ``region`` must be given.
+
+    Returns
+    -------
+    dict
+        ``{"E_index_J", "v_c_m_s", "L_index_Ns", "source"}``.
+    """
+    if (energy is None) == (region is None):
+        raise ParameterError("give exactly one of an energy [J] or a body region")
+    if region is not None:
+        e = region_energy(region, contact)
+        source = f"ISO/TS 15066 body model: {region}, {contact} (f_t = {TRANSIENT_FACTOR[contact]:g})"
+    else:
+        e = float(energy)
+        source = "energy given"
+    return {"E_index_J": e, "v_c_m_s": float(velocity),
+            "L_index_Ns": momentum_index(e, velocity), "source": source}

@@ -1,0 +1,308 @@
+"""Planar two-link (2R) arm in the vertical plane (MODEL.md §3; paper §III-B, Table II).
+
+Conventions (MODEL.md §0, §3): x horizontal, y vertical up, base at the origin, gravity −y;
+θ1 measured from +x, θ2 relative to link 1.  Link i has length l_i [m], mass m_i [kg], centre
+of mass at distance r_i [m] from its joint along the link and rotational inertia I_i about its
+centre of mass [kg*m^2].  The paper's arm (Table II) is the default preset with point masses at
+the distal end of each link (r_i = l_i, I_i = 0; a MODEL.md decision).
+
+Equations of motion (Lagrange, K = ½ θ'ᵀ M(θ) θ')::
+
+    M(θ) θ'' + C(θ, θ') θ' + G(θ) = τ + Jᵀ(θ) F_ext
+
+with a = m1 r1² + I1 + m2 (l1² + r2²) + I2,  b = m2 l1 r2,  d = m2 r2² + I2::
+
+    M   = [[a + 2 b cos θ2, d + b cos θ2], [d + b cos θ2, d]]
+    Cθ' = [−b sin θ2 θ2' (2 θ1' + θ2'),  b sin θ2 θ1'²]
+    G   = [(m1 r1 + m2 l1) g cos θ1 + m2 r2 g cos(θ1+θ2),  m2 r2 g cos(θ1+θ2)]
+    ∂K/∂θ = [0,  −b sin θ2 θ1' (θ1' + θ2')]
+
+The functions below are numba-compiled scalar kernels (callable from Python too) taking the
+packed parameter vector of :meth:`ArmParams.as_array`; :class:`ArmParams` also offers NumPy
+methods returning matrices for tests and analysis.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from numba import njit
+
+from momsafe_cli.errors import ParameterError
+
+#: Order of :meth:`ArmParams.as_array`.
+ARM_FIELDS = ("l1", "l2", "m1", "m2", "r1", "r2", "I1", "I2", "g")
+ARM_UNITS = {"l1": "m", "l2": "m", "m1": "kg", "m2": "kg", "r1": "m", "r2": "m",
+             "I1": "kg*m^2", "I2": "kg*m^2", "g": "m/s^2"}
+
+
+@dataclass(frozen=True)
+class ArmParams:
+    """Link parameters of a planar 2R arm.
+
+    Parameters
+    ----------
+    l1, l2 : float
+        Link lengths [m], > 0.
+    m1, m2 : float
+        Link masses [kg], > 0.
+    r1, r2 : float
+        Distance of each link's centre of mass from its joint [m], 0 <= r_i <= l_i is typical
+        (any finite value >= 0 is accepted).
+    I1, I2 : float
+        Rotational inertia of each link about its centre of mass [kg*m^2], >= 0.
+    g : float
+        Gravitational acceleration [m/s^2], >= 0 (acts along −y).
+    """
+
+    l1: float = 0.160
+    l2: float = 0.210
+    m1: float = 1.580
+    m2: float = 0.970
+    r1: float | None = None
+    r2: float | None = None
+    I1: float = 0.0
+    I2: float = 0.0
+    g: float = 9.807
+
+    def __post_init__(self):
+        if self.r1 is None:
+            object.__setattr__(self, "r1", self.l1)
+        if self.r2 is None:
+            object.__setattr__(self, "r2", self.l2)
+        for name in ARM_FIELDS:
+            v = getattr(self, name)
+            if not isinstance(v, (int, float, np.floating)) or not math.isfinite(v):
+                raise ParameterError(f"arm parameter {name} must be a finite number "
+                                     f"[{ARM_UNITS[name]}], got {v!r}")
+        for name in ("l1", "l2", "m1", "m2"):
+            if getattr(self, name) <= 0:
+                raise ParameterError(f"arm parameter {name} must be > 0 "
+                                     f"[{ARM_UNITS[name]}], got {getattr(self, name)!r}")
+        for name in ("r1", "r2", "I1", "I2", "g"):
+            if getattr(self, name) < 0:
+                raise ParameterError(f"arm parameter {name} must be >= 0 "
+                                     f"[{ARM_UNITS[name]}], got {getattr(self, name)!r}")
+        if self.r2 == 0 and self.I2 == 0:
+            raise ParameterError("link 2 has no inertia (r2 = 0 and I2 = 0): M would be singular")
+
+    def as_array(self) -> np.ndarray:
+        """Parameters packed in :data:`ARM_FIELDS` order (the compiled kernels' input)."""
+        return np.array([float(getattr(self, n)) for n in ARM_FIELDS])
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    # NumPy conveniences (tests, analysis) -------------------------------------------------
+    def mass_matrix(self, theta) -> np.ndarray:
+        """Joint-space inertia M(θ) [kg*m^2] as a 2x2 array."""
+        m11, m12, m22 = mass_matrix(float(theta[1]), self.as_array())
+        return np.array([[m11, m12], [m12, m22]])
+
+    def coriolis(self, theta, dtheta) -> np.ndarray:
+        """Coriolis/centrifugal torque C(θ, θ') θ' [N*m]."""
+        return np.array(coriolis_torque(float(theta[1]), float(dtheta[0]), float(dtheta[1]),
+                                        self.as_array()))
+
+    def gravity(self, theta) -> np.ndarray:
+        """Gravity torque G(θ) [N*m]."""
+        return np.array(gravity_torque(float(theta[0]), float(theta[1]), self.as_array()))
+
+    def dkinetic_dtheta(self, theta, dtheta) -> np.ndarray:
+        """∂K/∂θ, partial of the kinetic energy with respect to the joint angles [N*m]."""
+        return np.array(dkinetic_dtheta(float(theta[1]), float(dtheta[0]), float(dtheta[1]),
+                                        self.as_array()))
+
+    def forward_kinematics(self, theta) -> np.ndarray:
+        """End-effector position x [m]."""
+        return np.array(forward_kinematics(float(theta[0]), float(theta[1]), self.as_array()))
+
+    def jacobian(self, theta) -> np.ndarray:
+        """Translational Jacobian J(θ) [m/rad] (x' = J θ')."""
+        j11, j12, j21, j22 = jacobian(float(theta[0]), float(theta[1]), self.as_array())
+        return np.array([[j11, j12], [j21, j22]])
+
+    def operational_inertia(self, theta, alpha: float = 0.0645) -> np.ndarray:
+        """Regularised operational-space inertia M̄ = (J M⁻¹ Jᵀ)⁻¹ of eq. 27 [kg]."""
+        a11, a12, a22 = inverse_operational_inertia(float(theta[0]), float(theta[1]),
+                                                    self.as_array(), alpha)
+        lam = np.linalg.inv(np.array([[a11, a12], [a12, a22]]))
+        return lam
+
+    def energy(self, theta, dtheta) -> float:
+        """Total mechanical energy K + V [J] (V = 0 at y = 0 for each centre of mass)."""
+        return float(total_energy(float(theta[0]), float(theta[1]), float(dtheta[0]),
+                                  float(dtheta[1]), self.as_array()))
+
+
+#: Paper Table II: point masses at the link ends (MODEL.md §3 decision).
+TABLE_II = ArmParams()
+
+#: Named arm presets.
+ARM_PRESETS = {"table2": TABLE_II}
+
+
+# Compiled scalar kernels -------------------------------------------------------------------
+@njit(cache=True, inline="always")
+def _abd(P):
+    l1, l2, m1, m2, r1, r2, I1, I2 = P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7]
+    a = m1 * r1 * r1 + I1 + m2 * (l1 * l1 + r2 * r2) + I2
+    b = m2 * l1 * r2
+    d = m2 * r2 * r2 + I2
+    return a, b, d
+
+
+@njit(cache=True)
+def mass_matrix(th2, P):
+    """Joint inertia M(θ) (depends on θ2 only) [kg*m^2].
+
+    Parameters
+    ----------
+    th2 : float
+        Elbow angle θ2 [rad].
+    P : numpy.ndarray
+        Arm parameters in :data:`ARM_FIELDS` order [m, kg, kg*m^2, m/s^2].
+
+    Returns
+    -------
+    m11, m12, m22 : float
+        Entries of the symmetric 2x2 matrix [kg*m^2].
+    """
+    a, b, d = _abd(P)
+    c2 = math.cos(th2)
+    return a + 2.0 * b * c2, d + b * c2, d
+
+
+@njit(cache=True)
+def coriolis_torque(th2, w1, w2, P):
+    """Coriolis and centrifugal torque C(θ, θ') θ' [N*m] for θ2 [rad], θ' [rad/s]."""
+    _, b, _ = _abd(P)
+    h = b * math.sin(th2)
+    return -h * w2 * (2.0 * w1 + w2), h * w1 * w1
+
+
+@njit(cache=True)
+def gravity_torque(th1, th2, P):
+    """Gravity torque G(θ) = ∂V/∂θ [N*m] for θ [rad]; gravity acts along −y."""
+    l1, m1, m2, r1, r2, g = P[0], P[2], P[3], P[4], P[5], P[8]
+    c1 = math.cos(th1)
+    c12 = math.cos(th1 + th2)
+    g2 = m2 * r2 * g * c12
+    return (m1 * r1 + m2 * l1) * g * c1 + g2, g2
+
+
+@njit(cache=True)
+def dkinetic_dtheta(th2, w1, w2, P):
+    """∂K/∂θ with K = ½ θ'ᵀ M(θ) θ' [N*m] (the term removed by C_ff, eq. 10)."""
+    _, b, _ = _abd(P)
+    return 0.0, -b * math.sin(th2) * w1 * (w1 + w2)
+
+
+@njit(cache=True)
+def forward_kinematics(th1, th2, P):
+    """End-effector position (x, y) [m] for joint angles θ [rad]."""
+    l1, l2 = P[0], P[1]
+    return (l1 * math.cos(th1) + l2 * math.cos(th1 + th2),
+            l1 * math.sin(th1) + l2 * math.sin(th1 + th2))
+
+
+@njit(cache=True)
+def jacobian(th1, th2, P):
+    """Translational Jacobian entries (j11, j12, j21, j22) [m/rad], x' = J θ'."""
+    l1, l2 = P[0], P[1]
+    s1, c1 = math.sin(th1), math.cos(th1)
+    s12, c12 = math.sin(th1 + th2), math.cos(th1 + th2)
+    return -l1 * s1 - l2 * s12, -l2 * s12, l1 * c1 + l2 * c12, l2 * c12
+
+
+@njit(cache=True)
+def regularise(a11, a12, a22, alpha):
+    """Eq. 27: if det(A) < α add α − det(A) to A's (2,2) entry (A = J M⁻¹ Jᵀ [1/kg])."""
+    det = a11 * a22 - a12 * a12
+    if det < alpha:
+        a22 = a22 + (alpha - det)
+    return a11, a12, a22
+
+
+@njit(cache=True)
+def inverse_operational_inertia(th1, th2, P, alpha):
+    """Regularised M̄⁻¹ = J M⁻¹ Jᵀ (+ eq. 27) entries (a11, a12, a22) [1/kg]."""
+    m11, m12, m22 = mass_matrix(th2, P)
+    j11, j12, j21, j22 = jacobian(th1, th2, P)
+    idet = 1.0 / (m11 * m22 - m12 * m12)
+    n11, n12, n22 = m22 * idet, -m12 * idet, m11 * idet
+    b11 = j11 * n11 + j12 * n12
+    b12 = j11 * n12 + j12 * n22
+    b21 = j21 * n11 + j22 * n12
+    b22 = j21 * n12 + j22 * n22
+    a11 = b11 * j11 + b12 * j12
+    a12 = b11 * j21 + b12 * j22
+    a22 = b21 * j21 + b22 * j22
+    return regularise(a11, a12, a22, alpha)
+
+
+@njit(cache=True)
+def total_energy(th1, th2, w1, w2, P):
+    """Kinetic plus potential energy [J]."""
+    m11, m12, m22 = mass_matrix(th2, P)
+    kin = 0.5 * (m11 * w1 * w1 + 2.0 * m12 * w1 * w2 + m22 * w2 * w2)
+    l1, m1, m2, r1, r2, g = P[0], P[2], P[3], P[4], P[5], P[8]
+    pot = g * (m1 * r1 * math.sin(th1) + m2 * (l1 * math.sin(th1) + r2 * math.sin(th1 + th2)))
+    return kin + pot
+
+
+@njit(cache=True)
+def joint_acceleration(th1, th2, w1, w2, tau1, tau2, fx, fy, P):
+    """θ'' = M⁻¹ (τ + Jᵀ F_ext − C θ' − G) [rad/s^2] for τ [N*m] and F_ext [N].
+
+    Written out with one sin/cos per angle (it is the inner-loop work of the integrator).
+    """
+    l1, l2, m1, m2, r1, r2, g = P[0], P[1], P[2], P[3], P[4], P[5], P[8]
+    a, b, d = _abd(P)
+    s1, c1 = math.sin(th1), math.cos(th1)
+    s2, c2 = math.sin(th2), math.cos(th2)
+    s12 = s1 * c2 + c1 * s2
+    c12 = c1 * c2 - s1 * s2
+    m11 = a + 2.0 * b * c2
+    m12 = d + b * c2
+    h = b * s2
+    gg2 = m2 * r2 * g * c12
+    gg1 = (m1 * r1 + m2 * l1) * g * c1 + gg2
+    j11 = -l1 * s1 - l2 * s12
+    j12 = -l2 * s12
+    j21 = l1 * c1 + l2 * c12
+    j22 = l2 * c12
+    rr1 = tau1 + j11 * fx + j21 * fy + h * w2 * (2.0 * w1 + w2) - gg1
+    rr2 = tau2 + j12 * fx + j22 * fy - h * w1 * w1 - gg2
+    idet = 1.0 / (m11 * d - m12 * m12)
+    return (d * rr1 - m12 * rr2) * idet, (m11 * rr2 - m12 * rr1) * idet
+
+
+@njit(cache=True)
+def heun_step(th1, th2, w1, w2, a1, a2, tau1, tau2, fx, fy, dt, P):
+    """One step of Heun's method (explicit trapezoid, 2nd order) with τ, F_ext held.
+
+    ``a1, a2`` are the accelerations at the start of the step (already computed by the
+    caller, so the start-of-step dynamics are evaluated once per step).
+    """
+    p1 = th1 + dt * w1
+    p2 = th2 + dt * w2
+    q1 = w1 + dt * a1
+    q2 = w2 + dt * a2
+    b1, b2 = joint_acceleration(p1, p2, q1, q2, tau1, tau2, fx, fy, P)
+    h = 0.5 * dt
+    return (th1 + h * (w1 + q1), th2 + h * (w2 + q2), w1 + h * (a1 + b1), w2 + h * (a2 + b2))
+
+
+@njit(cache=True)
+def free_energy_history(th1, th2, w1, w2, dt, n, P):
+    """Integrate the unforced arm (τ = 0, F_ext = 0) for n Heun steps; energy at each step [J]."""
+    out = np.empty(n + 1)
+    out[0] = total_energy(th1, th2, w1, w2, P)
+    for k in range(n):
+        a1, a2 = joint_acceleration(th1, th2, w1, w2, 0.0, 0.0, 0.0, 0.0, P)
+        th1, th2, w1, w2 = heun_step(th1, th2, w1, w2, a1, a2, 0.0, 0.0, 0.0, 0.0, dt, P)
+        out[k + 1] = total_energy(th1, th2, w1, w2, P)
+    return out

@@ -1,0 +1,225 @@
+"""Run the closed loop: :func:`simulate` (one run, a :class:`SimResult`) and
+:func:`simulate_batch` / :func:`sweep` (many runs in parallel, summaries only).
+
+The loop itself is :func:`momsafe_cli.sim.kernel.run_closed_loop` (numba, cached on disk).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+from momsafe_cli.errors import SimulationError
+from momsafe_cli.sim.config import SimConfig
+from momsafe_cli.sim.result import SUMMARY_KEYS, SimResult, _clean
+
+
+def _run_arrays(config: SimConfig, record: bool = True):
+    from momsafe_cli.sim.kernel import N_S, N_SIG, run_closed_loop
+
+    n = config.n_steps
+    stride = config.stride if record else n + 1
+    rec = np.zeros((n // stride + 1, N_SIG))
+    summ = np.full(N_S, np.nan)
+    t0 = time.perf_counter()
+    status, step = run_closed_loop(config.packed(), config.scenario.segment_array(), n,
+                                   config.dt, stride, rec, summ)
+    wall = time.perf_counter() - t0
+    return int(status), int(step), rec, summ, wall
+
+
+def _nan_none(v):
+    return None if (v is None or (isinstance(v, float) and math.isnan(v))) else float(v)
+
+
+def _summaries(config: SimConfig, summ: np.ndarray):
+    from momsafe_cli.sim.kernel import S_INDEX as S
+
+    def g(name):
+        return _nan_none(float(summ[S[name]]))
+
+    summary = {
+        "scenario": config.scenario.name,
+        "strategy": config.strategy,
+        "compensator": config.compensator,
+        "L_index_Ns": list(config.l_index),
+        "free_motion_rms_error_mm": g("free_rms_mm"),
+        "free_motion_max_error_mm": g("free_max_mm"),
+        "peak_contact_momentum_Ns": g("peak_L"),
+        "peak_estimated_momentum_Ns": g("peak_Lhat_contact"),
+        "adjust_engaged_s": g("adjust_t"),
+        "peak_force_N": g("peak_F"),
+        "final_force_N": g("final_F"),
+        "final_position_mm": [g("final_x_mm"), g("final_y_mm")],
+        "observer_rms_error_Ns": g("obs_rms"),
+        "free_motion_peak_estimated_momentum_Ns": g("free_peak_Lhat"),
+        "steady_contact_error_mm": g("steady_err_mm"),
+    }
+    assert tuple(summary) == SUMMARY_KEYS
+    free_peak = g("free_peak_Lhat")
+    diagnostics = {
+        "first_contact_s": g("first_contact_t"),
+        "safe_stop_s": g("safe_stop_t"),
+        "observer_peak_error_Ns": g("obs_peak"),
+        "eq16_rms_error_Ns": g("eq16_rms"),
+        "eq16_peak_error_Ns": g("eq16_peak"),
+        "peak_estimated_over_L_index": g("peak_ratio"),
+        "peak_estimated_momentum_all_Ns": g("peak_Lhat"),
+        "free_motion_false_alarm_fraction": (None if free_peak is None
+                                             else free_peak / min(config.l_index)),
+        "final_speed_m_s": g("final_speed"),
+        "dt_s": config.dt,
+        "steps": config.n_steps,
+    }
+    return summary, diagnostics
+
+
+def _fail_message(config: SimConfig, step: int) -> str:
+    return (f"simulation diverged at t = {step * config.dt:.4f} s (step {step}); "
+            f"the state became non-finite or too fast; try a smaller --dt")
+
+
+def simulate(config: SimConfig | None = None, *, raise_on_failure: bool = True,
+             **overrides) -> SimResult:
+    """Run one closed-loop simulation.
+
+    Parameters
+    ----------
+    config : SimConfig, optional
+        The run (default: the paper scenario with the paper's settings).
+    raise_on_failure : bool
+        Raise :class:`SimulationError` (naming the time) if the state diverges; otherwise
+        return a result with ``success = False``.
+    **overrides
+        Fields of :class:`SimConfig` to replace (e.g. ``strategy="none"``).
+
+    Returns
+    -------
+    SimResult
+    """
+    from momsafe_cli.sim.kernel import SIGNAL_COLS, SIGNALS
+
+    config = config or SimConfig()
+    if overrides:
+        config = config.replace(**overrides)
+    status, step, rec, summ, wall = _run_arrays(config, record=True)
+    success = status == 0
+    message = "ok" if success else _fail_message(config, step)
+    if not success and raise_on_failure:
+        raise SimulationError(message)
+    if not success:
+        rec = rec[: step // config.stride + 1]
+    signals = {}
+    units = {}
+    for name, _w, unit, _d in SIGNALS:
+        c, w = SIGNAL_COLS[name]
+        signals[name] = rec[:, c].copy() if w == 1 else rec[:, c:c + w].copy()
+        units[name] = unit
+    summary, diagnostics = _summaries(config, summ)
+    diagnostics["wall_time_s"] = wall
+    return SimResult(t=signals["t"], signals=signals, units=units, summary=summary,
+                     diagnostics=diagnostics, config=_clean(config.to_dict()),
+                     success=success, message=message)
+
+
+def _one_summary(config: SimConfig) -> dict:
+    status, step, _rec, summ, _wall = _run_arrays(config, record=False)
+    summary, diagnostics = _summaries(config, summ)
+    out = dict(summary)
+    out["diagnostics"] = diagnostics
+    out["success"] = status == 0
+    out["message"] = "ok" if status == 0 else _fail_message(config, step)
+    return out
+
+
+def simulate_batch(configs, workers: int | None = None) -> list[dict]:
+    """Run many configurations in parallel (threads; the compiled core releases the GIL).
+
+    Parameters
+    ----------
+    configs : iterable of SimConfig
+        The runs.
+    workers : int, optional
+        Threads (default: the number of CPUs).
+
+    Returns
+    -------
+    list of dict
+        Per run, the JSON summary plus ``"diagnostics"``, ``"success"`` and ``"message"``;
+        a diverged run is reported (``success`` False), not raised.
+    """
+    configs = list(configs)
+    if not configs:
+        return []
+    workers = workers or os.cpu_count() or 1
+    _one_summary(configs[0].replace(scenario=configs[0].scenario.with_duration(
+        max(configs[0].dt * 10, configs[0].scenario.motion_end))))  # compile/load once
+    if workers == 1:
+        return [_one_summary(c) for c in configs]
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        return list(pool.map(_one_summary, configs))
+
+
+def sweep(l_index, v_c, tissue_params, base: SimConfig | None = None,
+          workers: int | None = None):
+    """Sweep momentum limit, contact velocity and tissue parameters (one run per row).
+
+    Parameters
+    ----------
+    l_index : array_like, shape (n,) or (n, 2)
+        L_index per run [N*s] (a scalar applies to both axes).
+    v_c : array_like, shape (n,)
+        Contact (M-III approach) velocity per run [m/s].
+    tissue_params : array_like, shape (n, 5)
+        (γ1, γ2, γ3, c2, c3) per run [N/mm^3, N/mm^4, N/mm^4, N*s/mm, N*s/mm].
+    base : SimConfig, optional
+        Everything else (default: the paper's settings on ``paper-clamp``).
+    workers : int, optional
+        Threads.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per run: the inputs and the scalar figures of merit.
+    """
+    import pandas as pd
+
+    from momsafe_cli.sim.scenario import paper_clamp
+    from momsafe_cli.tissue.model import TissueParams
+
+    base = base or SimConfig()
+    li = np.asarray(l_index, dtype=float)
+    vc = np.asarray(v_c, dtype=float).ravel()
+    tp = np.atleast_2d(np.asarray(tissue_params, dtype=float))
+    n = vc.size
+    li = np.broadcast_to(li.reshape(n, -1) if li.size > 1 else li, (n, 2)) if li.ndim else \
+        np.full((n, 2), float(li))
+    tp = np.broadcast_to(tp, (n, 5))
+    sc0 = base.scenario
+    configs = []
+    for i in range(n):
+        sc = paper_clamp(approach_speed=float(vc[i]), surface_x=sc0.surface_x,
+                         duration=sc0.duration)
+        configs.append(base.replace(scenario=sc, l_index=(float(li[i, 0]), float(li[i, 1])),
+                                    tissue=TissueParams.from_array(tp[i]),
+                                    tissue_source="sweep"))
+    rows = simulate_batch(configs, workers=workers)
+    flat = []
+    for i, r in enumerate(rows):
+        d = {"L_index_x_Ns": li[i, 0], "L_index_y_Ns": li[i, 1], "v_c_m_s": vc[i]}
+        d.update({f"tissue_{k}": v for k, v in zip(("gamma1", "gamma2", "gamma3", "c2", "c3"),
+                                                    tp[i])})
+        for k, v in r.items():
+            if k in ("L_index_Ns", "diagnostics"):
+                continue
+            if k == "final_position_mm":
+                d["final_x_mm"], d["final_y_mm"] = v
+            else:
+                d[k] = v
+        d.update({f"diag_{k}": v for k, v in r["diagnostics"].items()})
+        flat.append(d)
+    return pd.DataFrame(flat)

@@ -1,0 +1,349 @@
+"""The compiled closed-loop core: one numba loop composing the block functions.
+
+Everything here works on scalars (no per-step allocation); parameters arrive packed in one
+float vector ``P`` (layout :data:`P_INDEX`), the scenario as a segment table.  The loop is a
+digital controller at the step dt with zero-order hold, the arm integrated by Heun's method
+with τ and F_ext held over the step, the tissue advanced by ``tissue_step`` from the
+compression at the start to the one at the end of the step.  ``nogil`` lets a thread pool run
+scenarios in parallel.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from momsafe_cli.control.adjustment import adjustment_rate
+from momsafe_cli.control.controller import (
+    compensator_torque,
+    momentum_reference,
+    pseudo_derivative,
+    reference_velocity,
+    tracking_error,
+)
+from momsafe_cli.control.observer import observer_outputs, observer_rates
+from momsafe_cli.robot.arm import heun_step, joint_acceleration
+from momsafe_cli.sim.scenario import desired
+from momsafe_cli.tissue.model import tissue_step
+
+#: Layout of the packed parameter vector.
+P_NAMES = ("l1", "l2", "m1", "m2", "r1", "r2", "I1", "I2", "g",
+           "kp_x", "kp_y", "kd_x", "kd_y", "k1_x", "k1_y", "k2_x", "k2_y", "gc", "alpha",
+           "L_index_x", "L_index_y",
+           "gamma1", "gamma2", "gamma3", "c2", "c3", "n1", "n2", "n3",
+           "surface_x", "strategy", "compensator", "safe_stop_force", "safe_stop_armed_from",
+           "free_motion_end", "theta1_0", "theta2_0")
+P_INDEX = {n: i for i, n in enumerate(P_NAMES)}
+N_P = len(P_NAMES)
+
+STRATEGY_CODES = {"none": 0, "adjust": 1, "safe-stop": 2}
+
+#: Recorded signals: (name, first column, width, unit, description).
+SIGNALS = (
+    ("t", 1, "s", "time"),
+    ("theta", 2, "rad", "joint angles θ"),
+    ("dtheta", 2, "rad/s", "joint velocities θ'"),
+    ("x", 2, "m", "end-effector position"),
+    ("x_d", 2, "m", "desired position (the frozen setpoint after a safe stop)"),
+    ("x_adj", 2, "m", "adjustment offset"),
+    ("F_ext", 2, "N", "force of the environment on the end effector"),
+    ("L_ext", 2, "N*s", "true external momentum ∫F_ext dt"),
+    ("L_hat", 2, "N*s", "observer estimate L̂_ext"),
+    ("F_hat", 2, "N", "observer force estimate M̄ K1 x̃"),
+    ("tau", 2, "N*m", "joint torque"),
+    ("dx", 2, "m/s", "end-effector velocity"),
+    ("delta", 1, "mm", "tissue compression"),
+    ("L_eq16", 2, "N*s", "eq. 16 applied to the true L_ext"),
+)
+SIGNAL_COLS = {}
+_c = 0
+for _name, _w, _u, _d in SIGNALS:
+    SIGNAL_COLS[_name] = (_c, _w)
+    _c += _w
+N_SIG = _c
+
+#: Summary slots written by the kernel.
+S_NAMES = ("free_rms_mm", "free_max_mm", "peak_L", "peak_Lhat_contact", "adjust_t",
+           "peak_F", "final_F", "final_x_mm", "final_y_mm", "obs_rms", "free_peak_Lhat",
+           "steady_err_mm", "first_contact_t", "safe_stop_t", "obs_peak", "eq16_rms",
+           "eq16_peak", "peak_ratio", "final_speed", "peak_Lhat", "n_free")
+S_INDEX = {n: i for i, n in enumerate(S_NAMES)}
+N_S = len(S_NAMES)
+
+OK = 0
+DIVERGED = 1
+
+
+@njit(cache=True, nogil=True)
+def run_closed_loop(P, seg, n, dt, stride, rec, summ):
+    """Run n steps of dt [s]; write every ``stride``-th sample into ``rec``, figures into ``summ``.
+
+    Returns (status, step): status 0 = ok, 1 = diverged at ``step``.
+    """
+    l1, l2, m1, m2, r1, r2, I1, I2, g = P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8]
+    kpx, kpy, kdx, kdy = P[9], P[10], P[11], P[12]
+    k1x, k1y, k2x, k2y = P[13], P[14], P[15], P[16]
+    gc, alpha = P[17], P[18]
+    lix, liy = P[19], P[20]
+    g1, g2, g3, c2t, c3t, n1, n2, n3 = P[21], P[22], P[23], P[24], P[25], P[26], P[27], P[28]
+    xs = P[29]
+    strategy = int(P[30])
+    compensate = P[31] != 0.0
+    stop_force, stop_from, free_end = P[32], P[33], P[34]
+    th1, th2 = P[35], P[36]
+    w1 = 0.0
+    w2 = 0.0
+    # Inertia constants (see robot.arm).
+    ca = m1 * r1 * r1 + I1 + m2 * (l1 * l1 + r2 * r2) + I2
+    cb = m2 * l1 * r2
+    cd = m2 * r2 * r2 + I2
+    gk1 = (m1 * r1 + m2 * l1) * g
+    gk2 = m2 * r2 * g
+
+    x0 = l1 * math.cos(th1) + l2 * math.cos(th1 + th2)
+    y0 = l1 * math.sin(th1) + l2 * math.sin(th1 + th2)
+    xh, yh = x0, y0                 # observer x̂(0) = x(0)
+    ix = 0.0                        # ∫x̃ dt
+    iy = 0.0
+    iex = 0.0                       # ∫e dt
+    iey = 0.0
+    xadj = 0.0
+    yadj = 0.0
+    z1 = 0.0                        # pseudo-derivative states
+    z2 = 0.0
+    f2 = 0.0                        # tissue Maxwell branches
+    f3 = 0.0
+    dmm = max(0.0, x0 - xs) * 1000.0
+    F = g1 * dmm ** (n1 + 1.0) if dmm > 0.0 else 0.0
+    Lx = 0.0
+    Ly = 0.0
+    q1x = 0.0                       # eq. 16 filter on the true L_ext
+    q1y = 0.0
+    q2x = 0.0
+    q2y = 0.0
+    frozen = False
+    fzx = 0.0
+    fzy = 0.0
+    # figures of merit
+    free_ss = 0.0
+    free_max = 0.0
+    n_free = 0
+    peak_L = 0.0
+    peak_Lh_c = 0.0
+    peak_Lh = 0.0
+    free_peak_Lh = 0.0
+    adjust_t = np.nan
+    peak_F = 0.0
+    obs_ss = 0.0
+    obs_peak = 0.0
+    eq_ss = 0.0
+    eq_peak = 0.0
+    first_contact = np.nan
+    stop_t = np.nan
+    peak_ratio = 0.0
+    in_contact_seen = False
+    status = OK
+    last = 0
+    ex = 0.0
+    ey = 0.0
+    x = x0
+    y = y0
+    vx = 0.0
+    vy = 0.0
+    for k in range(n + 1):
+        t = k * dt
+        last = k
+        s1, c1 = math.sin(th1), math.cos(th1)
+        s2, c2 = math.sin(th2), math.cos(th2)
+        s12 = s1 * c2 + c1 * s2
+        c12 = c1 * c2 - s1 * s2
+        x = l1 * c1 + l2 * c12
+        y = l1 * s1 + l2 * s12
+        j11 = -l1 * s1 - l2 * s12
+        j12 = -l2 * s12
+        j21 = l1 * c1 + l2 * c12
+        j22 = l2 * c12
+        vx = j11 * w1 + j12 * w2
+        vy = j21 * w1 + j22 * w2
+        m11 = ca + 2.0 * cb * c2
+        m12 = cd + cb * c2
+        m22 = cd
+        idm = 1.0 / (m11 * m22 - m12 * m12)
+        n11, n12, n22 = m22 * idm, -m12 * idm, m11 * idm
+        b11 = j11 * n11 + j12 * n12
+        b12 = j11 * n12 + j12 * n22
+        b21 = j21 * n11 + j22 * n12
+        b22 = j21 * n12 + j22 * n22
+        a11 = b11 * j11 + b12 * j12          # M̄⁻¹ = J M⁻¹ Jᵀ
+        a12 = b11 * j21 + b12 * j22
+        a22 = b21 * j21 + b22 * j22
+        deta = a11 * a22 - a12 * a12
+        if deta < alpha:                     # eq. 27 regularisation
+            a22 += alpha - deta
+            deta = a11 * a22 - a12 * a12
+        l11, l12, l22 = a22 / deta, -a12 / deta, a11 / deta   # M̄
+        # observer outputs (eq. 15) and the adjustment loop (eq. 18)
+        lhx, lhy, fhx, fhy = observer_outputs(l11, l12, l22, x, y, xh, yh, ix, iy, k1x, k1y)
+        rax = 0.0
+        ray = 0.0
+        engaged = False
+        if strategy == 1:
+            rax, ray, engaged = adjustment_rate(a11, a12, a22, lhx, lhy, lix, liy)
+        if frozen:
+            xd, yd, vxd, vyd = fzx, fzy, 0.0, 0.0
+        else:
+            xd, yd, vxd, vyd = desired(t, seg)
+        ex, ey = tracking_error(xd, yd, xadj, yadj, x, y)
+        vrx, vry = reference_velocity(vxd, vyd, rax, ray, ex, ey, iex, iey, kdx, kdy, kpx, kpy)
+        px, py = momentum_reference(l11, l12, l22, vrx, vry, lhx, lhy, compensate)
+        u1 = j11 * px + j21 * py                  # Jᵀ p_ref
+        u2 = j12 * px + j22 * py
+        if k == 0:
+            z1 = u1                               # τ_ref(0) = 0
+            z2 = u2
+        tr1, tr2 = pseudo_derivative(u1, u2, z1, z2, gc)
+        h = cb * s2
+        gr2 = gk2 * c12
+        gr1 = gk1 * c1 + gr2
+        dk2 = -h * w1 * (w1 + w2)                 # ∂K/∂θ (first entry is 0)
+        tau1, tau2 = compensator_torque(tr1, tr2, 0.0, dk2, gr1, gr2)
+        fx = -F
+        fy = 0.0
+        # ---- figures of merit and recording (state at t_k)
+        Lnorm = math.sqrt(Lx * Lx + Ly * Ly)
+        Lhnorm = math.sqrt(lhx * lhx + lhy * lhy)
+        contact = F > 0.0
+        if contact and not in_contact_seen:
+            in_contact_seen = True
+            first_contact = t
+        if t < free_end:
+            err2 = ex * ex + ey * ey
+            free_ss += err2
+            n_free += 1
+            if err2 > free_max:
+                free_max = err2
+        if not in_contact_seen:
+            if Lhnorm > free_peak_Lh:
+                free_peak_Lh = Lhnorm
+        else:
+            if Lhnorm > peak_Lh_c:
+                peak_Lh_c = Lhnorm
+            r = max(abs(lhx) / lix, abs(lhy) / liy)
+            if r > peak_ratio:
+                peak_ratio = r
+        if Lhnorm > peak_Lh:
+            peak_Lh = Lhnorm
+        if Lnorm > peak_L:
+            peak_L = Lnorm
+        if F > peak_F:
+            peak_F = F
+        if engaged and math.isnan(adjust_t):
+            adjust_t = t
+        dox = lhx - Lx
+        doy = lhy - Ly
+        do2 = dox * dox + doy * doy
+        obs_ss += do2
+        if do2 > obs_peak:
+            obs_peak = do2
+        dqx = lhx - q1x
+        dqy = lhy - q1y
+        dq2 = dqx * dqx + dqy * dqy
+        eq_ss += dq2
+        if dq2 > eq_peak:
+            eq_peak = dq2
+        if k % stride == 0:
+            row = k // stride
+            rec[row, 0] = t
+            rec[row, 1] = th1
+            rec[row, 2] = th2
+            rec[row, 3] = w1
+            rec[row, 4] = w2
+            rec[row, 5] = x
+            rec[row, 6] = y
+            rec[row, 7] = xd
+            rec[row, 8] = yd
+            rec[row, 9] = xadj
+            rec[row, 10] = yadj
+            rec[row, 11] = fx
+            rec[row, 12] = fy
+            rec[row, 13] = Lx
+            rec[row, 14] = Ly
+            rec[row, 15] = lhx
+            rec[row, 16] = lhy
+            rec[row, 17] = fhx
+            rec[row, 18] = fhy
+            rec[row, 19] = tau1
+            rec[row, 20] = tau2
+            rec[row, 21] = vx
+            rec[row, 22] = vy
+            rec[row, 23] = max(0.0, x - xs) * 1000.0
+            rec[row, 24] = q1x
+            rec[row, 25] = q1y
+        if k == n:
+            break
+        # safe-stop baseline: freeze the setpoint where the robot is (MODEL.md §4)
+        if strategy == 2 and not frozen and t >= stop_from:
+            if math.sqrt(fhx * fhx + fhy * fhy) > stop_force:
+                frozen = True
+                fzx = x
+                fzy = y
+                stop_t = t
+        # ---- advance one step
+        rr1 = tau1 + j11 * fx + j21 * fy + h * w2 * (2.0 * w1 + w2) - gr1
+        rr2 = tau2 + j12 * fx + j22 * fy - h * w1 * w1 - gr2
+        acc1 = n11 * rr1 + n12 * rr2
+        acc2 = n12 * rr1 + n22 * rr2
+        th1, th2, w1, w2 = heun_step(th1, th2, w1, w2, acc1, acc2, tau1, tau2, fx, fy, dt, P)
+        if not (math.isfinite(th1) and math.isfinite(th2) and math.isfinite(w1)
+                and math.isfinite(w2)) or abs(w1) > 1e3 or abs(w2) > 1e3:
+            status = DIVERGED
+            last = k + 1
+            break
+        xhd, yhd, exo, eyo = observer_rates(a11, a12, a22, px, py, x, y, xh, yh, ix, iy,
+                                            k1x, k1y, k2x, k2y)
+        xh += dt * xhd
+        yh += dt * yhd
+        ix += dt * exo
+        iy += dt * eyo
+        z1 += dt * tr1
+        z2 += dt * tr2
+        iex += dt * ex
+        iey += dt * ey
+        xadj += dt * rax
+        yadj += dt * ray
+        Lx += dt * fx
+        Ly += dt * fy
+        q2x += dt * (k1x * (Lx - q1x) - k2x * q2x)
+        q2y += dt * (k1y * (Ly - q1y) - k2y * q2y)
+        q1x += dt * q2x
+        q1y += dt * q2y
+        # tissue: compression at the start and the end of the step
+        xn = l1 * math.cos(th1) + l2 * math.cos(th1 + th2)
+        d1 = max(0.0, xn - xs) * 1000.0
+        F, f2, f3 = tissue_step(f2, f3, dmm, d1, dt, g1, g2, g3, c2t, c3t, n1, n2, n3)
+        dmm = d1
+    steps = last + 1
+    summ[0] = math.sqrt(free_ss / n_free) * 1000.0 if n_free > 0 else np.nan
+    summ[1] = math.sqrt(free_max) * 1000.0 if n_free > 0 else np.nan
+    summ[2] = peak_L
+    summ[3] = peak_Lh_c if in_contact_seen else np.nan
+    summ[4] = adjust_t
+    summ[5] = peak_F
+    summ[6] = F
+    summ[7] = x * 1000.0
+    summ[8] = y * 1000.0
+    summ[9] = math.sqrt(obs_ss / steps)
+    summ[10] = free_peak_Lh
+    summ[11] = ex * 1000.0 if F > 0.0 else np.nan
+    summ[12] = first_contact
+    summ[13] = stop_t
+    summ[14] = math.sqrt(obs_peak)
+    summ[15] = math.sqrt(eq_ss / steps)
+    summ[16] = math.sqrt(eq_peak)
+    summ[17] = peak_ratio
+    summ[18] = math.sqrt(vx * vx + vy * vy)
+    summ[19] = peak_Lh
+    summ[20] = n_free
+    return status, last

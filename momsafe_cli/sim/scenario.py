@@ -1,0 +1,235 @@
+"""Scenarios: the desired end-effector path and the environment (MODEL.md §5; Table III, Fig. 6).
+
+A scenario is a sequence of straight-line motion segments (quintic rest-to-rest or constant
+velocity) separated by holds, a tissue surface (normal +x) at x_s with its base fixed
+(clamped: the worst case), the start pose and the run duration.  Compression
+δ = max(0, x − x_s) [mm]; the tissue pushes back with F_ext = (−F, 0) [N].
+
+``paper-clamp`` (Table III)::
+
+    M-I    (0, −370) → (30, −298) mm     0–1 s   quintic  (MODEL.md decision)
+    stop                                 1–3 s
+    M-II   (30, −298) → (150, 0) mm      3–7 s   quintic  (MODEL.md decision)
+    stop                                 7–10 s
+    M-III  (150, 0) → (282.4, 0) mm      from 10 s at 250 mm/s (contact at 10.4 s)
+    hold                                 to 20 s
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from momsafe_cli.errors import ParameterError
+
+QUINTIC = 0
+LINEAR = 1
+_KINDS = {"quintic": QUINTIC, "linear": LINEAR}
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One straight-line motion of the end effector.
+
+    Parameters
+    ----------
+    t0, t1 : float
+        Start and end time [s], t1 > t0.
+    start, end : (float, float)
+        Start and end position [m].
+    profile : str
+        ``"quintic"`` (rest to rest, s = 10τ³ − 15τ⁴ + 6τ⁵) or ``"linear"`` (constant velocity).
+    name : str
+        Label (e.g. ``"M-I"``).
+    """
+
+    t0: float
+    t1: float
+    start: tuple
+    end: tuple
+    profile: str = "quintic"
+    name: str = ""
+
+    def __post_init__(self):
+        if not (math.isfinite(self.t0) and math.isfinite(self.t1) and self.t1 > self.t0 >= 0):
+            raise ParameterError(f"segment {self.name or '?'}: need 0 <= t0 < t1 [s], "
+                                 f"got {self.t0}, {self.t1}")
+        if self.profile not in _KINDS:
+            raise ParameterError(f"segment profile must be one of {sorted(_KINDS)}, "
+                                 f"got {self.profile!r}")
+        object.__setattr__(self, "start", tuple(float(v) for v in self.start))
+        object.__setattr__(self, "end", tuple(float(v) for v in self.end))
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    """A clamping scenario.
+
+    Parameters
+    ----------
+    name : str
+        Scenario name.
+    segments : tuple of Segment
+        Motions in time order; between segments and after the last the setpoint holds.
+    surface_x : float
+        Tissue surface position x_s [m] (normal +x).
+    duration : float
+        Simulated time [s]; must cover the last motion.
+    theta0 : (float, float)
+        Start joint angles [rad] (at rest).
+    free_motion_end : float
+        End of the free-motion window for the tracking figures [s] (nominal contact time).
+    safe_stop_armed_from : float
+        Time from which the safe-stop baseline may trigger [s].
+    approach_speed : float
+        Speed of the approach motion M-III [m/s] (the contact velocity v_c).
+    """
+
+    name: str
+    segments: tuple
+    surface_x: float
+    duration: float
+    theta0: tuple = (-math.pi / 2, 0.0)
+    free_motion_end: float = 0.0
+    safe_stop_armed_from: float = 0.0
+    approach_speed: float = 0.25
+    extra: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if not self.segments:
+            raise ParameterError("a scenario needs at least one motion segment")
+        last = 0.0
+        for s in self.segments:
+            if s.t0 < last - 1e-12:
+                raise ParameterError(f"segments overlap or are out of order at {s.name or s.t0}")
+            last = s.t1
+        if not math.isfinite(self.surface_x):
+            raise ParameterError("surface_x must be finite [m]")
+        if not (math.isfinite(self.duration) and self.duration > 0):
+            raise ParameterError(f"duration must be > 0 [s], got {self.duration!r}")
+        if self.duration < self.motion_end - 1e-9:
+            raise ParameterError(f"duration {self.duration:g} s is shorter than the scenario "
+                                 f"'{self.name}' (its motions end at {self.motion_end:g} s)")
+
+    @property
+    def motion_end(self) -> float:
+        """End time of the last motion [s]."""
+        return self.segments[-1].t1
+
+    def with_duration(self, duration: float) -> "ScenarioConfig":
+        return _replace(self, duration=float(duration))
+
+    def segment_array(self) -> np.ndarray:
+        """Segments packed as rows (t0, t1, x0, y0, x1, y1, kind) for the compiled core."""
+        return np.array([[s.t0, s.t1, *s.start, *s.end, _KINDS[s.profile]]
+                         for s in self.segments], dtype=float)
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "surface_x_m": self.surface_x, "duration_s": self.duration,
+                "theta0_rad": list(self.theta0), "free_motion_end_s": self.free_motion_end,
+                "safe_stop_armed_from_s": self.safe_stop_armed_from,
+                "approach_speed_m_s": self.approach_speed,
+                "segments": [{"name": s.name, "t0_s": s.t0, "t1_s": s.t1,
+                              "start_m": list(s.start), "end_m": list(s.end),
+                              "profile": s.profile} for s in self.segments]}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ScenarioConfig":
+        segs = tuple(Segment(s["t0_s"], s["t1_s"], tuple(s["start_m"]), tuple(s["end_m"]),
+                             s["profile"], s.get("name", "")) for s in d["segments"])
+        return cls(name=d["name"], segments=segs, surface_x=d["surface_x_m"],
+                   duration=d["duration_s"], theta0=tuple(d["theta0_rad"]),
+                   free_motion_end=d["free_motion_end_s"],
+                   safe_stop_armed_from=d["safe_stop_armed_from_s"],
+                   approach_speed=d["approach_speed_m_s"])
+
+
+def _replace(obj, **kw):
+    import dataclasses
+    return dataclasses.replace(obj, **kw)
+
+
+def paper_clamp(approach_speed: float = 0.25, surface_x: float = 0.250,
+                compression: float = 0.0324, duration: float = 20.0,
+                approach_start: float = 10.0) -> ScenarioConfig:
+    """The paper's clamping test (Table III), parameterised.
+
+    Parameters
+    ----------
+    approach_speed : float
+        M-III speed, the contact velocity v_c [m/s] (paper: 0.25).
+    surface_x : float
+        Tissue surface x_s [m] (paper: 0.250).
+    compression : float
+        Commanded penetration beyond the surface at the end of M-III [m] (paper: 0.0324,
+        i.e. M-III ends at x = 282.4 mm).
+    duration : float
+        Simulated time [s] (paper: 20).
+    approach_start : float
+        Start time of M-III [s] (paper: 10).
+    """
+    for name, v in (("approach_speed", approach_speed), ("compression", compression)):
+        if not (math.isfinite(v) and v > 0):
+            raise ParameterError(f"{name} must be > 0, got {v!r}")
+    if not (math.isfinite(approach_start) and approach_start >= 7.0):
+        raise ParameterError("approach_start must be >= 7 s (after M-II)")
+    p0 = (0.0, -0.370)
+    p1 = (0.030, -0.298)
+    p2 = (0.150, 0.0)
+    p3 = (surface_x + compression, 0.0)
+    if p3[0] <= p2[0]:
+        raise ParameterError(f"tissue surface x_s = {surface_x} m must lie beyond the M-III "
+                             f"start x = {p2[0]} m")
+    t3 = approach_start + (p3[0] - p2[0]) / approach_speed
+    segs = (Segment(0.0, 1.0, p0, p1, "quintic", "M-I"),
+            Segment(3.0, 7.0, p1, p2, "quintic", "M-II"),
+            Segment(approach_start, t3, p2, p3, "linear", "M-III"))
+    t_contact = approach_start + (surface_x - p2[0]) / approach_speed
+    return ScenarioConfig("paper-clamp", segs, surface_x, float(duration),
+                          free_motion_end=t_contact, safe_stop_armed_from=approach_start,
+                          approach_speed=float(approach_speed))
+
+
+#: Named scenarios.
+SCENARIOS = {"paper-clamp": paper_clamp}
+
+
+def get_scenario(name: str, **kw) -> ScenarioConfig:
+    """Build a named scenario; an unknown name lists the valid ones."""
+    try:
+        return SCENARIOS[name](**kw)
+    except KeyError:
+        raise ParameterError(f"unknown scenario {name!r}; valid: {', '.join(sorted(SCENARIOS))}"
+                             ) from None
+
+
+@njit(cache=True)
+def desired(t, seg):
+    """Desired position and velocity (x_d, y_d, x_d', y_d') [m, m/s] at time t [s].
+
+    Before the first segment the setpoint is its start, between segments the previous end
+    (hold), after the last its end.
+    """
+    n = seg.shape[0]
+    if t < seg[0, 0]:
+        return seg[0, 2], seg[0, 3], 0.0, 0.0
+    for i in range(n):
+        t0, t1 = seg[i, 0], seg[i, 1]
+        if t < t0:
+            return seg[i - 1, 4], seg[i - 1, 5], 0.0, 0.0
+        if t <= t1:
+            T = t1 - t0
+            tau = (t - t0) / T
+            if seg[i, 6] == 0.0:
+                s = tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau)
+                ds = 30.0 * tau * tau * (1.0 - 2.0 * tau + tau * tau) / T
+            else:
+                s = tau
+                ds = 1.0 / T
+            dx = seg[i, 4] - seg[i, 2]
+            dy = seg[i, 5] - seg[i, 3]
+            return seg[i, 2] + s * dx, seg[i, 3] + s * dy, ds * dx, ds * dy
+    return seg[n - 1, 4], seg[n - 1, 5], 0.0, 0.0
