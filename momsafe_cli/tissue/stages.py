@@ -29,12 +29,18 @@ class StageReport:
     results: list = field(default_factory=list)
 
     def failure_lines(self) -> list[str]:
+        """One line per failed subject, to list before the summary (none if the only subject
+        failed: its own error is then the one line shown)."""
+        if len(self.failures) == 1 and not self.subjects:
+            return []
         return [str(exc) for _, exc in self.failures]
 
     def raise_for_failures(self, what: str) -> None:
         """Raise one summarising error if any subject failed (exit 2, or 3 if only fits failed)."""
         if not self.failures:
             return
+        if len(self.failures) == 1 and not self.subjects:
+            raise self.failures[0][1]
         names = ", ".join(Path(name).name for name, _ in self.failures)
         total = len(self.failures) + len(self.subjects)
         msg = f"{len(self.failures)} of {total} subjects failed to {what}: {names}"
