@@ -400,7 +400,7 @@ def _warnings(params: TissueParams, ci: dict, x, hold_s: float) -> list:
         a, b = ci[n]
         if b > v * (1 + WIDE_CI) or a < v * (1 - WIDE_CI):
             out.append(f"{n}: 95 % CI [{a:.4g}, {b:.4g}] {PARAM_UNITS[n]} is wider than "
-                       f"±{WIDE_CI:.0%} of the value {v:.4g} (poorly identified)")
+                       f"±{WIDE_CI * 100:.0f} % of the value {v:.4g} (poorly identified)")
         if x[i] - lo[i] < AT_BOUND_LOG or hi[i] - x[i] < AT_BOUND_LOG:
             out.append(f"{n}: at the search bound ({v:.4g} {PARAM_UNITS[n]}); the estimate and "
                        f"its CI are not reliable")
