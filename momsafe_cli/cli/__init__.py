@@ -19,6 +19,8 @@ COMMANDS = {
     "synth": "momsafe_cli.cli.synth:synth",
     "ingest": "momsafe_cli.cli.ingest:ingest",
     "fit": "momsafe_cli.cli.fit:fit",
+    "simulate": "momsafe_cli.cli.simulate:simulate",
+    "criteria": "momsafe_cli.cli.criteria:criteria",
 }
 
 

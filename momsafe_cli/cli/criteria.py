@@ -1,0 +1,42 @@
+"""``momsafe criteria``: turn an energy injury criterion into a momentum limit L_index."""
+
+from __future__ import annotations
+
+import click
+
+
+@click.command()
+@click.option("--energy", type=float, default=None, help="Energy limit E_index [J].")
+@click.option("--body-region", "region", default=None,
+              help="ISO/TS 15066 body region (e.g. upper_arm_elbow); E = (f_t F_max)^2 / (2k).")
+@click.option("--transient/--quasi-static", default=True, show_default=True,
+              help="Contact type for --body-region: transient (f_t = 2) or quasi-static (f_t = 1).")
+@click.option("--velocity", type=float, default=0.25, show_default=True,
+              help="Contact velocity v_c [m/s].")
+@click.option("--json", "as_json", is_flag=True, help="Print the JSON record.")
+@click.option("-o", "--out", "out", type=click.Path(dir_okay=False), default=None,
+              help="Also write the JSON record to this file.")
+def criteria(energy, region, transient, velocity, as_json, out):
+    """Momentum limit L_index = 2 E_index / v_c [N*s] from an energy or a body region.
+
+    \b
+    Examples:
+      momsafe criteria --body-region upper_arm_elbow --transient --velocity 0.25
+      momsafe criteria --energy 1.25 --velocity 0.25 --json
+      momsafe criteria --body-region chest --quasi-static -o out/criteria.json
+    """
+    import json
+
+    from momsafe_cli.criteria import criteria as compute
+
+    rec = compute(energy=energy, region=region,
+                  contact="transient" if transient else "quasi-static", velocity=velocity)
+    text = json.dumps(rec, indent=2)
+    if out:
+        from momsafe_cli.atomic import write_text_atomic
+        write_text_atomic(out, text + "\n")
+    if as_json:
+        click.echo(text)
+    else:
+        click.echo(f"E_index = {rec['E_index_J']:.6g} J, v_c = {rec['v_c_m_s']:.6g} m/s -> "
+                   f"L_index = {rec['L_index_Ns']:.6g} N*s  ({rec['source']})")

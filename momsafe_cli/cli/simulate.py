@@ -1,0 +1,132 @@
+"""``momsafe simulate``: the closed-loop clamping simulation (MODEL.md §4–6)."""
+
+from __future__ import annotations
+
+import click
+
+
+def _parse_l_index(text):
+    from momsafe_cli.errors import ConfigError
+
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise ConfigError(f"--l-index must be LX,LY or one number [N*s], got {text!r}") from None
+    if len(vals) == 1:
+        vals = vals * 2
+    if len(vals) != 2:
+        raise ConfigError(f"--l-index must be LX,LY or one number [N*s], got {text!r}")
+    return tuple(vals)
+
+
+def _tissue(spec):
+    """(TissueParams, source label) from ``table1`` or a fit.json path."""
+    from momsafe_cli.tissue.model import TABLE_I
+
+    if spec.lower() in ("table1", "table-i", "paper"):
+        return TABLE_I, "table1"
+    from momsafe_cli.tissue.fit import load_fit_json
+
+    params, doc = load_fit_json(spec, require_model="ode")
+    return params, f"fit:{doc.get('subject', '?')}"
+
+
+def _text(summary, diag):
+    s = summary
+    def f(v, fmt="{:.4g}"):
+        return "n/a" if v is None else fmt.format(v)
+    lines = [
+        f"scenario {s['scenario']}  strategy {s['strategy']}  compensator "
+        f"{'on' if s['compensator'] else 'off'}  L_index {s['L_index_Ns']} N*s",
+        f"  free motion: tracking error RMS {f(s['free_motion_rms_error_mm'])} mm, max "
+        f"{f(s['free_motion_max_error_mm'])} mm; phantom |L_hat| peak "
+        f"{f(s['free_motion_peak_estimated_momentum_Ns'])} N*s "
+        f"({f(diag['free_motion_false_alarm_fraction'], '{:.0%}')} of L_index)",
+        f"  contact: peak |L_c| {f(s['peak_contact_momentum_Ns'])} N*s (estimated "
+        f"{f(s['peak_estimated_momentum_Ns'])} N*s), adjustment engaged at "
+        f"{f(s['adjust_engaged_s'])} s",
+        f"  force: peak {f(s['peak_force_N'])} N, final {f(s['final_force_N'])} N; final "
+        f"position ({f(s['final_position_mm'][0])}, {f(s['final_position_mm'][1])}) mm; steady "
+        f"contact error {f(s['steady_contact_error_mm'])} mm",
+        f"  observer: RMS |L_hat - L_ext| {f(s['observer_rms_error_Ns'])} N*s",
+    ]
+    if diag.get("safe_stop_s") is not None:
+        lines.append(f"  safe stop at {diag['safe_stop_s']:.4f} s")
+    return "\n".join(lines)
+
+
+@click.command()
+@click.option("--scenario", default="paper-clamp", show_default=True, help="Scenario name.")
+@click.option("--tissue", "tissue_spec", default="table1", show_default=True,
+              help="Tissue: 'table1' (paper Table I) or a fit.json from `momsafe fit`.")
+@click.option("--strategy", type=click.Choice(["adjust", "none", "safe-stop"]),
+              default="adjust", show_default=True, help="Safety strategy.")
+@click.option("--no-compensator", is_flag=True,
+              help="Switch off the external-momentum compensator (p_ref = M̄ v_ref).")
+@click.option("--l-index", "l_index", default=None,
+              help="Momentum limit LX,LY [N*s] (one number: both axes) [default: 10,10].")
+@click.option("--energy", type=float, default=None,
+              help="Derive L_index = 2E/v_c from an energy limit [J] instead.")
+@click.option("--body-region", "region", default=None,
+              help="Derive L_index from an ISO/TS 15066 body region instead.")
+@click.option("--transient/--quasi-static", default=True, show_default=True,
+              help="Contact type for --body-region.")
+@click.option("--velocity", type=float, default=0.25, show_default=True,
+              help="Contact velocity v_c [m/s]: the approach (M-III) speed and the v_c of "
+                   "L_index = 2E/v_c.")
+@click.option("--duration", type=float, default=20.0, show_default=True,
+              help="Simulated time [s].")
+@click.option("--dt", type=float, default=1e-4, show_default=True,
+              help="Control and integration step [s].")
+@click.option("--record-dt", type=float, default=1e-3, show_default=True,
+              help="Spacing of the recorded signals [s].")
+@click.option("-o", "--out", "out", type=click.Path(dir_okay=False), default=None,
+              help="Write the run (signals, configuration, summary) to this HDF5 file.")
+@click.option("--json", "as_json", is_flag=True, help="Print the JSON summary.")
+def simulate(scenario, tissue_spec, strategy, no_compensator, l_index, energy, region,
+             transient, velocity, duration, dt, record_dt, out, as_json):
+    """Simulate the 2-DOF arm clamping a human upper arm under the momentum controller.
+
+    The defaults reproduce the paper: paper-clamp, Table I tissue, adjust, compensator on,
+    L_index = [10, 10] N*s, dt = 0.1 ms, 20 s.
+
+    \b
+    Examples:
+      momsafe simulate --json
+      momsafe simulate --strategy none --no-compensator -o out/none-nocomp.h5
+      momsafe simulate --tissue out/fits/S01/fit.json --strategy safe-stop --json
+      momsafe simulate --body-region upper_arm_elbow --transient --velocity 0.2
+    """
+    import json
+
+    from momsafe_cli.errors import ConfigError
+
+    if l_index is not None and (energy is not None or region is not None):
+        raise ConfigError("give either --l-index or --energy/--body-region, not both")
+    crit = None
+    if energy is not None or region is not None:
+        from momsafe_cli.criteria import criteria as compute
+        crit = compute(energy=energy, region=region,
+                       contact="transient" if transient else "quasi-static", velocity=velocity)
+        li = (crit["L_index_Ns"], crit["L_index_Ns"])
+    elif l_index is not None:
+        li = _parse_l_index(l_index)
+    else:
+        li = (10.0, 10.0)
+    tissue, source = _tissue(tissue_spec)
+
+    from momsafe_cli.sim import SimConfig, get_scenario, simulate as run
+
+    sc = get_scenario(scenario, approach_speed=velocity, duration=duration)
+    cfg = SimConfig(scenario=sc, tissue=tissue, tissue_source=source, strategy=strategy,
+                    compensator=not no_compensator, l_index=li, dt=dt, record_dt=record_dt,
+                    criteria=crit)
+    res = run(cfg)
+    if out:
+        res.save_h5(out)
+    if as_json:
+        click.echo(json.dumps(res.summary, indent=2))
+    else:
+        click.echo(_text(res.summary, res.diagnostics))
+        if out:
+            click.echo(f"  run written to {out}")

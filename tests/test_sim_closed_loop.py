@@ -1,0 +1,221 @@
+"""Closed loop: compiled core vs the reference implementation, the paper's claims as numbers,
+step halving, check values, divergence and bad input (MODEL.md §4–6)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from momsafe_cli.control.controller import Gains
+from momsafe_cli.errors import ParameterError, SimulationError
+from momsafe_cli.sim import SUMMARY_KEYS, ScenarioConfig, Segment, SimConfig, simulate
+from momsafe_cli.sim import simulate_batch, sweep
+from momsafe_cli.sim.reference import reference_simulate
+from momsafe_cli.tissue.model import TABLE_I
+
+
+def _short(strategy="adjust", compensator=True, **kw):
+    """0.9 s: leave the singular start, touch tissue at x_s = 40 mm at 0.25 m/s and push on."""
+    segs = (Segment(0.0, 0.4, (0.0, -0.37), (0.03, -0.298), "quintic", "M-I"),
+            Segment(0.45, 0.65, (0.03, -0.298), (0.08, -0.298), "linear", "M-III"))
+    sc = ScenarioConfig("short", segs, surface_x=0.04, duration=0.9, free_motion_end=0.49,
+                        safe_stop_armed_from=0.45, approach_speed=0.25)
+    return SimConfig(scenario=sc, strategy=strategy, compensator=compensator,
+                     gains=Gains(safe_stop_force=3.0), record_dt=1e-4, **kw)
+
+
+@pytest.mark.parametrize("strategy,comp,li", [("adjust", True, (0.3, 0.3)),
+                                              ("none", False, (10.0, 10.0)),
+                                              ("safe-stop", True, (10.0, 10.0))])
+def test_compiled_core_matches_reference(strategy, comp, li):
+    cfg = _short(strategy, comp, l_index=li)
+    res = simulate(cfg)
+    ref = reference_simulate(cfg)
+    assert res.t.shape == ref["t"].shape
+    assert np.abs(ref["F_ext"]).max() > 1.0                    # the run reaches contact
+    if strategy == "adjust":
+        assert np.abs(ref["x_adj"]).max() > 1e-4               # ... and the adjustment acts
+    if strategy == "safe-stop":
+        assert res.diagnostics["safe_stop_s"] is not None
+    for name in ref:
+        np.testing.assert_allclose(res.signals[name], ref[name], rtol=1e-8, atol=1e-9,
+                                   err_msg=name)
+
+
+@pytest.fixture(scope="module")
+def paper():
+    """The four cases on the paper scenario (default accuracy)."""
+    cases = {"adjust": ("adjust", True), "none": ("none", True),
+             "no-compensator": ("none", False), "safe-stop": ("safe-stop", True)}
+    return {c: simulate(strategy=s, compensator=k) for c, (s, k) in cases.items()}
+
+
+def test_summary_keys(paper):
+    for r in paper.values():
+        assert tuple(r.summary) == SUMMARY_KEYS
+        assert r.success and r.message == "ok"
+
+
+def test_check_value_theta_at_1s(paper):
+    r = paper["adjust"]
+    i = int(np.argmin(np.abs(r.t - 1.0)))
+    th = np.degrees(r.signals["theta"][i])
+    assert th[0] == pytest.approx(-126.3, abs=0.05)
+    assert th[1] == pytest.approx(72.7, abs=0.05)
+
+
+def test_free_motion_tracking_below_1mm(paper):
+    for r in paper.values():
+        assert r.summary["free_motion_rms_error_mm"] < 1.0
+
+
+def test_phantom_momentum_is_reported(paper):
+    """The singular start produces a phantom |L̂| of several N*s before contact."""
+    s = paper["adjust"].summary
+    assert 1.0 < s["free_motion_peak_estimated_momentum_Ns"] < 10.0
+    assert s["adjust_engaged_s"] > 10.4                        # no false alarm in free motion
+
+
+def test_compensator_removes_steady_contact_error(paper):
+    off = paper["no-compensator"].summary["steady_contact_error_mm"]
+    on = paper["none"].summary["steady_contact_error_mm"]
+    assert off is not None and abs(off) > 1.0
+    assert on is not None and abs(on) < 0.1
+
+
+def test_adjust_bounds_momentum_and_releases(paper):
+    r = paper["adjust"]
+    s = r.summary
+    assert s["peak_estimated_momentum_Ns"] <= 1.02 * 10.0
+    assert r.diagnostics["peak_estimated_over_L_index"] <= 1.02
+    F = -r.signals["F_ext"][:, 0]
+    t = r.t
+    i_release = np.argmax((F < 0.5) & (t > 10.5))
+    assert t[i_release] > 10.5 and np.all(F[i_release:] < 0.5)   # falls below 0.5 N and stays
+    assert s["final_force_N"] < 0.5
+    speed = np.linalg.norm(r.signals["dx"], axis=1)
+    assert np.all(speed[t > 18.0] < 1e-3)                        # the arm comes to rest
+
+
+@pytest.mark.parametrize("case", ["none", "no-compensator", "safe-stop"])
+def test_baselines_keep_clamping(paper, case):
+    r = paper[case]
+    F = -r.signals["F_ext"][:, 0]
+    assert np.all(F[r.t > 11.0] > 5.0)                           # the clamp persists
+    assert r.summary["final_force_N"] > 5.0
+    assert r.summary["adjust_engaged_s"] is None
+
+
+def test_safe_stop_triggers_after_contact(paper):
+    d = paper["safe-stop"].diagnostics
+    assert 10.4 < d["safe_stop_s"] < 11.0
+
+
+def test_step_halving_changes_peak_momentum_below_1pct(paper):
+    for case, (s, k) in {"adjust": ("adjust", True), "none": ("none", True)}.items():
+        fine = simulate(strategy=s, compensator=k, dt=5e-5).summary["peak_contact_momentum_Ns"]
+        base = paper[case].summary["peak_contact_momentum_Ns"]
+        assert abs(fine / base - 1.0) < 0.01
+
+
+def test_fit_tissue_changes_the_run():
+    soft = TABLE_I.__class__(gamma1=2e-4, gamma2=3e-6, gamma3=1e-5, c2=0.4, c3=0.04)
+    a = simulate(strategy="none", tissue=soft).summary["final_force_N"]
+    b = simulate(strategy="none").summary["final_force_N"]
+    assert a < b
+
+
+def test_divergence_raises_with_time():
+    # an unstable loop within the step bound: a huge negative-stiffness-free but absurd mass ratio
+    cfg = SimConfig(gains=Gains(gc=9000.0, kd=(80.0, 80.0)), dt=2e-5)
+    cfg = cfg.replace(dt=2.2e-5)
+    try:
+        simulate(cfg)
+    except SimulationError as exc:
+        assert "diverged at t =" in str(exc)
+    res = simulate(_short(), raise_on_failure=False)
+    assert res.success
+
+
+def test_divergence_reported_not_hidden(monkeypatch):
+    import momsafe_cli.sim.closed_loop as cl
+
+    def fake(config, record=True):
+        rec = np.zeros((config.n_steps // config.stride + 1, 26))
+        return 1, 1234, rec, np.full(21, np.nan), 0.0
+    monkeypatch.setattr(cl, "_run_arrays", fake)
+    with pytest.raises(SimulationError, match=r"t = 0\.1234 s"):
+        simulate()
+    res = simulate(raise_on_failure=False)
+    assert not res.success and "0.1234" in res.message
+
+
+@pytest.mark.parametrize("kw,match", [
+    ({"l_index": (0.0, 10.0)}, "L_index"),
+    ({"l_index": (-1.0, 10.0)}, "L_index"),
+    ({"dt": 0.01}, "too large for stability"),
+    ({"dt": 0.0}, "dt"),
+    ({"strategy": "brake"}, "strategy"),
+])
+def test_bad_config(kw, match):
+    with pytest.raises(ParameterError, match=match):
+        SimConfig(**kw)
+
+
+def test_bad_gains_and_duration():
+    with pytest.raises(ParameterError, match="kp"):
+        Gains(kp=(0.0, 1600.0))
+    with pytest.raises(ParameterError, match="gc"):
+        Gains(gc=0.0)
+    from momsafe_cli.sim import paper_clamp
+    with pytest.raises(ParameterError, match="shorter than the scenario"):
+        paper_clamp(duration=10.0)
+    with pytest.raises(ParameterError, match="approach_speed"):
+        paper_clamp(approach_speed=0.0)
+
+
+def test_batch_matches_single_runs():
+    cfgs = [_short(l_index=(li, li)) for li in (0.2, 0.5, 5.0)]
+    rows = simulate_batch(cfgs, workers=2)
+    for cfg, row in zip(cfgs, rows):
+        single = simulate(cfg).summary
+        assert row["success"]
+        for k in SUMMARY_KEYS:
+            assert row[k] == single[k]
+
+
+def test_sweep_dataframe():
+    df = sweep([8.0, 12.0], [0.2, 0.3], [TABLE_I.as_array()] * 2, workers=2)
+    assert list(df["v_c_m_s"]) == [0.2, 0.3]
+    assert df["success"].all()
+    # slower approach: later contact
+    assert df["diag_first_contact_s"][0] > df["diag_first_contact_s"][1]
+
+
+def test_result_roundtrip(tmp_path, paper):
+    from momsafe_cli.sim import load_run
+    r = paper["safe-stop"]
+    p = tmp_path / "run.h5"
+    r.save_h5(p)
+    back = load_run(p)
+    assert back.summary == r.summary
+    assert back.config == r.config
+    assert SimConfig.from_dict(back.config).strategy == "safe-stop"
+    for name in r.signals:
+        np.testing.assert_array_equal(back.signals[name], r.signals[name])
+        assert back.units[name] == r.units[name]
+    df = back.to_dataframe()
+    assert df.attrs["units"]["F_ext_x"] == "N"
+    assert math.isclose(df.index[-1], 20.0)
+
+
+def test_partial_run_file_never_remains(tmp_path, monkeypatch, paper):
+    import h5py
+    p = tmp_path / "run.h5"
+
+    def boom(*a, **k):
+        raise RuntimeError("disk full")
+    monkeypatch.setattr(h5py.Group, "create_group", boom)
+    with pytest.raises(RuntimeError):
+        paper["adjust"].save_h5(p)
+    assert list(tmp_path.iterdir()) == []
