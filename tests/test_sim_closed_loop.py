@@ -126,15 +126,13 @@ def test_fit_tissue_changes_the_run():
 
 
 def test_divergence_raises_with_time():
-    # an unstable loop within the step bound: a huge negative-stiffness-free but absurd mass ratio
-    cfg = SimConfig(gains=Gains(gc=9000.0, kd=(80.0, 80.0)), dt=2e-5)
-    cfg = cfg.replace(dt=2.2e-5)
-    try:
+    """A fast observer (K2 = 9000/s) at the edge of the step bound goes unstable late in the
+    clamp: the run raises, naming the time, instead of returning garbage."""
+    cfg = SimConfig(gains=Gains(k2=(9000.0, 9000.0)), dt=2.2e-5)
+    with pytest.raises(SimulationError, match=r"diverged at t = \d+\.\d+ s"):
         simulate(cfg)
-    except SimulationError as exc:
-        assert "diverged at t =" in str(exc)
-    res = simulate(_short(), raise_on_failure=False)
-    assert res.success
+    res = simulate(cfg, raise_on_failure=False)
+    assert not res.success and res.t[-1] < cfg.scenario.duration
 
 
 def test_divergence_reported_not_hidden(monkeypatch):
@@ -170,7 +168,7 @@ def test_bad_gains_and_duration():
     from momsafe_cli.sim import paper_clamp
     with pytest.raises(ParameterError, match="shorter than the scenario"):
         paper_clamp(duration=10.0)
-    with pytest.raises(ParameterError, match="approach_speed"):
+    with pytest.raises(ParameterError, match="approach speed"):
         paper_clamp(approach_speed=0.0)
 
 

@@ -1,0 +1,153 @@
+"""`momsafe simulate` and `momsafe criteria` through click's CliRunner."""
+
+import json
+import subprocess
+import sys
+import time
+
+import h5py
+import pytest
+from click.testing import CliRunner
+
+from momsafe_cli.cli import cli
+
+
+def _run(*args):
+    return CliRunner().invoke(cli, list(args), catch_exceptions=False)
+
+
+def _one_line_error(res, code=2):
+    assert res.exit_code == code, res.output
+    lines = [ln for ln in res.output.strip().splitlines() if ln]
+    assert len(lines) == 1, res.output
+    assert "Traceback" not in res.output
+    return lines[0]
+
+
+def test_criteria_check_value_json():
+    res = _run("criteria", "--body-region", "upper_arm_elbow", "--transient", "--velocity",
+               "0.25", "--json")
+    assert res.exit_code == 0
+    rec = json.loads(res.output)
+    assert rec["L_index_Ns"] == pytest.approx(12.0)
+    assert rec["E_index_J"] == pytest.approx(1.5)
+
+
+def test_criteria_writes_file(tmp_path):
+    out = tmp_path / "criteria.json"
+    res = _run("criteria", "--energy", "1.25", "-o", str(out))
+    assert res.exit_code == 0 and "10 N*s" in res.output
+    assert json.loads(out.read_text())["L_index_Ns"] == pytest.approx(10.0)
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--body-region", "elbow"], "valid regions"),
+    (["--body-region", "face", "--transient"], "not permissible"),
+    (["--energy", "1.0", "--velocity", "0"], "velocity"),
+    (["--energy", "-1"], "energy"),
+    ([], "exactly one"),
+])
+def test_criteria_bad_input(args, needle):
+    line = _one_line_error(_run("criteria", *args))
+    assert needle in line
+
+
+def test_simulate_default_json(tmp_path):
+    out = tmp_path / "run.h5"
+    res = _run("simulate", "--json", "-o", str(out))
+    assert res.exit_code == 0, res.output
+    s = json.loads(res.output)
+    assert s["scenario"] == "paper-clamp" and s["strategy"] == "adjust" and s["compensator"]
+    assert s["L_index_Ns"] == [10.0, 10.0]
+    assert s["peak_estimated_momentum_Ns"] <= 10.2
+    with h5py.File(out) as f:
+        assert f["signals/L_hat"].attrs["unit"] == "N*s"
+        assert json.loads(f.attrs["summary"]) == s
+        for name in ("t", "theta", "dtheta", "x", "x_d", "x_adj", "F_ext", "L_ext", "L_hat",
+                     "F_hat", "tau"):
+            assert name in f["signals"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.h5"]
+
+
+def test_simulate_text_and_criteria_options():
+    res = _run("simulate", "--strategy", "none", "--no-compensator", "--body-region",
+               "upper_arm_elbow", "--velocity", "0.25")
+    assert res.exit_code == 0, res.output
+    assert "L_index [12.0, 12.0]" in res.output and "compensator off" in res.output
+
+
+def _fit_json(path, model="ode", **over):
+    params = {"gamma1": 3.0e-4, "gamma2": 3.3e-6, "gamma3": 1.5e-5, "c2": 0.39, "c3": 0.042}
+    units = {"gamma1": "N/mm^3", "gamma2": "N/mm^4", "gamma3": "N/mm^4", "c2": "N*s/mm",
+             "c3": "N*s/mm"}
+    doc = {"subject": "S99", "model": model,
+           "params": {k: {"value": v, "unit": units[k], "ci95": [0.9 * v, 1.1 * v]}
+                      for k, v in params.items()},
+           "rmse_N": 0.05, "r2": 0.999, "n_trials": 3, "warnings": [], "truth": None}
+    doc.update(over)
+    path.write_text(json.dumps(doc))
+    return path
+
+
+def test_simulate_with_fit_json(tmp_path):
+    fit = _fit_json(tmp_path / "fit.json")
+    out = tmp_path / "r.h5"
+    res = _run("simulate", "--tissue", str(fit), "--strategy", "none", "--json", "-o", str(out))
+    assert res.exit_code == 0, res.output
+    with h5py.File(out) as f:
+        cfg = json.loads(f.attrs["config"])
+    assert cfg["tissue"]["gamma1"] == pytest.approx(3.0e-4)
+    assert cfg["tissue_source"] == "fit:S99"
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--l-index", "0,10"], "L_index"),
+    (["--l-index", "-5"], "L_index"),
+    (["--l-index", "a,b"], "--l-index"),
+    (["--velocity", "0"], "contact velocity"),
+    (["--dt", "0.01"], "too large for stability"),
+    (["--duration", "5"], "shorter than the scenario"),
+    (["--scenario", "nope"], "valid: paper-clamp"),
+    (["--l-index", "10", "--energy", "1"], "not both"),
+])
+def test_simulate_bad_input(tmp_path, args, needle):
+    out = tmp_path / "x.h5"
+    line = _one_line_error(_run("simulate", *args, "-o", str(out)))
+    assert needle in line
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_simulate_bad_fit_json(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    _one_line_error(_run("simulate", "--tissue", str(bad)))
+    other = _fit_json(tmp_path / "cf.json", model="closed-form")
+    _one_line_error(_run("simulate", "--tissue", str(other)))
+    _one_line_error(_run("simulate", "--tissue", str(tmp_path / "missing.json")))
+
+
+def test_simulate_diverging_exits_3(tmp_path, monkeypatch):
+    import momsafe_cli.sim.closed_loop as cl
+    import numpy as np
+
+    def fake(config, record=True):
+        return 1, 5000, np.zeros((config.n_steps // config.stride + 1, 26)), np.full(21, np.nan), 0.0
+    monkeypatch.setattr(cl, "_run_arrays", fake)
+    out = tmp_path / "x.h5"
+    line = _one_line_error(_run("simulate", "-o", str(out)), code=3)
+    assert "t = 0.5000 s" in line
+    assert not out.exists()
+
+
+def test_help_has_examples_and_is_fast():
+    for cmd in ("simulate", "criteria"):
+        res = _run(cmd, "--help")
+        assert res.exit_code == 0 and "Examples:" in res.output
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "momsafe_cli", "--help"], check=True,
+                   capture_output=True)
+    assert time.perf_counter() - t0 < 2.0   # generous on a loaded CI box; ~0.05 s normally
+    code = ("import sys, momsafe_cli.cli.simulate, momsafe_cli.cli.criteria; "
+            "print(any(m in sys.modules for m in ('numpy', 'numba', 'h5py')))")
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True,
+                          text=True).stdout.strip() == "False"
