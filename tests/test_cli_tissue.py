@@ -138,3 +138,9 @@ def test_bad_path_and_store_as_ingest_source(tree, tmp_path):
     assert run("ingest", tree, "-o", store).exit_code == 0
     r = run("ingest", store, "-o", tmp_path / "t.h5")
     assert r.exit_code == 2 and "not a store" in r.stderr
+
+
+def test_commands_documented():
+    text = (RAW.parents[1] / "docs" / "cli.md").read_text()
+    for cmd in ("synth", "ingest", "fit"):
+        assert f"## {cmd}" in text and f"momsafe {cmd} " in text
