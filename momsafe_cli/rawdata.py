@@ -349,6 +349,11 @@ def parse_trial_csv(data: bytes, path="trial.csv", columns: ColumnMap | None = N
     t = np.asarray(values["time"]) * columns.factor("time")
     pos = np.asarray(values["position"]) * columns.factor("position") * columns.position_sign
     force = np.asarray(values["force"]) * columns.factor("force")
+    for quantity, arr in (("time", t), ("position", pos), ("force", force)):
+        if not np.all(np.isfinite(arr)):
+            i = int(np.flatnonzero(~np.isfinite(arr))[0])
+            raise IngestError(f"value overflows after conversion to {DEFAULT_UNITS[quantity]}",
+                              path=path, line=_data_line(text, i), column=want[quantity])
     dt = np.diff(t)
     bad = np.flatnonzero(dt <= 0)
     if bad.size:
