@@ -350,6 +350,7 @@ def _bootstrap(fit, trials, protocol, model, n_boot, method, seed, exponents, de
     series = fit["series"]
     fitted = [f + r for f, r in zip(fit["forces"], fit["residuals"])]
     block = int(max(20, math.ceil(5 * tau_int)))
+    bias_var = _bias_variance(trials, tau_int)
     xs, failed = [], 0
     for _ in range(n_boot):
         if method == "trials":
@@ -363,16 +364,18 @@ def _bootstrap(fit, trials, protocol, model, n_boot, method, seed, exponents, de
                 failed += 1
             continue
         new_series = []
-        for s, fh, r in zip(series, fitted, fit["residuals"]):
+        for s, fh, r, vb in zip(series, fitted, fit["residuals"], bias_var):
             n = r.size
             nb = int(math.ceil(n / block))
             starts = rng.integers(0, n, nb)
             idx = (starts[:, None] + np.arange(block)[None, :]).ravel()[:n] % n
-            ns = _Series(s.name, s.t, s.delta, fh + r[idx], s.tau, s.xmax, s.keep)
+            # plus a random error of the removed sensor bias, as in the Jacobian covariance
+            data = fh + r[idx] + rng.normal(0.0, math.sqrt(vb))
+            ns = _Series(s.name, s.t, s.delta, data, s.tau, s.xmax, s.keep)
             if s.keep is not None:
                 # forces are compared at kept samples only; rebuild a full-length array
                 full = np.zeros_like(s.t)
-                full[s.keep] = fh + r[idx]
+                full[s.keep] = data
                 ns.force = full
             new_series.append(ns)
         try:
@@ -387,7 +390,8 @@ def _bootstrap(fit, trials, protocol, model, n_boot, method, seed, exponents, de
     hi = np.percentile(xs, 97.5, axis=0)
     ci = {n: (math.exp(lo[i]), math.exp(hi[i])) for i, n in enumerate(PARAM_NAMES)}
     return ci, {"n": int(n_boot), "n_failed": int(failed),
-                "method": "moving-block residual" if method == "blocks" else "trial resampling",
+                "method": ("moving-block residual + bias error" if method == "blocks"
+                           else "trial resampling"),
                 "block_samples": block if method == "blocks" else None, "seed": int(seed),
                 "se_log": {n: float(np.std(xs[:, i], ddof=1)) for i, n in enumerate(PARAM_NAMES)}}
 
