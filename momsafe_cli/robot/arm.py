@@ -254,15 +254,10 @@ def total_energy(th1, th2, w1, w2, P):
 
 
 @njit(cache=True)
-def joint_acceleration(th1, th2, w1, w2, tau1, tau2, fx, fy, P):
-    """θ'' = M⁻¹ (τ + Jᵀ F_ext − C θ' − G) [rad/s^2] for τ [N*m] and F_ext [N].
-
-    Written out with one sin/cos per angle (it is the inner-loop work of the integrator).
-    """
+def joint_acceleration_sc(s1, c1, s2, c2, w1, w2, tau1, tau2, fx, fy, P):
+    """θ'' from precomputed sin/cos of θ1 and θ2 (see :func:`joint_acceleration`)."""
     l1, l2, m1, m2, r1, r2, g = P[0], P[1], P[2], P[3], P[4], P[5], P[8]
     a, b, d = _abd(P)
-    s1, c1 = math.sin(th1), math.cos(th1)
-    s2, c2 = math.sin(th2), math.cos(th2)
     s12 = s1 * c2 + c1 * s2
     c12 = c1 * c2 - s1 * s2
     m11 = a + 2.0 * b * c2
@@ -278,6 +273,16 @@ def joint_acceleration(th1, th2, w1, w2, tau1, tau2, fx, fy, P):
     rr2 = tau2 + j12 * fx + j22 * fy - h * w1 * w1 - gg2
     idet = 1.0 / (m11 * d - m12 * m12)
     return (d * rr1 - m12 * rr2) * idet, (m11 * rr2 - m12 * rr1) * idet
+
+
+@njit(cache=True)
+def joint_acceleration(th1, th2, w1, w2, tau1, tau2, fx, fy, P):
+    """θ'' = M⁻¹ (τ + Jᵀ F_ext − C θ' − G) [rad/s^2] for τ [N*m] and F_ext [N].
+
+    Written out with one sin/cos per angle (it is the inner-loop work of the integrator).
+    """
+    return joint_acceleration_sc(math.sin(th1), math.cos(th1), math.sin(th2), math.cos(th2),
+                                 w1, w2, tau1, tau2, fx, fy, P)
 
 
 @njit(cache=True)

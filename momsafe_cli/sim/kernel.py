@@ -24,7 +24,7 @@ from momsafe_cli.control.controller import (
     tracking_error,
 )
 from momsafe_cli.control.observer import observer_outputs, observer_rates
-from momsafe_cli.robot.arm import heun_step, joint_acceleration
+from momsafe_cli.robot.arm import joint_acceleration_sc
 from momsafe_cli.sim.scenario import desired
 from momsafe_cli.tissue.model import tissue_step
 
@@ -87,6 +87,7 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ):
     k1x, k1y, k2x, k2y = P[13], P[14], P[15], P[16]
     gc, alpha = P[17], P[18]
     lix, liy = P[19], P[20]
+    ilix, iliy = 1.0 / lix, 1.0 / liy
     g1, g2, g3, c2t, c3t, n1, n2, n3 = P[21], P[22], P[23], P[24], P[25], P[26], P[27], P[28]
     xs = P[29]
     strategy = int(P[30])
@@ -146,6 +147,8 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ):
     in_contact_seen = False
     status = OK
     last = 0
+    next_rec = 0
+    row = -1
     ex = 0.0
     ey = 0.0
     x = x0
@@ -157,10 +160,23 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ):
         last = k
         s1, c1 = math.sin(th1), math.cos(th1)
         s2, c2 = math.sin(th2), math.cos(th2)
+        # Heun's predictor angles depend only on the step-start state: their sin/cos can be
+        # evaluated while the controller runs.
+        pth1 = th1 + dt * w1
+        pth2 = th2 + dt * w2
+        ps1, pc1 = math.sin(pth1), math.cos(pth1)
+        ps2, pc2 = math.sin(pth2), math.cos(pth2)
         s12 = s1 * c2 + c1 * s2
         c12 = c1 * c2 - s1 * s2
         x = l1 * c1 + l2 * c12
         y = l1 * s1 + l2 * s12
+        if k > 0:
+            # tissue: compression at the start and the end of the step just taken
+            d1 = x - xs
+            d1 = d1 * 1000.0 if d1 > 0.0 else 0.0
+            if d1 > 0.0 or dmm > 0.0:
+                F, f2, f3 = tissue_step(f2, f3, dmm, d1, dt, g1, g2, g3, c2t, c3t, n1, n2, n3)
+            dmm = d1
         j11 = -l1 * s1 - l2 * s12
         j12 = -l2 * s12
         j21 = l1 * c1 + l2 * c12
@@ -183,7 +199,8 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ):
         if deta < alpha:                     # eq. 27 regularisation
             a22 += alpha - deta
             deta = a11 * a22 - a12 * a12
-        l11, l12, l22 = a22 / deta, -a12 / deta, a11 / deta   # M̄
+        ideta = 1.0 / deta
+        l11, l12, l22 = a22 * ideta, -a12 * ideta, a11 * ideta   # M̄
         # observer outputs (eq. 15) and the adjustment loop (eq. 18)
         lhx, lhy, fhx, fhy = observer_outputs(l11, l12, l22, x, y, xh, yh, ix, iy, k1x, k1y)
         rax = 0.0
@@ -212,8 +229,8 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ):
         fx = -F
         fy = 0.0
         # ---- figures of merit and recording (state at t_k)
-        Lnorm = math.sqrt(Lx * Lx + Ly * Ly)
-        Lhnorm = math.sqrt(lhx * lhx + lhy * lhy)
+        Lnorm = Lx * Lx + Ly * Ly             # squared norms; roots taken at the end
+        Lhnorm = lhx * lhx + lhy * lhy
         contact = F > 0.0
         if contact and not in_contact_seen:
             in_contact_seen = True
@@ -230,7 +247,7 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ):
         else:
             if Lhnorm > peak_Lh_c:
                 peak_Lh_c = Lhnorm
-            r = max(abs(lhx) / lix, abs(lhy) / liy)
+            r = max(abs(lhx) * ilix, abs(lhy) * iliy)
             if r > peak_ratio:
                 peak_ratio = r
         if Lhnorm > peak_Lh:
@@ -253,8 +270,9 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ):
         eq_ss += dq2
         if dq2 > eq_peak:
             eq_peak = dq2
-        if k % stride == 0:
-            row = k // stride
+        if k == next_rec:
+            next_rec += stride
+            row += 1
             rec[row, 0] = t
             rec[row, 1] = th1
             rec[row, 2] = th2
@@ -295,7 +313,14 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ):
         rr2 = tau2 + j12 * fx + j22 * fy - h * w1 * w1 - gr2
         acc1 = n11 * rr1 + n12 * rr2
         acc2 = n12 * rr1 + n22 * rr2
-        th1, th2, w1, w2 = heun_step(th1, th2, w1, w2, acc1, acc2, tau1, tau2, fx, fy, dt, P)
+        # Heun's method (explicit trapezoid) with τ and F_ext held over the step
+        q1 = w1 + dt * acc1
+        q2 = w2 + dt * acc2
+        pb1, pb2 = joint_acceleration_sc(ps1, pc1, ps2, pc2, q1, q2, tau1, tau2, fx, fy, P)
+        th1 = th1 + 0.5 * dt * (w1 + q1)
+        th2 = th2 + 0.5 * dt * (w2 + q2)
+        w1 = w1 + 0.5 * dt * (acc1 + pb1)
+        w2 = w2 + 0.5 * dt * (acc2 + pb2)
         if not (math.isfinite(th1) and math.isfinite(th2) and math.isfinite(w1)
                 and math.isfinite(w2)) or abs(w1) > 1e3 or abs(w2) > 1e3:
             status = DIVERGED
@@ -319,23 +344,18 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ):
         q2y += dt * (k1y * (Ly - q1y) - k2y * q2y)
         q1x += dt * q2x
         q1y += dt * q2y
-        # tissue: compression at the start and the end of the step
-        xn = l1 * math.cos(th1) + l2 * math.cos(th1 + th2)
-        d1 = max(0.0, xn - xs) * 1000.0
-        F, f2, f3 = tissue_step(f2, f3, dmm, d1, dt, g1, g2, g3, c2t, c3t, n1, n2, n3)
-        dmm = d1
     steps = last + 1
     summ[0] = math.sqrt(free_ss / n_free) * 1000.0 if n_free > 0 else np.nan
     summ[1] = math.sqrt(free_max) * 1000.0 if n_free > 0 else np.nan
-    summ[2] = peak_L
-    summ[3] = peak_Lh_c if in_contact_seen else np.nan
+    summ[2] = math.sqrt(peak_L)
+    summ[3] = math.sqrt(peak_Lh_c) if in_contact_seen else np.nan
     summ[4] = adjust_t
     summ[5] = peak_F
     summ[6] = F
     summ[7] = x * 1000.0
     summ[8] = y * 1000.0
     summ[9] = math.sqrt(obs_ss / steps)
-    summ[10] = free_peak_Lh
+    summ[10] = math.sqrt(free_peak_Lh)
     summ[11] = ex * 1000.0 if F > 0.0 else np.nan
     summ[12] = first_contact
     summ[13] = stop_t
@@ -344,6 +364,6 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ):
     summ[16] = math.sqrt(eq_peak)
     summ[17] = peak_ratio
     summ[18] = math.sqrt(vx * vx + vy * vy)
-    summ[19] = peak_Lh
+    summ[19] = math.sqrt(peak_Lh)
     summ[20] = n_free
     return status, last
