@@ -124,6 +124,11 @@ def test_simulate_bad_fit_json(tmp_path):
     other = _fit_json(tmp_path / "cf.json", model="closed-form")
     _one_line_error(_run("simulate", "--tissue", str(other)))
     _one_line_error(_run("simulate", "--tissue", str(tmp_path / "missing.json")))
+    neg = _fit_json(tmp_path / "neg.json")
+    doc = json.loads(neg.read_text())
+    doc["params"]["gamma1"]["value"] = -3e-4
+    neg.write_text(json.dumps(doc))
+    assert "gamma1" in _one_line_error(_run("simulate", "--tissue", str(neg)))
 
 
 def test_simulate_diverging_exits_3(tmp_path, monkeypatch):
@@ -151,3 +156,10 @@ def test_help_has_examples_and_is_fast():
             "print(any(m in sys.modules for m in ('numpy', 'numba', 'h5py')))")
     assert subprocess.run([sys.executable, "-c", code], capture_output=True,
                           text=True).stdout.strip() == "False"
+
+
+def test_commands_documented():
+    from pathlib import Path
+    text = (Path(__file__).resolve().parents[1] / "docs" / "cli.md").read_text()
+    for cmd in ("simulate", "criteria"):
+        assert f"## {cmd}" in text

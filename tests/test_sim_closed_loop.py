@@ -217,3 +217,17 @@ def test_partial_run_file_never_remains(tmp_path, monkeypatch, paper):
     with pytest.raises(RuntimeError):
         paper["adjust"].save_h5(p)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_case_config_and_summary_json(tmp_path, paper):
+    import json
+
+    from momsafe_cli.layout import CASES
+    from momsafe_cli.sim import case_config
+    for case, (strategy, comp) in CASES.items():
+        cfg = case_config(case, dt=2e-4)
+        assert (cfg.strategy, cfg.compensator, cfg.dt) == (strategy, comp, 2e-4)
+    with pytest.raises(ParameterError, match="valid"):
+        case_config("brake")
+    p = paper["none"].save_summary_json(tmp_path / "none.json")
+    assert json.loads(p.read_text()) == paper["none"].summary

@@ -46,8 +46,11 @@ def _text(summary, diag):
         f"{f(s['peak_estimated_momentum_Ns'])} N*s), adjustment engaged at "
         f"{f(s['adjust_engaged_s'])} s",
         f"  force: peak {f(s['peak_force_N'])} N, final {f(s['final_force_N'])} N; final "
-        f"position ({f(s['final_position_mm'][0])}, {f(s['final_position_mm'][1])}) mm; steady "
-        f"contact error {f(s['steady_contact_error_mm'])} mm",
+        f"position ({f(s['final_position_mm'][0], '{:.2f}')}, "
+        f"{f(s['final_position_mm'][1], '{:.2f}')}) mm; steady "
+        f"contact error "
+        + ("n/a (no contact force at the end)" if s['steady_contact_error_mm'] is None
+           else f"{s['steady_contact_error_mm']:.4g} mm"),
         f"  observer: RMS |L_hat - L_ext| {f(s['observer_rms_error_Ns'])} N*s",
     ]
     if diag.get("safe_stop_s") is not None:

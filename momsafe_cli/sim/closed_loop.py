@@ -156,12 +156,24 @@ def simulate_batch(configs, workers: int | None = None) -> list[dict]:
     if not configs:
         return []
     workers = workers or os.cpu_count() or 1
-    _one_summary(configs[0].replace(scenario=configs[0].scenario.with_duration(
-        max(configs[0].dt * 10, configs[0].scenario.motion_end))))  # compile/load once
-    if workers == 1:
-        return [_one_summary(c) for c in configs]
+    first = _one_summary(configs[0])   # in this thread: loads (or compiles) the core once
+    if workers == 1 or len(configs) == 1:
+        return [first] + [_one_summary(c) for c in configs[1:]]
     with ThreadPoolExecutor(max_workers=workers) as pool:
-        return list(pool.map(_one_summary, configs))
+        return [first] + list(pool.map(_one_summary, configs[1:]))
+
+
+def case_config(case: str, base: SimConfig | None = None, **overrides) -> SimConfig:
+    """The configuration of a named comparison case (``layout.CASES``: ``adjust``, ``none``,
+    ``no-compensator``, ``safe-stop``) on top of ``base`` (default: the paper's settings)."""
+    from momsafe_cli.errors import ParameterError
+    from momsafe_cli.layout import CASES
+
+    try:
+        strategy, compensator = CASES[case]
+    except KeyError:
+        raise ParameterError(f"unknown case {case!r}; valid: {', '.join(CASES)}") from None
+    return (base or SimConfig()).replace(strategy=strategy, compensator=compensator, **overrides)
 
 
 def sweep(l_index, v_c, tissue_params, base: SimConfig | None = None,

@@ -128,6 +128,12 @@ class SimResult:
                     ds.attrs["description"] = desc.get(name, "")
         return Path(path)
 
+    def save_summary_json(self, path) -> Path:
+        """Write the JSON summary (the ``--json`` record) atomically."""
+        from momsafe_cli.atomic import write_text_atomic
+
+        return write_text_atomic(path, json.dumps(_clean(self.summary), indent=2) + "\n")
+
     @classmethod
     def load(cls, path) -> "SimResult":
         """Read a run file written by :meth:`save_h5`."""
