@@ -14,7 +14,9 @@ keeps them positive.  Uncertainty:
   Jacobian intervals are optimistic for autocorrelated force traces (they assume n independent
   samples); the uncorrected ones are kept as ``ci95_jacobian_iid``.
 * ``bootstrap`` (``n_bootstrap > 0``): moving-block resampling of the residuals of each trial
-  (blocks longer than the autocorrelation) or resampling whole trials, refitted; percentile CI.
+  (blocks longer than the autocorrelation, plus a random bias error) or resampling whole
+  trials, refitted; normal interval in log-parameter with the bootstrap standard error
+  (percentile interval reported alongside).
 
 95 % intervals are symmetric in log-parameter (positive, multiplicative).
 """
@@ -60,7 +62,8 @@ CI_NOTE_JACOBIAN = (
     "(ci95_jacobian_iid) assume independent samples and are optimistic for autocorrelated force "
     "traces; use --bootstrap N for resampling intervals.")
 CI_NOTE_BOOTSTRAP = (
-    "95 % CI: percentile interval of {n} refits on {method} resamples. Jacobian CIs (ESS-corrected: "
+    "95 % CI: exp(log estimate +/- 1.96 SE) with the SE of {n} refits on {method} resamples "
+    "(percentile interval in bootstrap.ci95_percentile). Jacobian CIs (ESS-corrected: "
     "ci95_jacobian; iid: ci95_jacobian_iid) are kept for comparison; the iid ones are optimistic "
     "for autocorrelated force traces.")
 
@@ -388,12 +391,18 @@ def _bootstrap(fit, trials, protocol, model, n_boot, method, seed, exponents, de
     xs = np.array(xs)
     lo = np.percentile(xs, 2.5, axis=0)
     hi = np.percentile(xs, 97.5, axis=0)
-    ci = {n: (math.exp(lo[i]), math.exp(hi[i])) for i, n in enumerate(PARAM_NAMES)}
+    se = np.std(xs, axis=0, ddof=1)
+    # Normal interval in log-parameter with the bootstrap standard error: far less noisy than
+    # raw percentiles for the modest N a user runs; the percentiles are reported alongside.
+    ci = _ci_from_log(fit["x"], se)
     return ci, {"n": int(n_boot), "n_failed": int(failed),
                 "method": ("moving-block residual + bias error" if method == "blocks"
                            else "trial resampling"),
                 "block_samples": block if method == "blocks" else None, "seed": int(seed),
-                "se_log": {n: float(np.std(xs[:, i], ddof=1)) for i, n in enumerate(PARAM_NAMES)}}
+                "interval": "exp(log estimate +/- 1.96 bootstrap SE of log parameter)",
+                "se_log": {n: float(se[i]) for i, n in enumerate(PARAM_NAMES)},
+                "ci95_percentile": {n: [math.exp(lo[i]), math.exp(hi[i])]
+                                    for i, n in enumerate(PARAM_NAMES)}}
 
 
 def _warnings(params: TissueParams, ci: dict, x, hold_s: float) -> list:
