@@ -270,7 +270,8 @@ def parse_subject_toml(text: str, path="subject.toml") -> dict:
 
 # --------------------------------------------------------------------------- CSV
 
-def parse_trial_csv(data: bytes, path="trial.csv", columns: ColumnMap | None = None):
+def parse_trial_csv(data: bytes, path="trial.csv", columns: ColumnMap | None = None,
+                    with_lines: bool = False):
     """Parse and validate the bytes of a trial CSV.
 
     Parameters
@@ -281,11 +282,15 @@ def parse_trial_csv(data: bytes, path="trial.csv", columns: ColumnMap | None = N
         Used in error messages only.
     columns : ColumnMap, optional
         Column names and units; the canonical ``time_s,position_mm,force_N`` by default.
+    with_lines : bool
+        Also return the file line number of each data row.
 
     Returns
     -------
     t, position, force : numpy.ndarray
         Time [s], position [mm] (sign applied) and raw force [N].
+    lines : numpy.ndarray of int
+        Only with ``with_lines``: 1-based file line of each sample.
 
     Raises
     ------
@@ -317,6 +322,7 @@ def parse_trial_csv(data: bytes, path="trial.csv", columns: ColumnMap | None = N
             index[quantity] = header.index(name)
         ncol = len(header)
         values = {q: [] for q in want}
+        linenos = []
         lineno = 1
         for row in rows:
             lineno = rows.line_num
@@ -336,6 +342,7 @@ def parse_trial_csv(data: bytes, path="trial.csv", columns: ColumnMap | None = N
                     raise IngestError(f"non-finite value {cell[:40]!r}", path=path,
                                       line=lineno, column=want[quantity])
                 values[quantity].append(x)
+            linenos.append(lineno)
     except csv.Error as exc:
         raise IngestError(f"malformed CSV: {exc}", path=path) from None
     except StopIteration:
@@ -353,34 +360,21 @@ def parse_trial_csv(data: bytes, path="trial.csv", columns: ColumnMap | None = N
         if not np.all(np.isfinite(arr)):
             i = int(np.flatnonzero(~np.isfinite(arr))[0])
             raise IngestError(f"value overflows after conversion to {DEFAULT_UNITS[quantity]}",
-                              path=path, line=_data_line(text, i), column=want[quantity])
+                              path=path, line=linenos[i], column=want[quantity])
     dt = np.diff(t)
     bad = np.flatnonzero(dt <= 0)
     if bad.size:
         i = int(bad[0]) + 1
         what = "duplicated time" if dt[bad[0]] == 0 else "time goes backwards"
-        # Data row i is on file line i+2 only if there were no blank lines; find it exactly.
         raise IngestError(f"{what} ({values['time'][i]!r} after {values['time'][i - 1]!r})",
-                          path=path, line=_data_line(text, i), column=columns.time)
+                          path=path, line=linenos[i], column=columns.time)
+    if with_lines:
+        return t, pos, force, np.asarray(linenos, dtype=np.int64)
     return t, pos, force
 
 
-def _data_line(text: str, data_index: int) -> int:
-    """File line number (1-based) of data row ``data_index`` (0-based), skipping blank rows."""
-    count = -1
-    reader = csv.reader(io.StringIO(text, newline=""))
-    next(reader)
-    for row in reader:
-        if not row or all(not c.strip() for c in row):
-            continue
-        count += 1
-        if count == data_index:
-            return reader.line_num
-    return reader.line_num
-
-
 def preprocess_trial(name, t, position, force, protocol: dict, path="trial.csv",
-                     sha256: str = "") -> Trial:
+                     sha256: str = "", lines=None) -> Trial:
     """Compression, bias removal and fit window of a parsed trial.
 
     Parameters
@@ -399,6 +393,8 @@ def preprocess_trial(name, t, position, force, protocol: dict, path="trial.csv",
         Used in error messages only.
     sha256 : str
         Source file hash, stored on the trial.
+    lines : array_like of int, optional
+        File line of each sample (for error messages).
 
     Returns
     -------
@@ -425,7 +421,7 @@ def preprocess_trial(name, t, position, force, protocol: dict, path="trial.csv",
         i = int(np.argmax(delta))
         raise IngestError(f"compression {dmax:.2f} mm far beyond the declared maximum "
                           f"{limit:g} mm (t = {t[i]:.4f} s)", path=path,
-                          line=_row_line_hint(i))
+                          line=None if lines is None else int(lines[i]))
     pre = force[:first]
     bias = float(np.mean(pre))
     noise = float(np.std(pre, ddof=1))
@@ -435,11 +431,6 @@ def preprocess_trial(name, t, position, force, protocol: dict, path="trial.csv",
     return Trial(name=name, t=np.asarray(t, float), delta=np.asarray(delta, float),
                  force=np.asarray(force - bias, float), sha256=sha256, source=str(path),
                  bias_N=bias, noise_N=noise, fit_start=first - 1, fit_stop=stop)
-
-
-def _row_line_hint(data_index: int) -> int:
-    # Data row i sits on line i + 2 of a file without blank lines (line 1 is the header).
-    return data_index + 2
 
 
 # --------------------------------------------------------------------------- folders
@@ -487,8 +478,9 @@ def read_subject_dir(path) -> Subject:
         if not _SAFE_NAME.match(p.stem):
             raise IngestError("trial file name must be letters, digits, '_', '-', '.'", path=p)
         data = p.read_bytes()
-        t, pos, force = parse_trial_csv(data, p, meta["columns"])
-        trial = preprocess_trial(p.stem, t, pos, force, meta["protocol"], p, sha256_file(p))
+        t, pos, force, lines = parse_trial_csv(data, p, meta["columns"], with_lines=True)
+        trial = preprocess_trial(p.stem, t, pos, force, meta["protocol"], p, sha256_file(p),
+                                 lines)
         trials.append(trial)
     import hashlib
 

@@ -124,7 +124,7 @@ BAD_CSV = {
                       ["T1.csv", "never makes contact"]),
     "far beyond max": (lambda ls: [ls[0]] + [",".join([a, f"{3 * float(b):.4f}", c])
                                              for a, b, c in (x.split(",") for x in ls[1:])],
-                       ["T1.csv", "far beyond the declared maximum"]),
+                       ["T1.csv:", "far beyond the declared maximum"]),
     "starts in contact": (lambda ls: [ls[0]] + [x for x in ls[1:] if float(x.split(",")[1]) > 0],
                           ["T1.csv", "pre-contact samples"]),
 }
@@ -294,3 +294,16 @@ def test_parse_subject_toml_defaults():
                               '[protocol]\nvelocity_mm_s = 250\nmax_compression_mm = 32\n')
     assert meta["protocol"]["contact_position_mm"] == 0.0
     assert meta["truth"] is None and meta["synthetic"] is False
+
+
+def test_line_numbers_count_blank_lines(subj):
+    # two blank lines after line 3, then a bad cell on original data line 6 -> file line 8
+    rewrite_csv(subj / "T1.csv",
+                lambda ls: ls[:3] + ["", ""] + ls[3:5] + ["0.0041,abc,0.1"] + ls[6:])
+    _assert_one_line_error(_ingest_check(subj), "T1.csv:8", "column position_mm")
+
+
+def test_far_beyond_max_names_the_line(subj):
+    rewrite_csv(subj / "T1.csv", lambda ls: ls[:100] + [ls[100].split(",")[0] + ",99.0,1.0"]
+                + ls[101:])
+    _assert_one_line_error(_ingest_check(subj), "T1.csv:101", "99.00 mm far beyond")

@@ -465,6 +465,9 @@ def fit_subject(subject, model: str = "ode", *, n_bootstrap: int = 0,
         raise InputError("--bootstrap must be >= 0")
     t0 = time.perf_counter()
     trials = list(subject.trials)
+    if n_bootstrap > 0 and bootstrap_method == "trials" and len(trials) < 3:
+        raise InputError(f"subject {subject.subject_id}: resampling trials needs at least 3 "
+                         f"trials, got {len(trials)} (use --bootstrap-method blocks)")
     try:
         fit = fit_trials(trials, subject.protocol, model, max_nfev=max_nfev,
                          exponents=exponents, decimate=decimate)
