@@ -231,3 +231,16 @@ def test_case_config_and_summary_json(tmp_path, paper):
         case_config("brake")
     p = paper["none"].save_summary_json(tmp_path / "none.json")
     assert json.loads(p.read_text()) == paper["none"].summary
+
+
+def test_disk_cache_depends_on_every_model_source():
+    """The compiled loop's cache stamp covers the block and tissue sources it embeds."""
+    import hashlib
+    import inspect
+
+    from momsafe_cli.sim import kernel
+    stamp = kernel.run_closed_loop._cache._cache_file._source_stamp
+    h = hashlib.sha256()
+    for mod in kernel._dependencies():
+        h.update(open(inspect.getfile(mod), "rb").read())
+    assert stamp[1] == h.hexdigest()

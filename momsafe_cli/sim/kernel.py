@@ -367,3 +367,39 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ):
     summ[19] = math.sqrt(peak_Lh)
     summ[20] = n_free
     return status, last
+
+
+def _stamp_with_dependencies(dispatcher, modules) -> None:
+    """Make the on-disk cache of ``dispatcher`` depend on the sources of ``modules`` too.
+
+    numba invalidates a cached function only when its own source file changes, but the
+    compiled loop embeds the block functions and ``tissue_step`` from other files.  The cache
+    stamp is therefore replaced by (own stamp, sha256 of every dependency's source), so an edit
+    anywhere in the model recompiles the loop instead of silently running stale code.
+    """
+    import hashlib
+    import inspect
+
+    try:
+        cache_file = dispatcher._cache._cache_file
+        own = cache_file._source_stamp
+    except AttributeError:  # another numba layout: keep numba's own rule
+        return
+    h = hashlib.sha256()
+    for mod in modules:
+        with open(inspect.getfile(mod), "rb") as fh:
+            h.update(fh.read())
+    cache_file._source_stamp = (own, h.hexdigest())
+
+
+def _dependencies():
+    import momsafe_cli.control.adjustment as m1
+    import momsafe_cli.control.controller as m2
+    import momsafe_cli.control.observer as m3
+    import momsafe_cli.robot.arm as m4
+    import momsafe_cli.sim.scenario as m5
+    import momsafe_cli.tissue.model as m6
+    return (m1, m2, m3, m4, m5, m6)
+
+
+_stamp_with_dependencies(run_closed_loop, _dependencies())
