@@ -71,7 +71,7 @@ def fit(path, out_dir, model, n_bootstrap, bootstrap_method, seed, decimate, max
     report = run_fit(path, out_dir, model=model, n_bootstrap=n_bootstrap,
                      bootstrap_method=bootstrap_method, seed=seed, max_nfev=max_nfev,
                      decimate=decimate, write=not no_write, progress=bar)
-    docs = [r.to_dict() for r in report.results]
+    docs = [json.loads(r.to_json()) for r in report.results]
     from momsafe_cli.rawdata import is_subject_dir
 
     if as_json:

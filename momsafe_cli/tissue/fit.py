@@ -190,7 +190,18 @@ class FitResult:
         return doc
 
     def to_json(self) -> str:
-        return json.dumps(self.to_dict(), indent=2, allow_nan=False) + "\n"
+        """fit.json text (strict JSON: a non-finite number is written as null)."""
+        return json.dumps(_finite_or_none(self.to_dict()), indent=2, allow_nan=False) + "\n"
+
+
+def _finite_or_none(obj):
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite_or_none(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite_or_none(v) for v in obj]
+    return obj
 
 
 def _ci_from_log(x: np.ndarray, se: np.ndarray) -> dict:
