@@ -135,8 +135,10 @@ def test_simulate_diverging_exits_3(tmp_path, monkeypatch):
     import momsafe_cli.sim.closed_loop as cl
     import numpy as np
 
+    from momsafe_cli.sim.kernel import N_S as _N_S
+
     def fake(config, record=True):
-        return 1, 5000, np.zeros((config.n_steps // config.stride + 1, 26)), np.full(21, np.nan), 0.0
+        return 1, 5000, np.zeros((config.n_steps // config.stride + 1, 26)), np.full(_N_S, np.nan), 0.0
     monkeypatch.setattr(cl, "_run_arrays", fake)
     out = tmp_path / "x.h5"
     line = _one_line_error(_run("simulate", "-o", str(out)), code=3)

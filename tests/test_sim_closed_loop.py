@@ -4,6 +4,8 @@ step halving, check values, divergence and bad input (MODEL.md §4–6)."""
 import math
 
 import numpy as np
+
+from momsafe_cli.sim.kernel import N_S as _N_S
 import pytest
 
 from momsafe_cli.control.controller import Gains
@@ -140,7 +142,7 @@ def test_divergence_reported_not_hidden(monkeypatch):
 
     def fake(config, record=True):
         rec = np.zeros((config.n_steps // config.stride + 1, 26))
-        return 1, 1234, rec, np.full(21, np.nan), 0.0
+        return 1, 1234, rec, np.full(_N_S, np.nan), 0.0
     monkeypatch.setattr(cl, "_run_arrays", fake)
     with pytest.raises(SimulationError, match=r"t = 0\.1234 s"):
         simulate()

@@ -71,6 +71,7 @@ def _summaries(config: SimConfig, summ: np.ndarray):
         "peak_estimated_momentum_all_Ns": g("peak_Lhat"),
         "free_motion_false_alarm_fraction": (None if free_peak is None
                                              else free_peak / min(config.l_index)),
+        "free_motion_peak_estimated_force_N": g("free_peak_Fhat"),
         "final_speed_m_s": g("final_speed"),
         "dt_s": config.dt,
         "steps": config.n_steps,
@@ -204,13 +205,23 @@ def sweep(l_index, v_c, tissue_params, base: SimConfig | None = None,
     from momsafe_cli.tissue.model import TissueParams
 
     base = base or SimConfig()
-    li = np.asarray(l_index, dtype=float)
+    from momsafe_cli.errors import ParameterError
+
     vc = np.asarray(v_c, dtype=float).ravel()
-    tp = np.atleast_2d(np.asarray(tissue_params, dtype=float))
     n = vc.size
-    li = np.broadcast_to(li.reshape(n, -1) if li.size > 1 else li, (n, 2)) if li.ndim else \
-        np.full((n, 2), float(li))
-    tp = np.broadcast_to(tp, (n, 5))
+    li = np.asarray(l_index, dtype=float)
+    if li.ndim == 0:
+        li = np.full((n, 2), float(li))
+    elif li.ndim == 1 and li.size == n:
+        li = np.column_stack([li, li])
+    elif li.shape != (n, 2):
+        raise ParameterError(f"l_index must be a scalar, shape ({n},) or ({n}, 2), "
+                             f"got shape {li.shape}")
+    tp = np.asarray(tissue_params, dtype=float)
+    if tp.shape == (5,):
+        tp = np.broadcast_to(tp, (n, 5))
+    if tp.shape != (n, 5):
+        raise ParameterError(f"tissue_params must have shape (5,) or ({n}, 5), got {tp.shape}")
     sc0 = base.scenario
     configs = []
     for i in range(n):

@@ -68,7 +68,7 @@ N_SIG = _c
 S_NAMES = ("free_rms_mm", "free_max_mm", "peak_L", "peak_Lhat_contact", "adjust_t",
            "peak_F", "final_F", "final_x_mm", "final_y_mm", "obs_rms", "free_peak_Lhat",
            "steady_err_mm", "first_contact_t", "safe_stop_t", "obs_peak", "eq16_rms",
-           "eq16_peak", "peak_ratio", "final_speed", "peak_Lhat", "n_free")
+           "eq16_peak", "peak_ratio", "final_speed", "peak_Lhat", "n_free", "free_peak_Fhat")
 S_INDEX = {n: i for i, n in enumerate(S_NAMES)}
 N_S = len(S_NAMES)
 
@@ -135,6 +135,7 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ):
     peak_Lh_c = 0.0
     peak_Lh = 0.0
     free_peak_Lh = 0.0
+    free_peak_Fh = 0.0
     adjust_t = np.nan
     peak_F = 0.0
     obs_ss = 0.0
@@ -244,6 +245,9 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ):
         if not in_contact_seen:
             if Lhnorm > free_peak_Lh:
                 free_peak_Lh = Lhnorm
+            fh2 = fhx * fhx + fhy * fhy
+            if fh2 > free_peak_Fh:
+                free_peak_Fh = fh2
         else:
             if Lhnorm > peak_Lh_c:
                 peak_Lh_c = Lhnorm
@@ -366,6 +370,7 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ):
     summ[18] = math.sqrt(vx * vx + vy * vy)
     summ[19] = math.sqrt(peak_Lh)
     summ[20] = n_free
+    summ[21] = math.sqrt(free_peak_Fh)
     return status, last
 
 

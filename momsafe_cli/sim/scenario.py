@@ -18,7 +18,7 @@ velocity) separated by holds, a tissue surface (normal +x) at x_s with its base 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
@@ -96,7 +96,6 @@ class ScenarioConfig:
     free_motion_end: float = 0.0
     safe_stop_armed_from: float = 0.0
     approach_speed: float = 0.25
-    extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
         if not self.segments:
