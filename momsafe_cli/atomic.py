@@ -14,6 +14,9 @@ from pathlib import Path
 
 from momsafe_cli.errors import InputError
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
 #: Directory names momsafe never writes into.
 PROTECTED_DIRS = ("raw",)
 
@@ -44,6 +47,8 @@ def atomic_path(path: os.PathLike | str, suffix: str | None = None):
     os.close(fd)
     try:
         yield Path(tmp)
+        # mkstemp creates 0600; give the output the permissions a plain open() would.
+        os.chmod(tmp, 0o666 & ~_UMASK)
         os.replace(tmp, target)
     except BaseException:
         with contextlib.suppress(OSError):

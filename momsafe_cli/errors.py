@@ -67,3 +67,9 @@ class SimulationError(MomsafeError, RuntimeError):
 
 class StageMissingError(InputError):
     """A directory lacks the output of a stage that must run first (names the stage)."""
+
+
+class PipelineFailed(MomsafeError):
+    """A batch finished but some subjects or sweep points failed (listed in the message)."""
+
+    exit_code = 1

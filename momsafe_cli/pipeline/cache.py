@@ -75,6 +75,14 @@ class Cache:
     def _stamp_path(self, stage: str, item: str) -> Path:
         return self.root / stage / f"{item}.json"
 
+    def _rel(self, path) -> str:
+        """An output's name in the stamp: relative to the output directory when inside it."""
+        p = Path(path)
+        try:
+            return str(p.relative_to(self.out_dir))
+        except ValueError:
+            return str(p)
+
     def read(self, stage: str, item: str) -> dict | None:
         try:
             return json.loads(self._stamp_path(stage, item).read_text(encoding="utf-8"))
@@ -101,7 +109,7 @@ class Cache:
             return Decision(True, "cache key changed", key)
         recorded = stamp.get("outputs", {})
         for out in outputs:
-            rel = str(Path(out).relative_to(self.out_dir))
+            rel = self._rel(out)
             now = _output_fingerprint(Path(out))
             if now is None:
                 return Decision(True, f"output {rel} missing", key)
@@ -115,9 +123,12 @@ class Cache:
         stamp = {
             "stage": stage, "item": item, "key": key, "version": __version__,
             "inputs": inputs, "options": options,
-            "outputs": {str(Path(o).relative_to(self.out_dir)): _output_fingerprint(Path(o))
-                        for o in outputs},
+            "outputs": {self._rel(o): _output_fingerprint(Path(o)) for o in outputs},
         }
         write_text_atomic(self._stamp_path(stage, item), json.dumps(stamp, indent=1,
                                                                     sort_keys=True))
         return key
+
+    def forget(self, stage: str, item: str) -> None:
+        """Remove an item's stamp (its outputs are gone or stale)."""
+        self._stamp_path(stage, item).unlink(missing_ok=True)

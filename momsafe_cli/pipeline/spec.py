@@ -27,6 +27,8 @@ Example (``pipelines/upper_arm_validation.toml``)::
     l_index_Ns = [5.0, 10.0, 15.0]
     v_c_m_s = { start = 0.1, stop = 0.4, num = 4 }
     monte_carlo = { samples = 20, seed = 1 }   # tissue drawn from each fit's 95 % CIs
+    gains = { Kp = [1200, 1600] }              # Kp, Kd, K1, K2, gc (both axes)
+    tissue = { c2 = [0.3, 0.4] }               # gamma1..c3, replacing the fitted value
 
     [report]
     output = "reports/upper_arm_validation.pdf"
@@ -77,6 +79,7 @@ class PipelineSpec:
     sweep_l_index: tuple[float, ...] = ()
     sweep_v_c: tuple[float, ...] = ()
     sweep_gains: dict = field(default_factory=dict)
+    sweep_tissue: dict = field(default_factory=dict)
     monte_carlo_samples: int = 0
     monte_carlo_seed: int = 0
     sweep_chunk: int = 50
@@ -85,7 +88,7 @@ class PipelineSpec:
     @property
     def has_sweep(self) -> bool:
         return bool(self.sweep_l_index or self.sweep_v_c or self.monte_carlo_samples
-                    or self.sweep_gains)
+                    or self.sweep_gains or self.sweep_tissue)
 
     def sweep_points(self) -> list[dict]:
         """The Cartesian product of the sweep axes, each point a dict (deterministic order).
@@ -100,6 +103,8 @@ class PipelineSpec:
             axes.append([("v_c_m_s", v) for v in self.sweep_v_c])
         for gain, values in sorted(self.sweep_gains.items()):
             axes.append([(gain, v) for v in values])
+        for param, values in sorted(self.sweep_tissue.items()):
+            axes.append([(param, v) for v in values])
         if self.monte_carlo_samples:
             axes.append([("mc", i) for i in range(self.monte_carlo_samples)])
         if not axes:
@@ -259,6 +264,7 @@ def load_spec(path) -> PipelineSpec:
     sweep = _take(doc.get("sweep", {}),
                   {"l_index_Ns": "list or {start, stop, num}", "v_c_m_s": "list or range",
                    "gains": "table of gain -> list or range",
+                   "tissue": "table of tissue parameter -> list or range",
                    "monte_carlo": "{samples, seed}", "chunk": "points per task"},
                   path, "sweep")
     l_axis = _sweep_axis(sweep["l_index_Ns"], path, "[sweep] l_index_Ns") \
@@ -270,6 +276,13 @@ def load_spec(path) -> PipelineSpec:
                       "K2": "list or range", "gc": "list or range"}
         for gname, axis in _take(sweep["gains"], gain_names, path, "sweep.gains").items():
             gains[gname] = _sweep_axis(axis, path, f"[sweep.gains] {gname}")
+    tissue_axes = {}
+    if "tissue" in sweep:
+        from momsafe_cli.tissue.model import PARAM_NAMES, PARAM_UNITS
+
+        allowed = {n: f"list or range [{PARAM_UNITS[n]}]" for n in PARAM_NAMES}
+        for pname, axis in _take(sweep["tissue"], allowed, path, "sweep.tissue").items():
+            tissue_axes[pname] = _sweep_axis(axis, path, f"[sweep.tissue] {pname}")
     mc = _take(sweep.get("monte_carlo", {}), {"samples": "integer > 0", "seed": "integer"},
                path, "sweep.monte_carlo")
     mc_samples = _number(mc["samples"], path, "[sweep.monte_carlo] samples", integer=True) \
@@ -278,16 +291,20 @@ def load_spec(path) -> PipelineSpec:
                       positive=False, integer=True)
     chunk = _number(sweep.get("chunk", 50), path, "[sweep] chunk", integer=True)
 
-    rep = _take(doc.get("report", {}), {"output": "path to a .pdf"}, path, "report")
+    rep = _take(doc.get("report", {}), {"output": "path to a .pdf", "enabled": "true|false"},
+                path, "report")
     output = rep.get("output", f"reports/{name}.pdf")
     if not isinstance(output, str) or not output.endswith(".pdf"):
         raise _err(path, f"[report] output must be a path ending in .pdf, got {output!r}")
+    enabled = rep.get("enabled", True)
+    if not isinstance(enabled, bool):
+        raise _err(path, f"[report] enabled must be true or false, got {enabled!r}")
 
     return PipelineSpec(
         path=path.resolve(), root=root, name=name, raw=(root / raw).resolve(),
         subjects=subjects, fit_model=model, fit_bootstrap=bootstrap, fit_seed=seed,
         criteria=criteria, scenario=scenario, cases=tuple(cases), tissue=tissue, dt_s=dt_s,
-        sweep_l_index=l_axis, sweep_v_c=v_axis, sweep_gains=gains,
+        sweep_l_index=l_axis, sweep_v_c=v_axis, sweep_gains=gains, sweep_tissue=tissue_axes,
         monte_carlo_samples=mc_samples, monte_carlo_seed=mc_seed, sweep_chunk=chunk,
-        report_output=(root / output).resolve(),
+        report_output=(root / output).resolve() if enabled else None,
     )

@@ -1,0 +1,528 @@
+"""Run a pipeline: ingest -> fit -> criteria -> simulate (+ sweep) -> report, cached and resumable.
+
+The run is planned first: every stage item (``fit/S01``, ``simulate/S01/adjust``, ...) gets its
+inputs' hashes, its options and so its cache key, before anything runs — downstream items take
+upstream keys as inputs, so ``--dry-run`` can say exactly what would run and why.  Then the stages
+run in order; the independent items of a stage go to the executor (process pool or Dask).
+
+Failure isolation: an item that fails (a bad subject, a diverging sweep point) is reported and its
+downstream items are skipped; the others go on.  Stale outputs of a failed or skipped item are
+removed so the report never shows results from an older input.  Outputs are written atomically
+and an item's stamp only after its outputs, so a run killed at any moment resumes cleanly.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import json
+import logging
+import math
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from momsafe_cli import layout
+from momsafe_cli.atomic import guard_not_raw, sha256_file, write_text_atomic
+from momsafe_cli.errors import ConfigError, InputError
+from momsafe_cli.pipeline.cache import Cache, Decision, canonical_hash
+from momsafe_cli.pipeline.spec import PipelineSpec
+
+log = logging.getLogger(__name__)
+
+STAGES = ("ingest", "fit", "criteria", "simulate", "sweep", "report")
+SWEEP_DIR = "sweep"
+SWEEP_SUMMARY = "summary.csv"
+PIPELINE_RECORD = "pipeline.json"
+
+
+@dataclass
+class Item:
+    """One unit of cached work."""
+
+    stage: str
+    name: str
+    inputs: dict
+    options: dict
+    outputs: list
+    task: Callable | None = None
+    args: tuple = ()
+    deps: list = field(default_factory=list)
+    local: bool = False  # run in the main process (cheap, or writes a shared file)
+    decision: Decision | None = None
+    status: str = "pending"  # would run | up to date | ran | reused | failed | skipped
+    message: str = ""
+    value: object = None
+
+    @property
+    def id(self) -> str:
+        return f"{self.stage}/{self.name}"
+
+
+@dataclass
+class RunReport:
+    """What a run did, item by item."""
+
+    out_dir: Path
+    items: list
+    report_path: Path | None = None
+
+    def counts(self) -> dict:
+        out: dict = {}
+        for it in self.items:
+            out.setdefault(it.stage, {}).setdefault(it.status, 0)
+            out[it.stage][it.status] += 1
+        return out
+
+    @property
+    def failures(self) -> list:
+        return [it for it in self.items if it.status in ("failed", "skipped")]
+
+    def to_dict(self) -> dict:
+        return {"out_dir": str(self.out_dir),
+                "report": str(self.report_path) if self.report_path else None,
+                "counts": self.counts(),
+                "items": [{"id": it.id, "status": it.status,
+                           "reason": it.decision.reason if it.decision else "",
+                           "message": it.message} for it in self.items]}
+
+
+# ----------------------------------------------------------------------------- tasks
+# Top-level functions (picklable) run by the executor in worker processes.
+
+def _store_subject(store: str, folder: str):
+    """The subject ingested from raw folder ``folder`` (outputs are named by folder)."""
+    import h5py
+
+    from momsafe_cli.store import read_store
+
+    with h5py.File(store, "r") as h5:
+        ids = [g.attrs["subject_id"] for g in h5["subjects"].values()
+               if Path(str(g.attrs["source"])).name == folder]
+    subject = next((s for s in read_store(store) if ids and s.subject_id == ids[0]), None)
+    if subject is None:
+        raise InputError(f"subject folder {folder} is not in the store", path=store)
+    return subject
+
+
+def task_fit(store: str, folder: str, out: str, model: str, bootstrap: int, seed: int):
+    """Fit one subject from the store and write its fit.json atomically."""
+    from momsafe_cli.tissue.fit import fit_subject
+
+    res = fit_subject(_store_subject(store, folder), model, n_bootstrap=bootstrap, seed=seed)
+    doc = res.to_dict()
+    write_text_atomic(out, res.to_json())
+    return {"rmse_N": doc["rmse_N"], "warnings": len(doc["warnings"])}
+
+
+def _tissue(fit_file: str | None):
+    from momsafe_cli.tissue.model import TABLE_I
+
+    if fit_file is None:
+        return TABLE_I, "table1", None
+    from momsafe_cli.tissue.fit import load_fit_json
+
+    params, doc = load_fit_json(fit_file, require_model="ode")
+    return params, f"fit:{doc.get('subject', '?')}", doc
+
+
+def _l_index_for(criteria: dict, v_c: float) -> tuple:
+    """L_index per axis [N*s] at contact velocity ``v_c`` [m/s] from the criteria record."""
+    if criteria.get("E_index_J") is not None:
+        value = 2.0 * criteria["E_index_J"] / v_c  # L_index = 2 E_index / v_c (MODEL.md §2)
+        return (value, value)
+    li = criteria["L_index_Ns"]
+    return tuple(li) if isinstance(li, (list, tuple)) else (li, li)
+
+
+def _sim_config(fit_file, criteria: dict, case: str, dt, point: dict | None = None):
+    """The SimConfig of one case (and optional sweep point)."""
+    import dataclasses
+
+    from momsafe_cli.sim import SimConfig, get_scenario
+    from momsafe_cli.tissue.model import PARAM_NAMES, TissueParams
+
+    strategy, compensator = layout.CASES[case]
+    point = point or {}
+    tissue, source, doc = _tissue(fit_file)
+    v_c = point.get("v_c_m_s", criteria["v_c_m_s"])
+    l_index = _l_index_for(criteria, v_c)
+    if "l_index_Ns" in point:
+        l_index = (point["l_index_Ns"], point["l_index_Ns"])
+    if "mc" in point:
+        if doc is None:
+            raise ConfigError("a Monte Carlo sweep needs fitted tissue ([simulate] tissue = 'fit')")
+        tissue = draw_tissue(doc, point["mc_seed"])
+        source += f":mc{point['mc']}"
+    values = {n: point[n] for n in PARAM_NAMES if n in point}
+    if values:
+        tissue = TissueParams(**{**tissue.to_dict(), **values})
+    gains = {k.lower(): v for k, v in point.items() if k in ("Kp", "Kd", "K1", "K2", "gc")}
+    from momsafe_cli.control.controller import PAPER_GAINS
+
+    g = dataclasses.replace(PAPER_GAINS, **{k: (v if k == "gc" else (v, v))
+                                            for k, v in gains.items()})
+    kw = {} if dt is None else {"dt": dt}
+    return SimConfig(scenario=get_scenario("paper-clamp", approach_speed=float(v_c)),
+                     tissue=tissue, tissue_source=source, strategy=strategy,
+                     compensator=compensator, l_index=tuple(float(x) for x in l_index),
+                     gains=g, criteria=criteria, **kw)
+
+
+def draw_tissue(fit_doc: dict, seed: int):
+    """Draw tissue parameters from a fit's 95 % CIs: independent log-normals, median = fit.
+
+    σ_log = (ln hi − ln lo) / (2 · 1.96); parameters without a usable CI keep the fitted value.
+    """
+    import numpy as np
+
+    from momsafe_cli.tissue.model import PARAM_NAMES, TissueParams
+
+    rng = np.random.default_rng(seed)
+    values = {}
+    for name in PARAM_NAMES:
+        p = fit_doc["params"][name]
+        lo, hi = (p.get("ci95") or [None, None])
+        z = rng.standard_normal()
+        if lo and hi and lo > 0 and hi > lo:
+            sigma = (math.log(hi) - math.log(lo)) / (2 * 1.96)
+            values[name] = float(p["value"] * math.exp(sigma * z))
+        else:
+            values[name] = float(p["value"])
+    return TissueParams(**values)
+
+
+def task_simulate(fit_file, criteria: dict, case: str, dt, out_h5: str, out_json: str):
+    """One closed-loop case: the run file and its JSON summary, both atomically."""
+    from momsafe_cli.sim import simulate
+
+    config = _sim_config(fit_file, criteria, case, dt)
+    res = simulate(config)
+    res.save_h5(out_h5)
+    record = dict(res.summary, diagnostics=res.diagnostics, success=res.success,
+                  message=res.message)
+    write_text_atomic(out_json, json.dumps(record, indent=1, sort_keys=True, default=float))
+    return {k: res.summary[k] for k in ("peak_force_N", "final_force_N")}
+
+
+def task_sweep_chunk(fit_file, criteria: dict, case: str, dt, points: list, out_json: str):
+    """A chunk of sweep points: summaries only (no time series), one JSON file."""
+    from momsafe_cli.sim.closed_loop import simulate_batch
+
+    configs = [_sim_config(fit_file, criteria, case, dt, p) for p in points]
+    rows = simulate_batch(configs, workers=1)
+    out = []
+    for p, r in zip(points, rows):
+        row = {k: v for k, v in p.items() if k != "mc_seed"}
+        row.update({k: v for k, v in r.items() if k != "diagnostics"})
+        row["false_alarm_fraction"] = r["diagnostics"].get("free_motion_false_alarm_fraction")
+        out.append(row)
+    write_text_atomic(out_json, json.dumps(out, sort_keys=True, default=float))
+    return {"points": len(out), "failed": sum(1 for r in out if not r.get("success", True))}
+
+
+def _merge_sweep(chunks: list, out_csv: str):
+    import pandas as pd
+
+    rows = []
+    for subject, path in chunks:
+        for r in json.loads(Path(path).read_text()):
+            li = r.pop("L_index_Ns", None)
+            fp = r.pop("final_position_mm", None) or [None, None]
+            rows.append({"subject": subject, **r, "L_index_x_Ns": li[0] if li else None,
+                         "final_x_mm": fp[0], "final_y_mm": fp[1]})
+    frame = pd.DataFrame(rows)
+    from momsafe_cli.atomic import atomic_path
+
+    with atomic_path(out_csv) as tmp:
+        frame.to_csv(tmp, index=False, float_format="%.6g")
+    return {"rows": len(frame)}
+
+
+def _ingest(subject_dirs: list, store: str):
+    """Validate the selected subjects and write the store; per-subject failures returned."""
+    from momsafe_cli.errors import MomsafeError
+    from momsafe_cli.rawdata import read_subject_dir
+    from momsafe_cli.store import write_store
+
+    subjects, failures = [], {}
+    for d in subject_dirs:
+        try:
+            subjects.append(read_subject_dir(d))
+        except MomsafeError as exc:
+            failures[Path(d).name] = str(exc)
+    if subjects:
+        write_store(subjects, store, source=str(Path(subject_dirs[0]).parent))
+    return {"subjects": [s.subject_id for s in subjects], "folders": {
+        Path(s.source).name: s.subject_id for s in subjects}, "failures": failures}
+
+
+def _criteria(crit: dict, out: str):
+    from momsafe_cli.criteria import criteria as compute
+
+    v = crit["velocity_m_s"]
+    if "l_index_Ns" in crit:
+        record = {"E_index_J": None, "v_c_m_s": v, "L_index_Ns": list(crit["l_index_Ns"]),
+                  "source": "L_index given directly"}
+    elif "energy_J" in crit:
+        record = compute(energy=crit["energy_J"], velocity=v)
+    else:
+        record = compute(region=crit["body_region"], contact=crit["contact"], velocity=v)
+    record["inputs"] = dict(crit)
+    write_text_atomic(out, json.dumps(record, indent=1, sort_keys=True))
+    return record
+
+
+def _report(run_dir: str, output: str, title: str):
+    from momsafe_cli.report import build_report
+
+    summary = build_report(run_dir, output, title=title)
+    return summary.get("verdict", {}) if isinstance(summary, dict) else {}
+
+
+# ----------------------------------------------------------------------------- planning
+
+def select_subjects(spec: PipelineSpec) -> list[Path]:
+    """Subject folders under the raw root whose names match the spec's glob."""
+    from momsafe_cli.rawdata import subject_dirs
+
+    dirs = [d for d in subject_dirs(spec.raw) if fnmatch.fnmatch(d.name, spec.subjects)]
+    if not dirs:
+        raise ConfigError(f"no subject folder under {spec.raw} matches {spec.subjects!r}",
+                          path=spec.path)
+    return dirs
+
+
+def subject_hashes(folder: Path) -> dict:
+    """sha256 of every file the ingest reads in a subject folder (subject.toml, *.csv)."""
+    files = sorted(p for p in folder.iterdir()
+                   if p.is_file() and (p.name == "subject.toml" or p.suffix.lower() == ".csv"))
+    return {f"{folder.name}/{p.name}": sha256_file(p) for p in files}
+
+
+def _mc_seed(base: int, subject: str, index: int) -> int:
+    # Stable across processes and machines (no Python hash randomisation).
+    return (base * 1_000_003 + zlib.crc32(subject.encode()) * 7919 + index) % (2**63)
+
+
+def plan(spec: PipelineSpec, out_dir) -> list[Item]:
+    """Every stage item of the run, with inputs, options and outputs (nothing is run)."""
+    out = Path(out_dir)
+    dirs = select_subjects(spec)
+    hashes = {d.name: subject_hashes(d) for d in dirs}
+    store = layout.store_path(out)
+    items: list[Item] = []
+
+    ingest = Item("ingest", "store", {k: v for h in hashes.values() for k, v in h.items()}, {},
+                  [store], _ingest, ([str(d) for d in dirs], str(store)), local=True)
+    items.append(ingest)
+
+    fit_opts = {"model": spec.fit_model, "bootstrap": spec.fit_bootstrap, "seed": spec.fit_seed}
+    fits = {}
+    for d in dirs:
+        # Outputs are named by subject folder (known before ingest runs).
+        path = layout.fit_path(out, d.name)
+        it = Item("fit", d.name, hashes[d.name], fit_opts, [path], task_fit,
+                  (str(store), d.name, str(path), spec.fit_model, spec.fit_bootstrap,
+                   spec.fit_seed), deps=[ingest.id])
+        fits[d.name] = it
+        items.append(it)
+
+    crit = Item("criteria", "L_index", {}, dict(spec.criteria), [layout.criteria_path(out)],
+                _criteria, (dict(spec.criteria), str(layout.criteria_path(out))), local=True)
+    items.append(crit)
+
+    sims = []
+    for d in dirs:
+        deps = [crit.id] + ([fits[d.name].id] if spec.tissue == "fit" else [])
+        for case in spec.cases:
+            h5, js = layout.sim_path(out, d.name, case), layout.sim_path(out, d.name, case,
+                                                                         ".json")
+            it = Item("simulate", f"{d.name}/{case}", {}, {
+                "scenario": spec.scenario, "case": case, "tissue": spec.tissue,
+                "dt_s": spec.dt_s}, [h5, js], task_simulate, (None, None, case, spec.dt_s,
+                                                             str(h5), str(js)), deps=deps)
+            sims.append(it)
+            items.append(it)
+
+    chunks = []
+    points = spec.sweep_points()
+    if points:
+        for d in dirs:
+            deps = [crit.id] + ([fits[d.name].id] if spec.tissue == "fit" else [])
+            for start in range(0, len(points), spec.sweep_chunk):
+                part = [dict(p) for p in points[start:start + spec.sweep_chunk]]
+                for p in part:
+                    if "mc" in p:
+                        p["mc_seed"] = _mc_seed(spec.monte_carlo_seed, d.name, p["mc"])
+                path = out / SWEEP_DIR / d.name / f"chunk_{start // spec.sweep_chunk:04d}.json"
+                it = Item("sweep", f"{d.name}/{start // spec.sweep_chunk:04d}", {},
+                          {"case": "adjust", "dt_s": spec.dt_s, "points": canonical_hash(part)},
+                          [path], task_sweep_chunk, (None, None, "adjust", spec.dt_s, part,
+                                                     str(path)), deps=deps)
+                chunks.append((d.name, it))
+                items.append(it)
+        merged = out / SWEEP_DIR / SWEEP_SUMMARY
+        items.append(Item("sweep", "summary", {}, {}, [merged], _merge_sweep,
+                          ([(s, str(it.outputs[0])) for s, it in chunks], str(merged)),
+                          deps=[it.id for _, it in chunks], local=True))
+
+    if spec.report_output is not None:
+        pdf = spec.report_output
+        items.append(Item("report", spec.name, {}, {"output": str(pdf), "name": spec.name},
+                          [pdf, pdf.with_name("summary.json"), pdf.with_name("summary.csv")],
+                          _report, (str(out), str(pdf), spec.name),
+                          deps=[it.id for it in items if it.stage in ("fit", "criteria",
+                                                                      "simulate")]
+                          + [it.id for it in items if it.id == "sweep/summary"], local=True))
+    return items
+
+
+def _decide(items: list[Item], cache: Cache, force: bool) -> None:
+    """Fill each item's decision; downstream inputs are the upstream keys (known in advance)."""
+    keys = {}
+    for it in items:
+        for dep in it.deps:
+            it.inputs[dep] = keys[dep]
+        it.decision = cache.decide(it.stage, it.name.replace("/", "__"), it.inputs, it.options,
+                                   it.outputs, force=force)
+        keys[it.id] = it.decision.key
+        it.status = "would run" if it.decision.run else "up to date"
+
+
+def _remove_stale(it: Item, cache: Cache) -> None:
+    for out in it.outputs:
+        Path(out).unlink(missing_ok=True)
+    cache.forget(it.stage, it.name.replace("/", "__"))
+
+
+def _clean_temp_files(out: Path) -> int:
+    """Remove temporary files a killed run left behind (``.<name>.<random>.tmp``)."""
+    n = 0
+    if out.is_dir():
+        for p in out.rglob(".*.tmp"):
+            p.unlink(missing_ok=True)
+            n += 1
+    return n
+
+
+def status(spec: PipelineSpec, out_dir, force: bool = False) -> RunReport:
+    """What a run would do, and why (``--dry-run`` / ``momsafe status``); writes nothing."""
+    out = Path(out_dir)
+    items = plan(spec, out)
+    _decide(items, Cache(out), force)
+    return RunReport(out, items, spec.report_output)
+
+
+def run(spec: PipelineSpec, out_dir, executor, force: bool = False,
+        progress: Callable | None = None) -> RunReport:
+    """Run the pipeline; returns the report (failures are in it, not raised).
+
+    Parameters
+    ----------
+    spec : PipelineSpec
+        The validated pipeline.
+    out_dir : path-like
+        Output directory (never under data/raw).
+    executor : momsafe_cli.pipeline.executor.Executor
+        An entered executor.
+    force : bool
+        Recompute everything.
+    progress : callable, optional
+        ``progress(stage, total)`` returns a context manager with an ``update(n)`` method.
+    """
+    out = guard_not_raw(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    removed = _clean_temp_files(out)
+    if removed:
+        log.info("removed %d temporary files left by an interrupted run", removed)
+    cache = Cache(out)
+    items = plan(spec, out)
+    _decide(items, cache, force)
+    write_text_atomic(out / PIPELINE_RECORD, json.dumps(
+        {"name": spec.name, "pipeline_file": spec.path.name, "raw": spec.raw.name,
+         "subjects": spec.subjects, "fit": {"model": spec.fit_model,
+                                            "bootstrap": spec.fit_bootstrap},
+         "criteria": spec.criteria, "cases": list(spec.cases), "tissue": spec.tissue,
+         "dt_s": spec.dt_s, "sweep_points": len(spec.sweep_points())}, indent=1,
+        sort_keys=True))
+    by_id = {it.id: it for it in items}
+
+    for stage in STAGES:
+        stage_items = [it for it in items if it.stage == stage]
+        if not stage_items:
+            continue
+        todo = []
+        for it in stage_items:
+            bad = [d for d in it.deps if by_id[d].status in ("failed", "skipped")]
+            if stage == "fit" and it.name in failed_ingest(by_id):
+                bad.append(f"ingest of {it.name}: {failed_ingest(by_id)[it.name]}")
+            if stage == "report":
+                _redecide_report(it, by_id, cache, force)
+            elif bad:
+                it.status, it.message = "skipped", f"upstream failed: {bad[0]}"
+                _remove_stale(it, cache)
+                continue
+            if not it.decision.run:
+                it.status = "reused"
+                continue
+            _bind(it, by_id, spec)
+            todo.append(it)
+        if todo:
+            log.info("%s: running %d of %d", stage, len(todo), len(stage_items))
+            ctx = progress(stage, len(todo)) if progress else None
+            bar = ctx.__enter__() if ctx else None
+            try:
+                local = [it for it in todo if it.local]
+                remote = [it for it in todo if not it.local]
+                from momsafe_cli.pipeline.executor import Executor
+
+                tick = None if bar is None else (lambda: bar.update(1))
+                outcomes = Executor("local", 1).map(_call, [(it.task, it.args) for it in local],
+                                                    tick)
+                outcomes += executor.map(_call, [(it.task, it.args) for it in remote], tick)
+            finally:
+                if ctx:
+                    ctx.__exit__(None, None, None)
+            for it, outcome in zip(local + remote, outcomes):
+                if outcome.ok:
+                    it.status, it.value = "ran", outcome.value
+                    if stage == "ingest" and outcome.value["failures"]:
+                        it.message = f"{len(outcome.value['failures'])} subject(s) rejected"
+                        # Not stamped: the rejected subjects are re-read and re-reported next run.
+                    else:
+                        cache.record(it.stage, it.name.replace("/", "__"), it.inputs,
+                                     it.options, it.outputs)
+                else:
+                    it.status, it.message = "failed", outcome.error
+                    _remove_stale(it, cache)
+    return RunReport(out, items, spec.report_output)
+
+
+def _call(task, args):
+    return task(*args)
+
+
+def failed_ingest(by_id: dict) -> dict:
+    """Subject folders the ingest rejected this run: folder -> error."""
+    it = by_id["ingest/store"]
+    return (it.value or {}).get("failures", {}) if it.status == "ran" else {}
+
+
+def _redecide_report(it: Item, by_id: dict, cache: Cache, force: bool) -> None:
+    """The report covers what succeeded: its inputs are the keys of the finished items and a
+    marker for each failed one, so a later fix of a failed subject rebuilds the report."""
+    for dep in it.deps:
+        it.inputs[dep] = (it.inputs[dep] if by_id[dep].status in ("ran", "reused")
+                          else "failed")
+    it.decision = cache.decide(it.stage, it.name, it.inputs, it.options, it.outputs, force=force)
+
+
+def _bind(it: Item, by_id: dict, spec: PipelineSpec) -> None:
+    """Fill in arguments known only after upstream stages ran (fit file, criteria record)."""
+    if it.stage in ("simulate", "sweep") and it.task is not _merge_sweep:
+        subject = it.name.split("/")[0]
+        fit_file = str(by_id[f"fit/{subject}"].outputs[0]) if spec.tissue == "fit" else None
+        crit = json.loads(Path(by_id["criteria/L_index"].outputs[0]).read_text())
+        crit.pop("inputs", None)
+        it.args = (fit_file, crit) + tuple(it.args[2:])
