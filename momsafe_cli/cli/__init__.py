@@ -21,6 +21,8 @@ COMMANDS = {
     "fit": "momsafe_cli.cli.fit:fit",
     "simulate": "momsafe_cli.cli.simulate:simulate",
     "criteria": "momsafe_cli.cli.criteria:criteria",
+    "run": "momsafe_cli.cli.run:run",
+    "status": "momsafe_cli.cli.run:status",
 }
 
 
