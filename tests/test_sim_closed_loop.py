@@ -113,11 +113,12 @@ def test_safe_stop_triggers_after_contact(paper):
     assert 10.4 < d["safe_stop_s"] < 11.0
 
 
-def test_step_halving_changes_peak_momentum_below_1pct(paper):
-    for case, (s, k) in {"adjust": ("adjust", True), "none": ("none", True)}.items():
-        fine = simulate(strategy=s, compensator=k, dt=5e-5).summary["peak_contact_momentum_Ns"]
-        base = paper[case].summary["peak_contact_momentum_Ns"]
-        assert abs(fine / base - 1.0) < 0.01
+@pytest.mark.parametrize("case", ["adjust", "none", "no-compensator", "safe-stop"])
+def test_step_halving_changes_peak_momentum_below_1pct(paper, case):
+    from momsafe_cli.sim import case_config
+    fine = simulate(case_config(case, dt=5e-5)).summary["peak_contact_momentum_Ns"]
+    base = paper[case].summary["peak_contact_momentum_Ns"]
+    assert abs(fine / base - 1.0) < 0.01
 
 
 def test_fit_tissue_changes_the_run():
