@@ -247,3 +247,26 @@ def test_disk_cache_depends_on_every_model_source():
     for mod in kernel._dependencies():
         h.update(open(inspect.getfile(mod), "rb").read())
     assert stamp[1] == h.hexdigest()
+
+
+def test_load_run_rejects_other_files(tmp_path):
+    import h5py
+
+    from momsafe_cli.errors import InputError
+    from momsafe_cli.sim import load_run
+    with pytest.raises(InputError, match="not found"):
+        load_run(tmp_path / "nope.h5")
+    junk = tmp_path / "junk.h5"
+    junk.write_bytes(b"not hdf5 at all")
+    with pytest.raises(InputError):
+        load_run(junk)
+    other = tmp_path / "other.h5"
+    with h5py.File(other, "w") as f:
+        f.attrs["format"] = "something-else"
+    with pytest.raises(InputError, match="not a momsafe run file"):
+        load_run(other)
+    broken = tmp_path / "broken.h5"
+    with h5py.File(broken, "w") as f:
+        f.attrs["format"] = "momsafe-run/1"
+    with pytest.raises(InputError, match="damaged"):
+        load_run(broken)

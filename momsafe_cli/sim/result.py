@@ -167,3 +167,5 @@ def load_run(path) -> SimResult:
                              success=bool(f.attrs["success"]), message=str(f.attrs["message"]))
     except OSError as exc:
         raise InputError(f"cannot read run file: {exc}", path=path) from None
+    except (KeyError, ValueError) as exc:   # a damaged file: missing group, attribute, JSON
+        raise InputError(f"damaged run file ({type(exc).__name__}: {exc})", path=path) from None
