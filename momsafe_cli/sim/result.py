@@ -126,6 +126,7 @@ class SimResult:
                                             compression_opts=4, shuffle=True)
                     ds.attrs["unit"] = self.units[name]
                     ds.attrs["description"] = desc.get(name, "")
+            _default_permissions(tmp)
         return Path(path)
 
     def save_summary_json(self, path) -> Path:
@@ -138,6 +139,15 @@ class SimResult:
     def load(cls, path) -> "SimResult":
         """Read a run file written by :meth:`save_h5`."""
         return load_run(path)
+
+
+def _default_permissions(path) -> None:
+    """Give a file the permissions a normal open() would (the temporary file is 0600)."""
+    import os
+
+    mask = os.umask(0)
+    os.umask(mask)
+    os.chmod(path, 0o666 & ~mask)
 
 
 def load_run(path) -> SimResult:
