@@ -81,9 +81,16 @@ class Executor:
         self._stack.close()
         return False
 
-    def map(self, fn: Callable, arg_list: Sequence[tuple], progress=None) -> list[Outcome]:
-        """Run ``fn(*args)`` for each args tuple; ``progress`` is called once per finished task."""
-        tick = progress or (lambda: None)
+    def map(self, fn: Callable, arg_list: Sequence[tuple], on_done=None) -> list[Outcome]:
+        """Run ``fn(*args)`` for each args tuple, results in submission order.
+
+        ``on_done(index, outcome)`` is called in this process as each task finishes (so that
+        finished work can be recorded at once, not at the end of the batch).
+        """
+        def tick(i):
+            if on_done is not None:
+                on_done(i, results[i])
+
         results: list[Outcome | None] = [None] * len(arg_list)
         if self._client is not None:
             from dask.distributed import as_completed as dask_completed
@@ -92,14 +99,14 @@ class Executor:
                        for i, args in enumerate(arg_list)}
             for fut in dask_completed(futures):
                 results[futures[fut]] = fut.result()
-                tick()
+                tick(futures[fut])
         elif self._pool is not None:
             futures = {self._pool.submit(_guarded, fn, args): i for i, args in enumerate(arg_list)}
             for fut in as_completed(futures):
                 results[futures[fut]] = fut.result()
-                tick()
+                tick(futures[fut])
         else:
             for i, args in enumerate(arg_list):
                 results[i] = _guarded(fn, args)
-                tick()
+                tick(i)
         return results  # type: ignore[return-value]

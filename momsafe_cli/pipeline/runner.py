@@ -13,6 +13,7 @@ and an item's stamp only after its outputs, so a run killed at any moment resume
 
 from __future__ import annotations
 
+import contextlib
 import fnmatch
 import json
 import logging
@@ -26,11 +27,12 @@ from momsafe_cli import layout
 from momsafe_cli.atomic import guard_not_raw, sha256_file, write_text_atomic
 from momsafe_cli.errors import ConfigError, InputError
 from momsafe_cli.pipeline.cache import Cache, Decision, canonical_hash
+from momsafe_cli.pipeline.executor import Executor
 from momsafe_cli.pipeline.spec import PipelineSpec
 
 log = logging.getLogger(__name__)
 
-STAGES = ("ingest", "fit", "criteria", "simulate", "sweep", "report")
+STAGES = ("ingest", "fit", "criteria", "simulate", "sweep", "sweep-summary", "report")
 SWEEP_DIR = "sweep"
 SWEEP_SUMMARY = "summary.csv"
 PIPELINE_RECORD = "pipeline.json"
@@ -47,7 +49,8 @@ class Item:
     outputs: list
     task: Callable | None = None
     args: tuple = ()
-    deps: list = field(default_factory=list)
+    deps: list = field(default_factory=list)  # upstream items whose keys are inputs
+    after: list = field(default_factory=list)  # upstream items needed first (order only)
     local: bool = False  # run in the main process (cheap, or writes a shared file)
     decision: Decision | None = None
     status: str = "pending"  # would run | up to date | ran | reused | failed | skipped
@@ -324,7 +327,7 @@ def plan(spec: PipelineSpec, out_dir) -> list[Item]:
         path = layout.fit_path(out, d.name)
         it = Item("fit", d.name, hashes[d.name], fit_opts, [path], task_fit,
                   (str(store), d.name, str(path), spec.fit_model, spec.fit_bootstrap,
-                   spec.fit_seed), deps=[ingest.id])
+                   spec.fit_seed), after=[ingest.id])
         fits[d.name] = it
         items.append(it)
 
@@ -363,7 +366,7 @@ def plan(spec: PipelineSpec, out_dir) -> list[Item]:
                 chunks.append((d.name, it))
                 items.append(it)
         merged = out / SWEEP_DIR / SWEEP_SUMMARY
-        items.append(Item("sweep", "summary", {}, {}, [merged], _merge_sweep,
+        items.append(Item("sweep-summary", "csv", {}, {}, [merged], _merge_sweep,
                           ([(s, str(it.outputs[0])) for s, it in chunks], str(merged)),
                           deps=[it.id for _, it in chunks], local=True))
 
@@ -374,7 +377,7 @@ def plan(spec: PipelineSpec, out_dir) -> list[Item]:
                           _report, (str(out), str(pdf), spec.name),
                           deps=[it.id for it in items if it.stage in ("fit", "criteria",
                                                                       "simulate")]
-                          + [it.id for it in items if it.id == "sweep/summary"], local=True))
+                          + [it.id for it in items if it.stage == "sweep-summary"], local=True))
     return items
 
 
@@ -454,7 +457,7 @@ def run(spec: PipelineSpec, out_dir, executor, force: bool = False,
             continue
         todo = []
         for it in stage_items:
-            bad = [d for d in it.deps if by_id[d].status in ("failed", "skipped")]
+            bad = [d for d in it.deps + it.after if by_id[d].status in ("failed", "skipped")]
             if stage == "fit" and it.name in failed_ingest(by_id):
                 bad.append(f"ingest of {it.name}: {failed_ingest(by_id)[it.name]}")
             if stage == "report":
@@ -470,33 +473,35 @@ def run(spec: PipelineSpec, out_dir, executor, force: bool = False,
             todo.append(it)
         if todo:
             log.info("%s: running %d of %d", stage, len(todo), len(stage_items))
-            ctx = progress(stage, len(todo)) if progress else None
-            bar = ctx.__enter__() if ctx else None
-            try:
-                local = [it for it in todo if it.local]
-                remote = [it for it in todo if not it.local]
-                from momsafe_cli.pipeline.executor import Executor
+            local = [it for it in todo if it.local]
+            remote = [it for it in todo if not it.local]
+            bar_cm = progress(stage, len(todo)) if progress else contextlib.nullcontext()
+            with bar_cm as bar:
+                def finished(batch, i, outcome):
+                    _finish(batch[i], outcome, cache)
+                    if bar is not None:
+                        bar.update(1)
 
-                tick = None if bar is None else (lambda: bar.update(1))
-                outcomes = Executor("local", 1).map(_call, [(it.task, it.args) for it in local],
-                                                    tick)
-                outcomes += executor.map(_call, [(it.task, it.args) for it in remote], tick)
-            finally:
-                if ctx:
-                    ctx.__exit__(None, None, None)
-            for it, outcome in zip(local + remote, outcomes):
-                if outcome.ok:
-                    it.status, it.value = "ran", outcome.value
-                    if stage == "ingest" and outcome.value["failures"]:
-                        it.message = f"{len(outcome.value['failures'])} subject(s) rejected"
-                        # Not stamped: the rejected subjects are re-read and re-reported next run.
-                    else:
-                        cache.record(it.stage, it.name.replace("/", "__"), it.inputs,
-                                     it.options, it.outputs)
-                else:
-                    it.status, it.message = "failed", outcome.error
-                    _remove_stale(it, cache)
+                Executor("local", 1).map(_call, [(it.task, it.args) for it in local],
+                                         lambda i, o: finished(local, i, o))
+                executor.map(_call, [(it.task, it.args) for it in remote],
+                             lambda i, o: finished(remote, i, o))
     return RunReport(out, items, spec.report_output)
+
+
+def _finish(it: Item, outcome, cache: Cache) -> None:
+    """Record a finished item at once: its stamp after its outputs, or its failure."""
+    if outcome.ok:
+        it.status, it.value = "ran", outcome.value
+        if it.stage == "ingest" and outcome.value["failures"]:
+            it.message = f"{len(outcome.value['failures'])} subject(s) rejected"
+            # Not stamped: the rejected subjects are re-read and re-reported next run.
+        else:
+            cache.record(it.stage, it.name.replace("/", "__"), it.inputs, it.options,
+                         it.outputs)
+    else:
+        it.status, it.message = "failed", outcome.error
+        _remove_stale(it, cache)
 
 
 def _call(task, args):

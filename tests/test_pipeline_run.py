@@ -1,0 +1,222 @@
+"""momsafe run end to end on a small study: caching, reasons, isolation, resume, executors."""
+
+import json
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from momsafe_cli.cli import cli
+from momsafe_cli.pipeline import runner
+from momsafe_cli.pipeline.executor import Executor
+from momsafe_cli.pipeline.spec import load_spec
+
+REPO = Path(__file__).resolve().parents[1]
+VOLATILE = {"elapsed_s", "wall_time_s"}  # timings: the only fields allowed to differ
+
+
+def _project(tmp_path, subjects=("S01", "S02"), extra="", report=False):
+    root = tmp_path / "proj"
+    for s in subjects:
+        shutil.copytree(REPO / "data" / "raw" / s, root / "data" / "raw" / s)
+    (root / "pipelines").mkdir(parents=True)
+    spec = root / "pipelines" / "small.toml"
+    spec.write_text(f"""
+[pipeline]
+name = "small"
+[criteria]
+l_index_Ns = 10.0
+[simulate]
+cases = ["adjust", "none"]
+{extra}
+[report]
+enabled = {"true" if report else "false"}
+""")
+    return root, spec
+
+
+def _run(spec, out, workers=1, kind="local", force=False):
+    with Executor(kind, workers) as ex:
+        return runner.run(load_spec(spec), out, ex, force=force)
+
+
+def _strip(obj):
+    if isinstance(obj, dict):
+        return {k: _strip(v) for k, v in obj.items() if k not in VOLATILE}
+    if isinstance(obj, list):
+        return [_strip(v) for v in obj]
+    return obj
+
+
+def _results(out: Path) -> dict:
+    """Every JSON and CSV result under ``out`` (not stamps), timings removed."""
+    found = {}
+    for p in sorted(out.rglob("*")):
+        rel = str(p.relative_to(out))
+        if rel.startswith(".momsafe") or p.name == "pipeline.json":
+            continue
+        if p.suffix == ".json":
+            found[rel] = _strip(json.loads(p.read_text()))
+        elif p.suffix == ".csv":
+            found[rel] = p.read_text()
+    return found
+
+
+def _statuses(report):
+    return {it.id: it.status for it in report.items}
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("small")
+    root, spec = _project(tmp)
+    out = root / "out"
+    first = _run(spec, out)
+    return root, spec, out, first
+
+
+def test_cold_run_runs_every_item(small):
+    root, spec, out, first = small
+    assert set(_statuses(first).values()) == {"ran"}
+    assert not first.failures
+    assert (out / "fits" / "S01" / "fit.json").is_file()
+    summary = json.loads((out / "sims" / "S02" / "adjust.json").read_text())
+    assert summary["strategy"] == "adjust" and summary["L_index_Ns"] == [10.0, 10.0]
+    crit = json.loads((out / "criteria.json").read_text())
+    assert crit["L_index_Ns"] == [10.0, 10.0] and crit["source"] == "L_index given directly"
+
+
+def test_warm_rerun_recomputes_nothing(small):
+    root, spec, out, _ = small
+    before = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()}
+    again = _run(spec, out)
+    assert set(_statuses(again).values()) == {"reused"}
+    after = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()}
+    changed = [p for p in after if before.get(p) != after[p] and p.name != "pipeline.json"]
+    assert changed == []
+
+
+def test_changed_raw_file_reruns_only_that_subject_and_says_why(tmp_path):
+    root, spec = _project(tmp_path)
+    out = root / "out"
+    _run(spec, out)
+    csv = sorted((root / "data/raw/S02").glob("*.csv"))[0]
+    lines = csv.read_text().splitlines()
+    i = len(lines) // 2
+    t, pos, force = lines[i].split(",")
+    lines[i] = f"{t},{pos},{float(force) + 0.01:.4f}"
+    csv.write_text("\n".join(lines) + "\n")
+
+    plan = runner.status(load_spec(spec), out)
+    why = {it.id: it.decision.reason for it in plan.items}
+    assert why["ingest/store"] == f"input S02/{csv.name} changed"
+    assert why["fit/S02"] == f"input S02/{csv.name} changed"
+    assert why["fit/S01"] == "up to date"
+    assert why["simulate/S02/adjust"] == "input fit/S02 changed"
+    assert why["simulate/S01/none"] == "up to date"
+
+    again = _statuses(_run(spec, out))
+    assert again["fit/S02"] == "ran" and again["simulate/S02/none"] == "ran"
+    assert again["fit/S01"] == "reused" and again["simulate/S01/adjust"] == "reused"
+
+    forced = _run(spec, out, force=True)
+    assert set(_statuses(forced).values()) == {"ran"}
+
+
+def test_bad_subject_is_isolated(tmp_path):
+    root, spec = _project(tmp_path)
+    bad = root / "data/raw/S09"
+    shutil.copytree(root / "data/raw/S01", bad)
+    toml = bad / "subject.toml"
+    toml.write_text(toml.read_text().replace('subject_id = "S01"', 'subject_id = "S09"'))
+    csv = sorted(bad.glob("*.csv"))[1]
+    lines = csv.read_text().splitlines()
+    lines[5] = lines[5].split(",")[0] + ",abc," + lines[5].split(",")[2]
+    csv.write_text("\n".join(lines) + "\n")
+
+    out = root / "out"
+    result = CliRunner().invoke(cli, ["run", str(spec), "-o", str(out)])
+    assert result.exit_code == 1, result.output
+    assert "Traceback" not in result.output
+    assert f"{csv.name}:6" in result.output  # the file and line of the bad cell
+    assert "skipped fit/S09" in result.output.replace("  ", " ") or "fit/S09" in result.output
+    assert (out / "sims/S01/adjust.json").is_file() and (out / "sims/S02/none.json").is_file()
+    assert not (out / "fits/S09").exists()
+
+
+def test_malformed_pipeline_file_is_named(tmp_path):
+    root, spec = _project(tmp_path)
+    spec.write_text("[fit]\nmodel = 'ode'\nbootstrap = -3\n")
+    result = CliRunner().invoke(cli, ["run", str(spec)])
+    assert result.exit_code == 2
+    assert str(spec) in result.output and "[fit] bootstrap" in result.output
+    assert "Traceback" not in result.output
+
+
+def test_dry_run_and_status_write_nothing(tmp_path):
+    root, spec = _project(tmp_path)
+    out = root / "out"
+    result = CliRunner().invoke(cli, ["run", str(spec), "-o", str(out), "--dry-run"])
+    assert result.exit_code == 0, result.output
+    assert "fit/S01" in result.output and "no previous run" in result.output
+    assert not out.exists()
+    result = CliRunner().invoke(cli, ["status", str(spec), "-o", str(out), "--json"])
+    doc = json.loads(result.output)
+    assert {i["status"] for i in doc["items"]} == {"would run"}
+
+
+def test_killed_run_resumes_to_the_same_results(small, tmp_path):
+    root, spec, reference_out, _ = small
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "momsafe_cli", "run", str(spec), "-o", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    stamp = out / ".momsafe/stamps/fit/S01.json"
+    while time.time() < deadline and not stamp.exists():
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (out / "sims/S02/none.json").exists(), "the run finished before it was killed"
+    resumed = _run(spec, out)
+    statuses = _statuses(resumed)
+    assert statuses["fit/S01"] == "reused"  # finished work is kept
+    assert not list(out.rglob(".*.tmp"))
+    assert _results(out) == _results(reference_out)
+
+
+def test_parallel_and_dask_give_identical_results(small, tmp_path):
+    root, spec, reference_out, _ = small
+    _run(spec, tmp_path / "two", workers=2)
+    assert _results(tmp_path / "two") == _results(reference_out)
+    _run(spec, tmp_path / "dask", workers=2, kind="dask")
+    assert _results(tmp_path / "dask") == _results(reference_out)
+
+
+def test_sweep_chunks_and_monte_carlo_are_deterministic(tmp_path):
+    sweep = """
+[sweep]
+l_index_Ns = [8.0, 12.0]
+v_c_m_s = [0.2, 0.25]
+monte_carlo = { samples = 2, seed = 3 }
+chunk = 3
+"""
+    root, spec = _project(tmp_path, subjects=("S01",), extra=sweep)
+    first = _run(spec, root / "a")
+    assert not first.failures
+    assert sum(1 for it in first.items if it.stage == "sweep") == 3  # 8 points in chunks of 3
+    import pandas as pd
+
+    frame = pd.read_csv(root / "a/sweep/summary.csv")
+    assert len(frame) == 8
+    assert set(frame["l_index_Ns"]) == {8.0, 12.0} and set(frame["mc"]) == {0, 1}
+    # Larger limits let more momentum through before the adjustment engages.
+    assert (frame.groupby("l_index_Ns")["peak_estimated_momentum_Ns"].max().diff().iloc[-1]
+            > 0)
+    _run(spec, root / "b", workers=2)
+    assert (root / "b/sweep/summary.csv").read_text() == \
+        (root / "a/sweep/summary.csv").read_text()
