@@ -23,10 +23,12 @@ def _out_dir(spec, out):
 def _table(report, verbose: bool) -> str:
     lines = []
     counts = report.counts()
-    lines.append(f"{'stage':<10} {'ran':>5} {'reused':>7} {'failed':>7} {'skipped':>8}")
+    lines.append(f"{'stage':<14} {'ran':>5} {'reused':>7} {'failed':>7} {'skipped':>8} "
+                 f"{'time':>8}")
     for stage, c in counts.items():
-        lines.append(f"{stage:<10} {c.get('ran', 0):>5} {c.get('reused', 0):>7} "
-                     f"{c.get('failed', 0):>7} {c.get('skipped', 0):>8}")
+        secs = report.stage_seconds.get(stage, 0.0)
+        lines.append(f"{stage:<14} {c.get('ran', 0):>5} {c.get('reused', 0):>7} "
+                     f"{c.get('failed', 0):>7} {c.get('skipped', 0):>8} {secs:>7.2f}s")
     for it in report.items:
         if it.status == "ran" and verbose:
             lines.append(f"  ran     {it.id}: {it.decision.reason}")

@@ -18,6 +18,7 @@ import fnmatch
 import json
 import logging
 import math
+import time
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -69,6 +70,7 @@ class RunReport:
     out_dir: Path
     items: list
     report_path: Path | None = None
+    stage_seconds: dict = field(default_factory=dict)
 
     def counts(self) -> dict:
         out: dict = {}
@@ -85,6 +87,7 @@ class RunReport:
         return {"out_dir": str(self.out_dir),
                 "report": str(self.report_path) if self.report_path else None,
                 "counts": self.counts(),
+                "stage_seconds": self.stage_seconds,
                 "items": [{"id": it.id, "status": it.status,
                            "reason": it.decision.reason if it.decision else "",
                            "message": it.message} for it in self.items]}
@@ -450,11 +453,13 @@ def run(spec: PipelineSpec, out_dir, executor, force: bool = False,
          "dt_s": spec.dt_s, "sweep_points": len(spec.sweep_points())}, indent=1,
         sort_keys=True))
     by_id = {it.id: it for it in items}
+    seconds = {}
 
     for stage in STAGES:
         stage_items = [it for it in items if it.stage == stage]
         if not stage_items:
             continue
+        started = time.perf_counter()
         todo = []
         for it in stage_items:
             bad = [d for d in it.deps + it.after if by_id[d].status in ("failed", "skipped")]
@@ -486,7 +491,8 @@ def run(spec: PipelineSpec, out_dir, executor, force: bool = False,
                                          lambda i, o: finished(local, i, o))
                 executor.map(_call, [(it.task, it.args) for it in remote],
                              lambda i, o: finished(remote, i, o))
-    return RunReport(out, items, spec.report_output)
+        seconds[stage] = round(time.perf_counter() - started, 3)
+    return RunReport(out, items, spec.report_output, seconds)
 
 
 def _finish(it: Item, outcome, cache: Cache) -> None:
