@@ -1,7 +1,6 @@
 """The external-momentum observer block alone against eqs. 16 and 17 (MODEL.md §4)."""
 
 import numpy as np
-import pytest
 from scipy import signal
 
 from momsafe_cli.control.observer import observer_outputs, observer_rates

@@ -146,9 +146,9 @@ def _sim_config(fit_file, criteria: dict, case: str, dt, point: dict | None = No
     import dataclasses
 
     from momsafe_cli.sim import SimConfig, get_scenario
+    from momsafe_cli.sim.closed_loop import case_config
     from momsafe_cli.tissue.model import PARAM_NAMES, TissueParams
 
-    strategy, compensator = layout.CASES[case]
     point = point or {}
     tissue, source, doc = _tissue(fit_file)
     v_c = point.get("v_c_m_s", criteria["v_c_m_s"])
@@ -169,10 +169,10 @@ def _sim_config(fit_file, criteria: dict, case: str, dt, point: dict | None = No
     g = dataclasses.replace(PAPER_GAINS, **{k: (v if k == "gc" else (v, v))
                                             for k, v in gains.items()})
     kw = {} if dt is None else {"dt": dt}
-    return SimConfig(scenario=get_scenario("paper-clamp", approach_speed=float(v_c)),
-                     tissue=tissue, tissue_source=source, strategy=strategy,
-                     compensator=compensator, l_index=tuple(float(x) for x in l_index),
-                     gains=g, criteria=criteria, **kw)
+    base = SimConfig(scenario=get_scenario("paper-clamp", approach_speed=float(v_c)),
+                     tissue=tissue, tissue_source=source,
+                     l_index=tuple(float(x) for x in l_index), gains=g, criteria=criteria, **kw)
+    return case_config(case, base)
 
 
 def draw_tissue(fit_doc: dict, seed: int):
@@ -205,15 +205,14 @@ def task_simulate(fit_file, criteria: dict, case: str, dt, out_h5: str, out_json
     config = _sim_config(fit_file, criteria, case, dt)
     res = simulate(config)
     res.save_h5(out_h5)
-    record = dict(res.summary, diagnostics=res.diagnostics, success=res.success,
-                  message=res.message)
-    write_text_atomic(out_json, json.dumps(record, indent=1, sort_keys=True, default=float))
+    write_text_atomic(out_json, json.dumps(res.record(), indent=1, sort_keys=True))
     return {k: res.summary[k] for k in ("peak_force_N", "final_force_N")}
 
 
 def task_sweep_chunk(fit_file, criteria: dict, case: str, dt, points: list, out_json: str):
     """A chunk of sweep points: summaries only (no time series), one JSON file."""
     from momsafe_cli.sim.closed_loop import simulate_batch
+    from momsafe_cli.sim.result import json_ready
 
     configs = [_sim_config(fit_file, criteria, case, dt, p) for p in points]
     rows = simulate_batch(configs, workers=1)
@@ -223,7 +222,7 @@ def task_sweep_chunk(fit_file, criteria: dict, case: str, dt, points: list, out_
         row.update({k: v for k, v in r.items() if k != "diagnostics"})
         row["false_alarm_fraction"] = r["diagnostics"].get("free_motion_false_alarm_fraction")
         out.append(row)
-    write_text_atomic(out_json, json.dumps(out, sort_keys=True, default=float))
+    write_text_atomic(out_json, json.dumps(json_ready(out), sort_keys=True))
     return {"points": len(out), "failed": sum(1 for r in out if not r.get("success", True))}
 
 

@@ -15,7 +15,7 @@ import numpy as np
 
 from momsafe_cli.errors import SimulationError
 from momsafe_cli.sim.config import SimConfig
-from momsafe_cli.sim.result import SUMMARY_KEYS, SimResult, _clean
+from momsafe_cli.sim.result import SUMMARY_KEYS, SimResult, json_ready
 
 
 def _run_arrays(config: SimConfig, record: bool = True):
@@ -123,7 +123,7 @@ def simulate(config: SimConfig | None = None, *, raise_on_failure: bool = True,
     summary, diagnostics = _summaries(config, summ)
     diagnostics["wall_time_s"] = wall
     return SimResult(t=signals["t"], signals=signals, units=units, summary=summary,
-                     diagnostics=diagnostics, config=_clean(config.to_dict()),
+                     diagnostics=diagnostics, config=json_ready(config.to_dict()),
                      success=success, message=message)
 
 

@@ -22,12 +22,12 @@ SUMMARY_KEYS = ("scenario", "strategy", "compensator", "L_index_Ns",
                 "free_motion_peak_estimated_momentum_Ns", "steady_contact_error_mm")
 
 
-def _clean(v):
+def json_ready(v):
     """NaN -> None, numpy scalars -> Python (JSON-ready)."""
     if isinstance(v, (list, tuple)):
-        return [_clean(x) for x in v]
+        return [json_ready(x) for x in v]
     if isinstance(v, dict):
-        return {k: _clean(x) for k, x in v.items()}
+        return {k: json_ready(x) for k, x in v.items()}
     if isinstance(v, (np.floating, float)):
         return None if math.isnan(v) else float(v)
     if isinstance(v, np.integer):
@@ -113,9 +113,9 @@ class SimResult:
         with atomic_path(path, suffix=".h5.tmp") as tmp:
             with h5py.File(tmp, "w") as f:
                 f.attrs["format"] = RUN_FORMAT
-                f.attrs["summary"] = json.dumps(_clean(self.summary))
-                f.attrs["diagnostics"] = json.dumps(_clean(self.diagnostics))
-                f.attrs["config"] = json.dumps(_clean(self.config))
+                f.attrs["summary"] = json.dumps(json_ready(self.summary))
+                f.attrs["diagnostics"] = json.dumps(json_ready(self.diagnostics))
+                f.attrs["config"] = json.dumps(json_ready(self.config))
                 f.attrs["success"] = bool(self.success)
                 f.attrs["message"] = self.message
                 d = f.create_dataset("t", data=self.t)
@@ -126,28 +126,24 @@ class SimResult:
                                             compression_opts=4, shuffle=True)
                     ds.attrs["unit"] = self.units[name]
                     ds.attrs["description"] = desc.get(name, "")
-            _default_permissions(tmp)
         return Path(path)
+
+    def record(self) -> dict:
+        """The summary with diagnostics, success and message (JSON-ready): what a pipeline
+        stores beside each run file."""
+        return json_ready(dict(self.summary, diagnostics=self.diagnostics,
+                               success=self.success, message=self.message))
 
     def save_summary_json(self, path) -> Path:
         """Write the JSON summary (the ``--json`` record) atomically."""
         from momsafe_cli.atomic import write_text_atomic
 
-        return write_text_atomic(path, json.dumps(_clean(self.summary), indent=2) + "\n")
+        return write_text_atomic(path, json.dumps(json_ready(self.summary), indent=2) + "\n")
 
     @classmethod
     def load(cls, path) -> "SimResult":
         """Read a run file written by :meth:`save_h5`."""
         return load_run(path)
-
-
-def _default_permissions(path) -> None:
-    """Give a file the permissions a normal open() would (the temporary file is 0600)."""
-    import os
-
-    mask = os.umask(0)
-    os.umask(mask)
-    os.chmod(path, 0o666 & ~mask)
 
 
 def load_run(path) -> SimResult:
