@@ -62,11 +62,14 @@ def cli(verbose: int) -> None:
     """momsafe: is a clamped human kept safe by a momentum-bounding robot controller?
 
     \b
-    Typical session on the bundled data:
-      momsafe ingest data/raw -o out/store.h5
-      momsafe fit data/raw -o out/fits
-      momsafe criteria --body-region upper_arm_elbow --transient
-      momsafe simulate --tissue out/fits/S01/fit.json --json
+    The whole study on the bundled data (writes reports/upper_arm_validation.pdf):
+      momsafe run
+    Stage by stage:
+      momsafe ingest data/raw -o out/run/store.h5
+      momsafe fit out/run/store.h5 -o out/run/fits
+      momsafe criteria --body-region upper_arm_elbow --transient --json
+      momsafe simulate --tissue out/run/fits/S01/fit.json --json
+      momsafe report out/run -o reports/run.pdf
     """
     level = logging.WARNING - 10 * verbose
     logging.basicConfig(level=max(level, logging.DEBUG),
