@@ -1,0 +1,21 @@
+"""The validation report (``momsafe report``): one PDF that compares the observer with ground
+truth, the tissue fits with the truth and Table I, and the safety strategies.
+
+Public API::
+
+    from momsafe_cli.report import build_report
+    summary = build_report("out/upper_arm_validation", "reports/upper_arm_validation.pdf")
+
+Modules: :mod:`~momsafe_cli.report.collect` (read and check a run directory),
+:mod:`~momsafe_cli.report.checks` (the verdict as data, bounds as named constants),
+:mod:`~momsafe_cli.report.analysis` (observer metrics, eq. 16, lag),
+:mod:`~momsafe_cli.report.figures` (one function per page, the house style),
+:mod:`~momsafe_cli.report.build` (the PDF and the summary files, written atomically).
+"""
+
+
+def build_report(run_dir, output, *, title=None):
+    """See :func:`momsafe_cli.report.build.build_report`."""
+    from momsafe_cli.report.build import build_report as _build
+
+    return _build(run_dir, output, title=title)

@@ -1,0 +1,294 @@
+"""Read a run directory into a plain :class:`ReportData` object, checking what is there.
+
+A run directory (``momsafe_cli.layout``) holds the outputs of the stages::
+
+    store.h5                      ingest      (trials: measured force vs compression)
+    fits/<subject>/fit.json       fit         (one per subject)
+    criteria.json                 criteria    (E_index, v_c, L_index and their source)
+    sims/<subject>/<case>.h5      simulate    (one closed-loop run per subject and case)
+    pipeline.json                 optional: the pipeline's name and options
+    sweep/summary.csv             optional: a parameter sweep (one row per run)
+
+Anything missing raises :class:`~momsafe_cli.errors.StageMissingError` naming the stage to
+run; a file from an older or foreign format raises :class:`~momsafe_cli.errors.InputError`
+saying which stage to re-run.  The ``adjust`` case (the controller under test) is required for
+every fitted subject; the baselines (``none``, ``no-compensator``, ``safe-stop``) are optional
+and shown as "not run" when absent.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from momsafe_cli.errors import InputError, StageMissingError
+from momsafe_cli.layout import (CASES, CRITERIA_NAME, FIT_NAME, FITS_DIR, SIMS_DIR, STORE_NAME,
+                                criteria_path, fit_path, sim_path, store_path)
+
+#: The case every subject must have: the controller under test.
+REQUIRED_CASE = "adjust"
+#: Keys a criteria.json must hold.
+CRITERIA_KEYS = ("E_index_J", "v_c_m_s", "L_index_Ns", "source")
+PIPELINE_NAME = "pipeline.json"
+SWEEP_SUMMARY = Path("sweep") / "summary.csv"
+
+
+@dataclass
+class CaseRun:
+    """One simulated case of one subject: the run file's content."""
+
+    case: str
+    summary: dict
+    diagnostics: dict
+    config: dict
+    success: bool
+    message: str
+    t: object            # numpy array [s]
+    signals: dict        # name -> numpy array
+    units: dict
+    path: Path
+
+
+@dataclass
+class ReportData:
+    """Everything the report shows, read from one run directory.
+
+    Attributes
+    ----------
+    run_dir : Path
+    subjects : list of str
+        Fitted subjects, sorted.
+    fits : dict
+        subject -> fit.json document.
+    trials : dict
+        subject -> list of :class:`momsafe_cli.rawdata.Trial` (t [s], delta [mm], force [N]).
+    store : dict
+        ``fingerprint`` (source hashes), ``source``, ``format_version``.
+    criteria : dict
+        The criteria.json record (``inputs`` included when the runner recorded them).
+    runs : dict
+        subject -> case -> :class:`CaseRun` (cases in ``layout.CASES`` order).
+    pipeline : dict or None
+        pipeline.json, if present.
+    sweep : pandas.DataFrame or None
+        sweep/summary.csv, if present.
+    """
+
+    run_dir: Path
+    subjects: list
+    fits: dict
+    trials: dict
+    store: dict
+    criteria: dict
+    runs: dict
+    pipeline: dict | None = None
+    sweep: object = None
+    notes: list = field(default_factory=list)
+
+    @property
+    def cases(self) -> list:
+        """Cases present for at least one subject, in ``layout.CASES`` order."""
+        return [c for c in CASES if any(c in self.runs[s] for s in self.subjects)]
+
+    def input_hash(self) -> str:
+        """sha256 over the source files' sha256s recorded in the store (subject.toml and every
+        trial CSV), i.e. a hash of the raw input data independent of where it lies."""
+        return hashlib.sha256(self.store["fingerprint"].encode("utf-8")).hexdigest()
+
+
+def _read_json(path: Path, stage_hint: str) -> dict:
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read: {exc}; re-run {stage_hint}", path=path) from None
+    except json.JSONDecodeError as exc:
+        raise InputError(f"malformed JSON ({exc.msg}, line {exc.lineno}); re-run {stage_hint}",
+                         path=path) from None
+    if not isinstance(doc, dict):
+        raise InputError(f"expected a JSON object; re-run {stage_hint}", path=path)
+    return doc
+
+
+def _read_store(run_dir: Path):
+    import h5py
+
+    from momsafe_cli.store import STORE_FORMAT, STORE_FORMAT_VERSION, read_store
+
+    p = store_path(run_dir)
+    if not p.is_file():
+        raise StageMissingError(
+            f"no {STORE_NAME}: the ingest stage has not run; run `momsafe ingest RAW -o "
+            f"{p}` (or `momsafe run`)", path=run_dir)
+    try:
+        with h5py.File(p, "r") as h5:
+            fmt = h5.attrs.get("format")
+            version = h5.attrs.get("format_version")
+            fingerprint = str(h5.attrs.get("fingerprint", ""))
+            source = str(h5.attrs.get("source", ""))
+    except OSError:
+        raise InputError(f"not an HDF5 store; re-run `momsafe ingest RAW -o {p}`",
+                         path=p) from None
+    if fmt != STORE_FORMAT or version is None or int(version) != STORE_FORMAT_VERSION:
+        raise InputError(f"store from an older or unknown format (format {fmt!r}, version "
+                         f"{version!r}; this momsafe reads {STORE_FORMAT} version "
+                         f"{STORE_FORMAT_VERSION}); re-run `momsafe ingest RAW -o {p}`", path=p)
+    subjects = read_store(p)
+    return ({s.subject_id: s for s in subjects},
+            {"fingerprint": fingerprint, "source": source, "format_version": int(version)})
+
+
+def _read_fits(run_dir: Path, stored: dict) -> dict:
+    from momsafe_cli.tissue.fit import FIT_FORMAT, FIT_FORMAT_VERSION, validate_fit_dict
+
+    root = run_dir / FITS_DIR
+    dirs = sorted(d for d in root.iterdir() if d.is_dir()) if root.is_dir() else []
+    hint = f"`momsafe fit {store_path(run_dir)} -o {root}`"
+    if not dirs:
+        raise StageMissingError(f"no fits ({FITS_DIR}/<subject>/{FIT_NAME}): the fit stage has "
+                                f"not run; run {hint}", path=run_dir)
+    fits = {}
+    for d in dirs:
+        p = d / FIT_NAME
+        if not p.is_file():
+            raise StageMissingError(f"no {FIT_NAME} for subject {d.name}; run {hint}", path=d)
+        doc = _read_json(p, hint)
+        if doc.get("format") != FIT_FORMAT or doc.get("format_version") != FIT_FORMAT_VERSION:
+            raise InputError(f"fit from an older or unknown format (format "
+                             f"{doc.get('format')!r}, version {doc.get('format_version')!r}; this "
+                             f"momsafe reads {FIT_FORMAT} version {FIT_FORMAT_VERSION}); re-run "
+                             f"{hint}", path=p)
+        try:
+            validate_fit_dict(doc, path=p)
+        except InputError as exc:
+            raise InputError(f"{exc.message}; re-run {hint}", path=p) from None
+        sid = doc.get("subject")
+        if sid != d.name:
+            raise InputError(f"fit is for subject {sid!r} but lies in {d.name}/; re-run {hint}",
+                             path=p)
+        if sid not in stored:
+            raise StageMissingError(f"subject {sid} has a fit but is not in {STORE_NAME}; "
+                                    f"re-run `momsafe ingest` then `momsafe fit`", path=p)
+        fits[sid] = doc
+    return fits
+
+
+def _read_criteria(run_dir: Path) -> dict:
+    p = criteria_path(run_dir)
+    hint = (f"`momsafe criteria --body-region REGION --transient -o {p}` (or `momsafe "
+            f"criteria --energy J -o {p}`)")
+    if not p.is_file():
+        raise StageMissingError(f"no {CRITERIA_NAME}: the criteria stage has not run; run "
+                                f"{hint}", path=run_dir)
+    doc = _read_json(p, hint)
+    missing = [k for k in CRITERIA_KEYS if k not in doc]
+    if missing:
+        raise InputError(f"criteria record lacks {', '.join(missing)} (older format?); re-run "
+                         f"{hint}", path=p)
+    li = doc["L_index_Ns"]
+    vals = li if isinstance(li, list) else [li]
+    if not vals or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0
+                           for v in vals):
+        raise InputError(f"L_index_Ns must be a positive number [N*s], got {li!r}; re-run "
+                         f"{hint}", path=p)
+    return doc
+
+
+def _read_runs(run_dir: Path, subjects) -> dict:
+    from momsafe_cli.sim.result import RUN_FORMAT, SUMMARY_KEYS, load_run
+
+    runs = {}
+    for sid in subjects:
+        runs[sid] = {}
+        fitp = fit_path(run_dir, sid)
+        for case, (strategy, comp) in CASES.items():
+            p = sim_path(run_dir, sid, case)
+            flags = f"--strategy {strategy}" + ("" if comp else " --no-compensator")
+            hint = f"`momsafe simulate --tissue {fitp} {flags} -o {p}`"
+            if not p.is_file():
+                if case == REQUIRED_CASE:
+                    what = ("the simulate stage has not run" if not (run_dir / SIMS_DIR).is_dir()
+                            else f"no run of the {case} case for subject {sid}")
+                    raise StageMissingError(f"{what}; run {hint} (or `momsafe run`)",
+                                            path=run_dir)
+                continue
+            try:
+                res = load_run(p)
+            except InputError as exc:
+                raise InputError(f"{exc.message} (this momsafe reads {RUN_FORMAT}: an older "
+                                 f"format?); re-run {hint}", path=p) from None
+            missing = [k for k in SUMMARY_KEYS if k not in res.summary]
+            if missing or "L_ext" not in res.signals or "L_hat" not in res.signals:
+                raise InputError(f"run file lacks {', '.join(missing) or 'signals'} (older "
+                                 f"format?); re-run {hint}", path=p)
+            if res.summary.get("strategy") != strategy or \
+                    bool(res.summary.get("compensator")) != comp:
+                raise InputError(f"run file is strategy {res.summary.get('strategy')!r}, "
+                                 f"compensator {res.summary.get('compensator')!r}, not the "
+                                 f"{case} case; re-run {hint}", path=p)
+            runs[sid][case] = CaseRun(case=case, summary=res.summary,
+                                      diagnostics=res.diagnostics, config=res.config,
+                                      success=res.success, message=res.message, t=res.t,
+                                      signals=res.signals, units=res.units, path=p)
+    return runs
+
+
+def collect(run_dir) -> ReportData:
+    """Read and check a run directory.
+
+    Parameters
+    ----------
+    run_dir : path-like
+        The outputs of ingest, fit, criteria and simulate (``momsafe_cli.layout``).
+
+    Returns
+    -------
+    ReportData
+
+    Raises
+    ------
+    StageMissingError
+        A stage's output is missing (the message names the command to run).
+    InputError
+        Not a directory, or a file from an older/foreign format (names the stage to re-run).
+    """
+    run_dir = Path(run_dir)
+    if not run_dir.exists():
+        raise InputError("no such run directory", path=run_dir)
+    if not run_dir.is_dir():
+        raise InputError("not a directory (give the run directory, e.g. out/upper_arm_validation)",
+                         path=run_dir)
+    if not any(run_dir.iterdir()):
+        raise StageMissingError("empty run directory: no stage has run; run `momsafe run` or "
+                                f"`momsafe ingest RAW -o {store_path(run_dir)}` first",
+                                path=run_dir)
+    stored, store = _read_store(run_dir)
+    fits = _read_fits(run_dir, stored)
+    crit = _read_criteria(run_dir)
+    subjects = sorted(fits)
+    sims_root = run_dir / SIMS_DIR
+    if sims_root.is_dir():
+        extra = sorted(d.name for d in sims_root.iterdir() if d.is_dir() and d.name not in fits)
+        if extra:
+            raise StageMissingError(f"simulations of {', '.join(extra)} but no fit; run "
+                                    f"`momsafe fit {store_path(run_dir)} -o "
+                                    f"{run_dir / FITS_DIR}`", path=sims_root)
+    runs = _read_runs(run_dir, subjects)
+    pipeline = None
+    pp = run_dir / PIPELINE_NAME
+    if pp.is_file():
+        pipeline = _read_json(pp, "the pipeline (`momsafe run`)")
+    sweep = None
+    sp = run_dir / SWEEP_SUMMARY
+    if sp.is_file():
+        import pandas as pd
+
+        try:
+            sweep = pd.read_csv(sp)
+        except (OSError, ValueError) as exc:
+            raise InputError(f"cannot read the sweep summary: {exc}; re-run the sweep stage",
+                             path=sp) from None
+    return ReportData(run_dir=run_dir, subjects=subjects, fits=fits,
+                      trials={s: stored[s].trials for s in subjects}, store=store,
+                      criteria=crit, runs=runs, pipeline=pipeline, sweep=sweep)
