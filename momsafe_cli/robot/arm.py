@@ -217,7 +217,7 @@ def jacobian(th1, th2, P):
     return -l1 * s1 - l2 * s12, -l2 * s12, l1 * c1 + l2 * c12, l2 * c12
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def regularise(a11, a12, a22, alpha):
     """Eq. 27: if det(A) < α add α − det(A) to A's (2,2) entry (A = J M⁻¹ Jᵀ [1/kg])."""
     det = a11 * a22 - a12 * a12
@@ -226,20 +226,30 @@ def regularise(a11, a12, a22, alpha):
     return a11, a12, a22
 
 
-@njit(cache=True)
-def inverse_operational_inertia(th1, th2, P, alpha):
-    """Regularised M̄⁻¹ = J M⁻¹ Jᵀ (+ eq. 27) entries (a11, a12, a22) [1/kg]."""
-    m11, m12, m22 = mass_matrix(th2, P)
-    j11, j12, j21, j22 = jacobian(th1, th2, P)
+@njit(cache=True, inline="always")
+def inverse_sym2(m11, m12, m22):
+    """Entries (n11, n12, n22) of the inverse of a symmetric 2x2 matrix."""
     idet = 1.0 / (m11 * m22 - m12 * m12)
-    n11, n12, n22 = m22 * idet, -m12 * idet, m11 * idet
+    return m22 * idet, -m12 * idet, m11 * idet
+
+
+@njit(cache=True, inline="always")
+def project_inverse_inertia(n11, n12, n22, j11, j12, j21, j22):
+    """A = J M⁻¹ Jᵀ entries (a11, a12, a22) [1/kg] from M⁻¹ [1/(kg*m^2)] and J [m]."""
     b11 = j11 * n11 + j12 * n12
     b12 = j11 * n12 + j12 * n22
     b21 = j21 * n11 + j22 * n12
     b22 = j21 * n12 + j22 * n22
-    a11 = b11 * j11 + b12 * j12
-    a12 = b11 * j21 + b12 * j22
-    a22 = b21 * j21 + b22 * j22
+    return b11 * j11 + b12 * j12, b11 * j21 + b12 * j22, b21 * j21 + b22 * j22
+
+
+@njit(cache=True)
+def inverse_operational_inertia(th1, th2, P, alpha):
+    """Regularised M̄⁻¹ = J M⁻¹ Jᵀ (+ eq. 27) entries (a11, a12, a22) [1/kg]."""
+    m11, m12, m22 = mass_matrix(th2, P)
+    n11, n12, n22 = inverse_sym2(m11, m12, m22)
+    j11, j12, j21, j22 = jacobian(th1, th2, P)
+    a11, a12, a22 = project_inverse_inertia(n11, n12, n22, j11, j12, j21, j22)
     return regularise(a11, a12, a22, alpha)
 
 

@@ -24,7 +24,12 @@ from momsafe_cli.control.controller import (
     tracking_error,
 )
 from momsafe_cli.control.observer import observer_outputs, observer_rates
-from momsafe_cli.robot.arm import joint_acceleration_sc
+from momsafe_cli.robot.arm import (
+    inverse_sym2,
+    joint_acceleration_sc,
+    project_inverse_inertia,
+    regularise,
+)
 from momsafe_cli.sim.scenario import desired
 from momsafe_cli.tissue.model import tissue_step
 
@@ -187,19 +192,10 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ):
         m11 = ca + 2.0 * cb * c2
         m12 = cd + cb * c2
         m22 = cd
-        idm = 1.0 / (m11 * m22 - m12 * m12)
-        n11, n12, n22 = m22 * idm, -m12 * idm, m11 * idm
-        b11 = j11 * n11 + j12 * n12
-        b12 = j11 * n12 + j12 * n22
-        b21 = j21 * n11 + j22 * n12
-        b22 = j21 * n12 + j22 * n22
-        a11 = b11 * j11 + b12 * j12          # M̄⁻¹ = J M⁻¹ Jᵀ
-        a12 = b11 * j21 + b12 * j22
-        a22 = b21 * j21 + b22 * j22
+        n11, n12, n22 = inverse_sym2(m11, m12, m22)                   # M⁻¹
+        a11, a12, a22 = project_inverse_inertia(n11, n12, n22, j11, j12, j21, j22)
+        a11, a12, a22 = regularise(a11, a12, a22, alpha)   # eq. 27
         deta = a11 * a22 - a12 * a12
-        if deta < alpha:                     # eq. 27 regularisation
-            a22 += alpha - deta
-            deta = a11 * a22 - a12 * a12
         ideta = 1.0 / deta
         l11, l12, l22 = a22 * ideta, -a12 * ideta, a11 * ideta   # M̄
         # observer outputs (eq. 15) and the adjustment loop (eq. 18)
