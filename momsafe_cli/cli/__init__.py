@@ -23,6 +23,7 @@ COMMANDS = {
     "criteria": "momsafe_cli.cli.criteria:criteria",
     "run": "momsafe_cli.cli.run:run",
     "status": "momsafe_cli.cli.run:status",
+    "report": "momsafe_cli.cli.report:report",
 }
 
 

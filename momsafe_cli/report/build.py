@@ -4,9 +4,9 @@ Writes three files atomically (temporary files beside the targets, renamed only 
 are complete, so a failure never leaves a half-written PDF):
 
 * ``NAME.pdf`` — the report (matplotlib, Agg backend, A4 portrait pages);
-* ``NAME.summary.json`` — every number the PDF shows (deterministic: the same inputs give a
+* ``summary.json`` beside it — every number the PDF shows (deterministic: the same inputs give a
   byte-identical file; no wall-clock date or timing in it);
-* ``NAME.summary.csv`` — the same numbers as a tidy table (section, subject, case, quantity,
+* ``summary.csv`` — the same numbers as a tidy table (section, subject, case, quantity,
   value, unit, bound, passed).
 """
 
@@ -36,10 +36,10 @@ TABLE_ROWS = 28
 
 
 def summary_paths(output) -> tuple[Path, Path]:
-    """``NAME.summary.json`` and ``NAME.summary.csv`` beside ``NAME.pdf``."""
+    """``summary.json`` and ``summary.csv`` beside the PDF (one report per folder keeps them
+    unambiguous; the batch runner expects these names)."""
     out = Path(output)
-    stem = out.stem if out.suffix.lower() == ".pdf" else out.name
-    return out.with_name(stem + ".summary.json"), out.with_name(stem + ".summary.csv")
+    return out.with_name("summary.json"), out.with_name("summary.csv")
 
 
 def git_commit() -> str:
@@ -397,15 +397,15 @@ def build_report(run_dir, output, *, title: str | None = None) -> dict:
     run_dir : path-like
         Outputs of ingest, fit, criteria and simulate (``momsafe_cli.layout``).
     output : path-like
-        The PDF to write (``reports/NAME.pdf``); ``NAME.summary.json`` and
-        ``NAME.summary.csv`` are written beside it.
+        The PDF to write (``reports/NAME.pdf``); ``summary.json`` and ``summary.csv`` are
+        written beside it.
     title : str, optional
         Cover title (default "momsafe validation report").
 
     Returns
     -------
     dict
-        The summary (the content of ``NAME.summary.json``) plus ``"outputs"`` (the three
+        The summary (the content of ``summary.json``) plus ``"outputs"`` (the three
         paths written) and ``"render_s"`` (neither is in the JSON file).
 
     Raises

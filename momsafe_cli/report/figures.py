@@ -354,6 +354,7 @@ def criteria_page(crit: dict, derivation: list, l_index_used: list) -> "Figure":
     e = crit.get("E_index_J")
     v0 = crit["v_c_m_s"]
     li = crit["L_index_Ns"]
+    li = min(li) if isinstance(li, list) else li
     if e is not None:
         v = np.linspace(0.05, 1.0, 200)
         ax.plot(v, 2 * e / v, color="#2166ac", label=f"L_index = 2·{fmt(e)} J / v_c")
