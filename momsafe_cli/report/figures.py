@@ -228,7 +228,7 @@ def verdict_page(checks: list, subjects: list, counts: dict, part: str = "") -> 
           align=["left", "center"] + ["center"] * ns)
     y = 0.87 - h
     y = caption(fig, y, "Each cell is the measured value on the subject's adjust run (fit rows: "
-                "the tissue fit) with PASS (green) or FAIL (red) against the bound in the second "
+                "the tissue fit), green if it passes and red if it fails against the bound in the second "
                 "column. A failed check is listed as failed; its reason follows. Bounds are named "
                 "constants (momsafe_cli/report/checks.py) explained in docs/report.md.")
     failed = [c for c in checks if not c["passed"] and c["subject"] in subjects]
@@ -286,7 +286,7 @@ def tissue_page(subject: str, fit: dict, series: list) -> "Figure":
                 + (f" Warnings: {'; '.join(fit['warnings'])}." if fit["warnings"] else
                    " No fit warnings."))
     ax = _ax(fig, [LEFT + 0.02, 0.47, RIGHT - LEFT - 0.02, y - 0.49], "",
-             "contact force F [N]", "Measured (points) and model (line) force over each trial")
+             "contact force F [N]", "Measured (thin) and model (thick) force over each trial")
     axr = _ax(fig, [LEFT + 0.02, 0.345, RIGHT - LEFT - 0.02, 0.1], "time since contact [s]",
               "residual [N]")
     axi = ax.inset_axes([0.3, 0.17, 0.4, 0.42])
@@ -298,13 +298,13 @@ def tissue_page(subject: str, fit: dict, series: list) -> "Figure":
         c = SUBJECT_COLORS[i % len(SUBJECT_COLORS)]
         t0 = t - t[0]
         td, md, fd = decimate(t0, meas, model, max_points=1500)
-        ax.plot(td, md, ".", ms=1.2, color=c, alpha=0.45, label=f"{name} measured")
-        ax.plot(td, fd, "-", color=c, lw=1.0, label=f"{name} model")
+        ax.plot(td, md, "-", lw=0.5, color=c, alpha=0.45, label=f"{name} measured")
+        ax.plot(td, fd, "-", color=c, lw=1.4, label=f"{name} model")
         tr, rr = decimate(t0, meas - model, max_points=1500)
         axr.plot(tr, rr, "-", color=c, lw=0.5, alpha=0.8)
         m = t0 <= 0.4
-        axi.plot(t0[m], meas[m], ".", ms=1.5, color=c, alpha=0.5)
-        axi.plot(t0[m], model[m], "-", color=c, lw=1.0)
+        axi.plot(t0[m], meas[m], "-", lw=0.5, color=c, alpha=0.5)
+        axi.plot(t0[m], model[m], "-", color=c, lw=1.4)
     ax.legend(ncol=len(series), loc="upper right")
     ax.tick_params(labelbottom=False)
     axr.axhline(0, color="k", lw=0.5)
