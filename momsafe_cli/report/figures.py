@@ -77,22 +77,20 @@ def footer(fig, text: str, number: int, total: int) -> None:
     fig.text(RIGHT, 0.02, f"page {number} of {total}", size=6.5, color="#666666", ha="right")
 
 
-def caption(fig, y: float, text: str, width: int = 118, label: str = "") -> float:
+def caption(fig, y: float, text: str, width: int = 118) -> float:
     """Wrapped caption starting at figure height ``y`` (top); returns the y below it."""
     lines = textwrap.wrap(text, width)
-    if label:
-        lines[0] = lines[0]
     fig.text(LEFT, y, "\n".join(lines), size=7.5, va="top", style="italic", color="#222222",
              linespacing=1.35)
-    return y - 0.0125 * len(lines) - 0.006
+    return y - 0.0145 * len(lines) - 0.006
 
 
 def paragraph(fig, y, text, width=110, size=8.0, **kw) -> float:
     lines = []
     for para in text.split("\n"):
         lines.extend(textwrap.wrap(para, width) or [""])
-    fig.text(LEFT, y, "\n".join(lines), size=size, va="top", linespacing=1.4, **kw)
-    return y - 0.0135 * len(lines) * size / 8.0 - 0.004
+    fig.text(LEFT, y, "\n".join(lines), size=size, va="top", linespacing=1.3, **kw)
+    return y - 0.0155 * len(lines) * size / 8.0 - 0.006
 
 
 def table(fig, rect, header, rows, col_widths=None, fontsize=7.0, colours=None,
@@ -140,8 +138,10 @@ def cover_page(meta: dict, contents: list) -> "Figure":
 
     fig = Figure(figsize=A4)
     fig.text(LEFT, 0.90, meta["title"], size=20, weight="bold")
-    fig.text(LEFT, 0.875, "Observer, tissue fits and safety strategies against ground truth",
-             size=10, color="#444444")
+    sub = "Observer, tissue fits and safety strategies against ground truth"
+    if meta["title"] != "momsafe validation report":
+        sub = "momsafe validation report — " + sub[0].lower() + sub[1:]
+    fig.text(LEFT, 0.875, sub, size=10, color="#444444")
     fig.add_artist(_hline(fig, 0.862))
     v = meta["verdict"]
     colour = "#1b7837" if v["all_passed"] else "#b2182b"
@@ -222,27 +222,31 @@ def verdict_page(checks: list, subjects: list, counts: dict, part: str = "") -> 
         rows.append(row)
         colours.append(col)
     ns = len(subjects)
-    h = min(0.06 * len(rows), 0.6)
+    h = min(0.042 * (len(rows) + 1), 0.45)
     table(fig, [LEFT, 0.89 - h, RIGHT - LEFT, h], header, rows,
           col_widths=[2.6, 1.3] + [1.0] * ns, fontsize=7.0, colours=colours,
           align=["left", "center"] + ["center"] * ns)
-    y = 0.87 - h
-    y = caption(fig, y, "Each cell is the measured value on the subject's adjust run (fit rows: "
-                "the tissue fit), green if it passes and red if it fails against the bound in the second "
-                "column. A failed check is listed as failed; its reason follows. Bounds are named "
-                "constants (momsafe_cli/report/checks.py) explained in docs/report.md.")
+    y = caption(fig, 0.88 - h, "Each cell is the measured value on the subject's adjust run "
+                "(fit rows: the tissue fit), green if it passes and red if it fails against the "
+                "bound in the second column. A failed check is listed as failed; its reason "
+                "follows. Bounds are named constants (momsafe_cli/report/checks.py) explained "
+                "in docs/report.md.", width=130)
     failed = [c for c in checks if not c["passed"] and c["subject"] in subjects]
     if failed:
-        fig.text(LEFT, y - 0.005, "Failed checks", size=9, weight="bold", color="#b2182b")
-        y -= 0.025
+        fig.text(LEFT, y - 0.004, "Failed checks", size=9, weight="bold", color="#b2182b",
+                 va="top")
+        y -= 0.024
+        shown = 8
         lines = [f"{c['subject']}  {c['name']}: {fmt(c['value'])} {c['unit']}, bound "
-                 f"{OP_SYMBOLS[c['op']]} {fmt(c['bound'])} — {c['note']}" for c in failed[:14]]
-        if len(failed) > 14:
-            lines.append(f"... and {len(failed) - 14} more (summary.json lists all)")
-        y = paragraph(fig, y, "\n".join(lines), width=125, size=7.0)
-    fig.text(LEFT, y - 0.01, "What each check measures", size=9, weight="bold")
+                 f"{OP_SYMBOLS[c['op']]} {fmt(c['bound'])} — {c['note']}"
+                 for c in failed[:shown]]
+        if len(failed) > shown:
+            lines.append(f"... and {len(failed) - shown} more: "
+                         + ", ".join(f"{c['subject']} {c['id']}" for c in failed[shown:]))
+        y = paragraph(fig, y, "\n".join(lines), width=135, size=7.0)
+    fig.text(LEFT, y - 0.008, "What each check measures", size=9, weight="bold", va="top")
     expl = "\n".join(f"• {CHECKS[cid][0]}: {RATIONALE[cid]}." for cid in ids)
-    paragraph(fig, y - 0.03, expl, width=125, size=7.0)
+    paragraph(fig, y - 0.028, expl, width=135, size=7.0)
     return fig
 
 
@@ -330,7 +334,7 @@ def tissue_page(subject: str, fit: dict, series: list) -> "Figure":
         axs.plot([j, j], [lo, hi], "-", color="k", lw=3, alpha=0.25)
     axs.axhline(1.0, color="k", lw=0.6)
     axs.set_xticks(range(len(names)), names)
-    axs.legend(loc="upper right", ncol=4)
+    axs.legend(loc="lower left", ncol=4, fontsize=6.5)
     caption(fig, 0.072, "Each trial fitted alone, relative to the global fit (grey bar: the "
             "global 95 % CI). Per-trial values outside the grey bar mean the trials disagree "
             "more than the fit's uncertainty.", width=125)
@@ -557,10 +561,19 @@ def observer_page(subject: str, runs: dict, eq16: dict) -> "Figure":
         ax.plot(tt, lq, ":", color="#7570b3", lw=1.5, label="eq. 16 applied to true L_c")
         ax.set_xlim(10.0, 13.0 if case == "adjust" else float(t[-1]))
         ax.legend(loc="lower right")
+        if case != "adjust":
+            axz = ax.inset_axes([0.06, 0.55, 0.3, 0.4])
+            zm = (tt >= 10.3) & (tt <= 11.3)
+            axz.plot(tt[zm], lt[zm], color="k", lw=1.2)
+            axz.plot(tt[zm], lh[zm], color=CASE_COLORS[case], lw=1.2)
+            axz.plot(tt[zm], lq[zm], ":", color="#7570b3", lw=1.5)
+            axz.set_title("zoom: the lag after contact", fontsize=6.5, loc="left")
+            axz.tick_params(labelsize=6)
         y0 -= 0.225
     ax = _ax(fig, [LEFT + 0.02, y0 - 0.19, RIGHT - LEFT - 0.02, 0.17], "time t [s]",
              "error [N·s]", "Observer error over the whole run (adjust)")
     r = runs["adjust"]
+    engaged = r.summary.get("adjust_engaged_s")
     t = np.asarray(r.t)
     e = np.linalg.norm(_sig(r, "L_hat") - _sig(r, "L_ext"), axis=1)
     q = np.linalg.norm(_sig(r, "L_hat") - eq16["adjust"], axis=1)
@@ -577,7 +590,7 @@ def observer_page(subject: str, runs: dict, eq16: dict) -> "Figure":
             "dotted and coloured lines coincide, the observer behaves as designed. Bottom: the "
             "error before contact is the phantom momentum of the singular start (M̄ is "
             "regularised there, MODEL.md §4), not a contact; during contact it is the lag. "
-            "Once the adjustment moves the arm (adjust, after about 11.7 s) the observer departs "
+            f"Once the adjustment moves the arm (adjust, from {fmt(engaged)} s) the observer departs "
             "from eq. 16, which assumes a constant Jacobian: it estimates the joint-space "
             "impulse mapped through the new pose, so it settles below the true ∫F dt "
             "(docs/model.md §6).")
