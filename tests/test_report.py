@@ -57,6 +57,7 @@ def test_pdf_opens_with_expected_pages(built):
     texts = _pages_text(pdf)
     assert len(texts) == len(summary["pages"])
     assert summary["pages"][0] == "Cover"
+    assert json.loads((pdf.parent / "summary.json").read_text())["pages"] == summary["pages"]
     assert "Test study" in texts[0]
     for s in SECTIONS:
         assert any(s in t for t in texts[1:]), s
@@ -65,6 +66,27 @@ def test_pdf_opens_with_expected_pages(built):
     # every page carries its number
     for i, t in enumerate(texts, 1):
         assert f"page {i} of {len(texts)}" in t
+
+
+def test_verify_report(built, tmp_path):
+    from momsafe_cli.report.verify import main, verify_report
+
+    pdf, summary = built
+    assert verify_report(pdf) == []
+    assert main([str(pdf)]) == 0
+    # a summary that disagrees with the PDF is caught
+    doc = json.loads((pdf.parent / "summary.json").read_text())
+    doc["checks"][0]["value"] = 123456.0
+    doc["verdict"]["failed"] += 1
+    doc["pages"].append("Extra page")
+    bad = tmp_path / "summary.json"
+    bad.write_text(json.dumps(doc))
+    problems = verify_report(pdf, bad)
+    assert any("123456" in p or "1.235e5" in p for p in problems)
+    assert any("FAIL" in p for p in problems)
+    assert any("pages" in p for p in problems)
+    (tmp_path / "broken.pdf").write_bytes(b"%PDF-1.4 truncated")
+    assert main([str(tmp_path / "broken.pdf"), str(pdf.parent / "summary.json")]) == 1
 
 
 def test_cover_has_provenance(built):
@@ -103,6 +125,7 @@ def test_summary_files_hold_the_numbers(built):
     for key in ("rms_error_Ns", "contact_eq16_rms_Ns", "lag_measured_s", "lag_eq16_s"):
         assert key in js["observer"]["S01"]["adjust"]
     assert "outputs" not in js and "render_s" not in js
+    assert "elapsed_s" not in json.dumps(js) and "wall_time_s" not in json.dumps(js)
     csv = (pdf.parent / "summary.csv").read_text().splitlines()
     assert csv[0] == "section,subject,case,quantity,value,unit,bound,passed"
     assert sum(1 for ln in csv if ln.startswith("check,")) == len(summary["checks"])
@@ -393,6 +416,9 @@ def test_cli_report(run_dir, failing_run, tmp_path):
 def test_docs_explain_every_check():
     from momsafe_cli.report.checks import CHECKS
 
-    doc = (Path(__file__).resolve().parents[1] / "docs" / "report.md").read_text()
+    root = Path(__file__).resolve().parents[1] / "docs"
+    doc = (root / "report.md").read_text()
     for cid in CHECKS:
         assert f"`{cid}`" in doc, cid
+    cli = (root / "cli.md").read_text()
+    assert "## report" in cli and "momsafe report " in cli

@@ -39,7 +39,7 @@ def report(run_dir, out, title, as_json, strict):
     summary = build_report(run_dir, out, title=title)
     v = summary["verdict"]
     if as_json:
-        doc = {k: x for k, x in summary.items() if k not in ("outputs", "pages", "render_s")}
+        doc = {k: x for k, x in summary.items() if k not in ("outputs", "render_s")}
         click.echo(json.dumps(doc, indent=2, ensure_ascii=False))
     else:
         o = summary["outputs"]

@@ -343,7 +343,8 @@ def _pages(data, summary, extras):
     for i in range(0, len(obs_rows), TABLE_ROWS):
         n = math.ceil(len(obs_rows) / TABLE_ROWS)
         part = f"{i // TABLE_ROWS + 1} of {n}" if n > 1 else ""
-        pages.append(("Observer validation: table" + (f" ({part})" if part else ""),
+        title = "Observer validation: error, eq. 16 and lag" + (f" ({part})" if part else "")
+        pages.append((title,
                       lambda rows=obs_rows[i:i + TABLE_ROWS], part=part:
                       F.observer_table_page(rows, part)))
     st_rows = [summary["strategies"][s][c] for s in subjects for c in summary["strategies"][s]]
@@ -430,20 +431,25 @@ def build_report(run_dir, output, *, title: str | None = None) -> dict:
     summary, extras = build_summary(data)
     summary["title"] = title or DEFAULT_TITLE
     js_path, csv_path = summary_paths(out)
-    js_text = json.dumps(summary, indent=2, ensure_ascii=False, allow_nan=False) + "\n"
-    csv_text = summary_csv(summary)
+
+    import sys
 
     import matplotlib
 
-    matplotlib.use("Agg")
+    if "matplotlib.pyplot" not in sys.modules:   # never switch a caller's interactive backend
+        matplotlib.use("Agg")
     from matplotlib.backends.backend_pdf import PdfPages
 
     from momsafe_cli.report import figures as F
 
     date = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    pages = _pages(data, summary, extras)
+    with F.style():
+        pages = _pages(data, summary, extras)
     total = len(pages) + 1
     contents = [(1, "Cover")] + [(i + 2, t) for i, (t, _) in enumerate(pages)]
+    summary["pages"] = [t for _, t in contents]
+    js_text = json.dumps(summary, indent=2, ensure_ascii=False, allow_nan=False) + "\n"
+    csv_text = summary_csv(summary)
     meta = dict(summary, date=date)
     meta["dt_s"] = summary["config"]["simulation"].get("dt_s")
     footer = (f"{summary['title']} · run {summary['run_dir']} · data sha256 "
@@ -470,6 +476,5 @@ def build_report(run_dir, output, *, title: str | None = None) -> dict:
     result = dict(summary)
     result["outputs"] = {"pdf": str(out), "summary_json": str(js_path),
                          "summary_csv": str(csv_path)}
-    result["pages"] = [t for _, t in contents]
     result["render_s"] = time.perf_counter() - t0
     return result
