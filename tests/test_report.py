@@ -243,13 +243,13 @@ def test_each_figure_function(run_dir):
         assert any(F.CASE_LABELS[case] in lab for lab in labels), case
 
 
-def test_sweep_page_when_present(run_dir, tmp_path):
+def test_sweep_page_when_present(failing_run, tmp_path):
     import pandas as pd
 
     from momsafe_cli.report import build_report
 
     rd = tmp_path / "with_sweep"
-    shutil.copytree(run_dir, rd)
+    shutil.copytree(failing_run, rd)
     (rd / "sweep").mkdir()
     pd.DataFrame({"L_index_x_Ns": [8.0, 10.0, 12.0], "v_c_m_s": [0.25, 0.25, 0.3],
                   "peak_contact_momentum_Ns": [9.1, 11.1, 13.2],
@@ -369,7 +369,7 @@ def test_unwritable_output_is_a_clear_error(run_dir, tmp_path):
         build_report(run_dir, tmp_path / "adir.pdf")
 
 
-def test_never_a_half_written_pdf(run_dir, tmp_path, monkeypatch):
+def test_never_a_half_written_pdf(failing_run, tmp_path, monkeypatch):
     from momsafe_cli.report import build_report
     from momsafe_cli.report import figures as F
 
@@ -381,27 +381,31 @@ def test_never_a_half_written_pdf(run_dir, tmp_path, monkeypatch):
 
     monkeypatch.setattr(F, "observer_page", boom)
     with pytest.raises(RuntimeError, match="disk full"):
-        build_report(run_dir, out)
+        build_report(failing_run, out)
     assert out.read_bytes() == b"%PDF-old"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.pdf"]
 
 
 # ------------------------------------------------------------------------------- CLI
 
-def test_cli_report(run_dir, failing_run, tmp_path):
+def test_cli_report(failing_run, tmp_path):
     from click.testing import CliRunner
 
     from momsafe_cli.cli import cli
 
-    r = CliRunner().invoke(cli, ["report", str(run_dir), "-o", str(tmp_path / "a" / "r.pdf")])
+    r = CliRunner().invoke(cli, ["report", str(failing_run), "-o", str(tmp_path / "a" / "r.pdf")])
     assert r.exit_code == 0, r.output
-    assert "report written to" in r.output
-    assert "verdict: 16 of 18 checks passed, 2 failed" in r.output
-    r = CliRunner().invoke(cli, ["report", str(run_dir), "-o", str(tmp_path / "b" / "r.pdf"),
-                                 "--json"])
+    doc = json.loads((tmp_path / "a" / "summary.json").read_text())
+    v = doc["verdict"]
+    assert f"report written to {tmp_path / 'a' / 'r.pdf'}" in r.output
+    assert (f"verdict: {v['passed']} of {v['n_checks']} checks passed, {v['failed']} failed"
+            in r.output)
+    r = CliRunner().invoke(cli, ["report", str(failing_run), "-o", str(tmp_path / "b" / "r.pdf"),
+                                 "--json", "--title", "Tiny"])
     assert r.exit_code == 0
     doc = json.loads(r.output)
     assert doc == json.loads((tmp_path / "b" / "summary.json").read_text())
+    assert doc["title"] == "Tiny"
     r = CliRunner().invoke(cli, ["report", str(failing_run), "-o",
                                  str(tmp_path / "c" / "r.pdf"), "--strict"])
     assert r.exit_code == 1

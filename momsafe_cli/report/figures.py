@@ -191,6 +191,10 @@ def cover_page(meta: dict, contents: list) -> "Figure":
 
 # --------------------------------------------------------------------------------- verdict
 
+def _unit(check) -> str:
+    return "" if check["unit"] in ("—", "runs") else f" {check['unit']}"
+
+
 def verdict_page(checks: list, subjects: list, counts: dict, part: str = "") -> "Figure":
     """The table of checks (rows) by subject (columns): measured value and PASS/FAIL."""
     fig = page("Verdict" + (f" ({part})" if part else ""), "2  Verdict")
@@ -237,8 +241,8 @@ def verdict_page(checks: list, subjects: list, counts: dict, part: str = "") -> 
                  va="top")
         y -= 0.024
         shown = 8
-        lines = [f"{c['subject']}  {c['name']}: {fmt(c['value'])} {c['unit']}, bound "
-                 f"{OP_SYMBOLS[c['op']]} {fmt(c['bound'])} — {c['note']}"
+        lines = [f"{c['subject']}  {c['name']}: {fmt(c['value'])}{_unit(c)}, bound "
+                 f"{OP_SYMBOLS[c['op']]} {fmt(c['bound'])}{_unit(c)} — {c['note']}"
                  for c in failed[:shown]]
         if len(failed) > shown:
             lines.append(f"... and {len(failed) - shown} more: "
@@ -465,7 +469,14 @@ def closed_loop_momentum_page(subject: str, runs: dict, l_index: float) -> "Figu
         ax = _ax(fig, [LEFT + 0.02, y0 - h, w, h], "time t [s]",
                  "contact momentum L_c,x [N·s]", title)
         axz = ax.inset_axes([0.06, 0.5, 0.3, 0.45]) if k == 0 else None
-        drawn = False
+        if cases[0] not in runs:
+            ax.set_axis_off()
+            ax.text(0.5, 0.5, f"case {cases[0]} not run", transform=ax.transAxes,
+                    ha="center", va="center", size=9, color="#666666")
+            if axz is not None:
+                axz.set_axis_off()
+            y0 -= h + 0.055
+            continue
         for case in cases:
             r = runs.get(case)
             if r is None:
@@ -480,7 +491,6 @@ def closed_loop_momentum_page(subject: str, runs: dict, l_index: float) -> "Figu
             if axz is not None:
                 axz.plot(tt, lt, color=CASE_COLORS[case])
                 axz.plot(tt, lh, "--", color=CASE_COLORS[case])
-            drawn = True
         ax.axhline(l_index, color="k", lw=0.8, ls=":", label=f"L_index = {fmt(l_index)} N·s")
         if axz is not None:
             axz.axhline(l_index, color="k", lw=0.8, ls=":")
@@ -488,8 +498,6 @@ def closed_loop_momentum_page(subject: str, runs: dict, l_index: float) -> "Figu
             axz.set_ylim(0, 1.3 * l_index)
             axz.set_title("zoom: reaching L_index", fontsize=6.5, loc="left")
             axz.tick_params(labelsize=6)
-        if not drawn:
-            ax.text(0.5, 0.5, "case not run", transform=ax.transAxes, ha="center")
         ax.legend(ncol=1, loc="center right" if k == 0 else "upper left", fontsize=6.5)
         ax.set_xlim(9.5, None)
         y0 -= h + 0.055
