@@ -690,23 +690,33 @@ def strategy_page(rows: list, cases: list, l_index: float, part: str = "",
 def sweep_page(df) -> "Figure":
     """Peak momentum and final force over a parameter sweep (sweep/summary.csv)."""
     fig = page("Parameter sweep", "7  Strategy comparison")
-    ax1 = _ax(fig, [LEFT + 0.02, 0.56, RIGHT - LEFT - 0.02, 0.32], "L_index [N·s]",
-              "peak true |L_c| [N·s]", "Peak true momentum over the sweep")
-    ax2 = _ax(fig, [LEFT + 0.02, 0.16, RIGHT - LEFT - 0.02, 0.3], "L_index [N·s]",
-              "final force [N]", "Final force over the sweep")
-    li = df["L_index_x_Ns"] if "L_index_x_Ns" in df else df.iloc[:, 0]
-    c = df["v_c_m_s"] if "v_c_m_s" in df else None
-    sc = ax1.scatter(li, df["peak_contact_momentum_Ns"], c=c, s=6, cmap="viridis")
-    ax2.scatter(li, df["final_force_N"], c=c, s=6, cmap="viridis")
-    lims = [float(np.min(li)), float(np.max(li))]
-    ax1.plot(lims, lims, "k:", lw=0.8, label="peak = L_index")
-    ax1.legend(loc="upper left")
-    if c is not None:
-        cb = fig.colorbar(sc, ax=[ax1], pad=0.01)
-        cb.set_label("v_c [m/s]")
-    caption(fig, 0.11, f"{len(df)} runs. Points above the dotted line deliver more momentum "
-            "than the limit (the observer lag); a final force above 0 means the clamp "
-            "persisted.")
+    w = RIGHT - LEFT - 0.02
+    ax1 = _ax(fig, [LEFT + 0.02, 0.57, w, 0.32], "contact velocity v_c [m/s]",
+              "peak true |L_c| / L_index [-]", "Peak true momentum relative to the limit")
+    ax2 = _ax(fig, [LEFT + 0.02, 0.17, w, 0.3], "contact velocity v_c [m/s]",
+              "final force [N]", "Final force")
+    li = np.asarray(df["L_index_x_Ns"] if "L_index_x_Ns" in df else df["l_index_Ns"], float)
+    vc = np.asarray(df["v_c_m_s"], float) if "v_c_m_s" in df else np.zeros_like(li)
+    levels = sorted(set(np.round(li, 9)))
+    span = (vc.max() - vc.min()) or 1.0
+    for k, level in enumerate(levels):
+        m = np.isclose(li, level)
+        off = (k - (len(levels) - 1) / 2) * 0.012 * span
+        c = SUBJECT_COLORS[k % len(SUBJECT_COLORS)]
+        ax1.plot(vc[m] + off, np.asarray(df["peak_contact_momentum_Ns"])[m] / li[m], ".", ms=3,
+                 color=c, label=f"L_index {fmt(level)} N·s")
+        ax2.plot(vc[m] + off, np.asarray(df["final_force_N"])[m], ".", ms=3, color=c,
+                 label=f"L_index {fmt(level)} N·s")
+    ax1.axhline(1.0, color="k", ls=":", lw=0.8, label="peak = L_index")
+    from momsafe_cli.report.checks import ESCAPE_FORCE_N
+    ax2.axhline(ESCAPE_FORCE_N, color="k", ls=":", lw=0.8,
+                label=f"escape bound {fmt(ESCAPE_FORCE_N)} N")
+    ax1.legend(ncol=3, loc="best")
+    ax2.legend(ncol=3, loc="center right")
+    caption(fig, 0.11, f"{len(df)} runs (points of one L_index are offset slightly in v_c so "
+            "that they do not hide each other). Above the dotted line the delivered momentum "
+            "exceeds the limit (the observer lag of eq. 17); a "
+            "final force above the escape bound means the clamp persisted.")
     return fig
 
 
