@@ -362,6 +362,7 @@ def _pages(data, summary, extras):
                                       chart=chart)))
     if data.sweep is not None and "peak_contact_momentum_Ns" in data.sweep:
         pages.append(("Parameter sweep", lambda: F.sweep_page(data.sweep)))
+    pipeline_file = (summary["pipeline"] or {}).get("pipeline_file") or "<pipeline file>"
     sections = [
         ("Software", F.json_block(summary["software"])),
         ("Provenance", F.json_block({k: summary[k] for k in ("momsafe_version", "git_commit",
@@ -372,11 +373,12 @@ def _pages(data, summary, extras):
          F.json_block(summary["config"]["simulation"])),
         ("Cases", F.json_block(summary["config"]["cases"])),
         ("Tissue per subject (the fitted parameters used in the simulations)",
-         F.json_block(summary["config"]["tissue_per_subject"])),
+         F.json_block(summary["config"]["tissue_per_subject"], depth=2)),
         ("Fit settings", F.json_block({s: {"model": f["model"], "ci_method": f["ci_method"],
-                                           "sources": f["sources"]}
+                                           "sources": {x["trial"]: x["sha256"]
+                                                       for x in f["sources"]}}
                                        for s, f in summary["fits"].items()})),
-        ("Repeat this run", "momsafe run <pipeline file>   (or the stages one by one:)\n"
+        ("Repeat this run", f"momsafe run {pipeline_file}   (or the stages one by one:)\n"
          "momsafe ingest RAW -o RUN_DIR/store.h5\nmomsafe fit RUN_DIR/store.h5 -o RUN_DIR/fits\n"
          "momsafe criteria ... -o RUN_DIR/criteria.json\n"
          "momsafe simulate --tissue RUN_DIR/fits/<subject>/fit.json --strategy <s> "

@@ -747,19 +747,21 @@ def appendix_pages(sections: list, lines_per_page: int = 92) -> list:
     return pages
 
 
-def json_block(doc, prefix: str = "") -> str:
-    """A document as one ``key.path = value`` line per scalar or short list."""
+def json_block(doc, prefix: str = "", depth: int = 99) -> str:
+    """A document as one ``key.path = value`` line per scalar or short list (objects deeper
+    than ``depth`` levels are written as one JSON line)."""
     lines = []
 
-    def walk(v, path):
-        if isinstance(v, dict) and v:
+    def walk(v, path, level):
+        if level < depth and isinstance(v, dict) and v:
             for k, x in v.items():
-                walk(x, f"{path}.{k}" if path else str(k))
-        elif isinstance(v, list) and v and any(isinstance(x, (dict, list)) for x in v):
+                walk(x, f"{path}.{k}" if path else str(k), level + 1)
+        elif level < depth and isinstance(v, list) and v and \
+                any(isinstance(x, (dict, list)) for x in v):
             for i, x in enumerate(v):
-                walk(x, f"{path}[{i}]")
+                walk(x, f"{path}[{i}]", level + 1)
         else:
             lines.append(f"{path or '(value)'} = {json.dumps(v, ensure_ascii=False)}")
 
-    walk(doc, prefix)
+    walk(doc, prefix, 0)
     return "\n".join(lines)
