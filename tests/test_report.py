@@ -426,3 +426,15 @@ def test_docs_explain_every_check():
         assert f"`{cid}`" in doc, cid
     cli = (root / "cli.md").read_text()
     assert "## report" in cli and "momsafe report " in cli
+
+
+def test_git_commit_unknown_outside_a_checkout(monkeypatch, tmp_path):
+    import subprocess
+
+    from momsafe_cli.report import build
+
+    def no_git(*a, **k):
+        raise FileNotFoundError("git")
+
+    monkeypatch.setattr(subprocess, "run", no_git)
+    assert build.git_commit() == "unknown"

@@ -43,15 +43,24 @@ def summary_paths(output) -> tuple[Path, Path]:
 
 
 def git_commit() -> str:
-    """``git rev-parse HEAD`` of the source checkout, or ``"unknown"``."""
+    """``git rev-parse HEAD`` of the source checkout, or ``"unknown"``.
+
+    Tried in the package's own folder (an editable install), then in the working directory if
+    it is a momsafe checkout (a regular install run from the repository, as in CI)."""
     here = Path(__file__).resolve().parent
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True,
-                             text=True, timeout=5)
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    sha = out.stdout.strip()
-    return sha if out.returncode == 0 and len(sha) == 40 else "unknown"
+    places = [here]
+    if (Path.cwd() / "momsafe_cli").is_dir() and (Path.cwd() / "pyproject.toml").is_file():
+        places.append(Path.cwd())
+    for cwd in places:
+        try:
+            out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True,
+                                 text=True, timeout=5)
+        except (OSError, subprocess.SubprocessError):
+            continue
+        sha = out.stdout.strip()
+        if out.returncode == 0 and len(sha) == 40:
+            return sha
+    return "unknown"
 
 
 def software_versions() -> dict:
