@@ -1,4 +1,4 @@
-"""Build a small run directory (ingest, fit, criteria, four simulated cases) for the report tests."""
+"""A small run directory (ingest, fit, criteria, the simulated cases) for the report tests."""
 
 from __future__ import annotations
 

@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from report_helpers import make_run_dir
 
 pypdf = pytest.importorskip("pypdf")
@@ -71,7 +70,7 @@ def test_pdf_opens_with_expected_pages(built):
 def test_verify_report(built, tmp_path):
     from momsafe_cli.report.verify import main, verify_report
 
-    pdf, summary = built
+    pdf, _summary = built
     assert verify_report(pdf) == []
     assert main([str(pdf)]) == 0
     # a summary that disagrees with the PDF is caught
@@ -142,7 +141,7 @@ def test_fit_numbers_against_truth(built):
     _pdf, summary = built
     f = summary["fits"]["S01"]
     assert f["truth_available"]
-    for name, p in f["params"].items():
+    for p in f["params"].values():
         assert p["ci95"][0] < p["value"] < p["ci95"][1]
         assert p["error_vs_truth_pct"] == pytest.approx(
             100 * (p["value"] - p["truth"]) / p["truth"])
@@ -215,8 +214,10 @@ def test_each_figure_function(run_dir):
     summary, extras = build_summary(data)
     runs = data.runs["S01"]
     li = 12.0
+    meta = dict(summary, title="T", date="2026-01-01 00:00 UTC", dt_s=1e-4)
     with F.style():
         figs = {
+            "cover": F.cover_page(meta, [(1, "Cover"), (2, "Verdict")]),
             "verdict": F.verdict_page(summary["checks"], data.subjects,
                                       verdict_counts(summary["checks"])),
             "tissue": F.tissue_page("S01", summary["fits"]["S01"], extras["series"]["S01"]),

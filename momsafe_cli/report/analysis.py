@@ -66,7 +66,7 @@ def least_squares_lag(t, estimate, truth, max_lag_s: float = MAX_LAG_S):
     if n < 4:
         return None
     dt = float(t[1] - t[0])
-    kmax = min(int(round(max_lag_s / dt)), n // 2)
+    kmax = min(round(max_lag_s / dt), n // 2)
     if kmax < 1 or float(np.ptp(truth)) == 0.0:
         return None
     a = np.asarray(estimate, float)
@@ -116,7 +116,7 @@ def observer_metrics(run) -> dict:
 def decimate(t, *ys, max_points: int = 4000):
     """Every k-th sample so that at most ``max_points`` remain (plots stay light)."""
     n = len(t)
-    k = max(1, int(math.ceil(n / max_points)))
+    k = max(1, math.ceil(n / max_points))
     return (t[::k],) + tuple(y[::k] for y in ys)
 
 

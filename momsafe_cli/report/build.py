@@ -54,7 +54,7 @@ def git_commit() -> str:
     for cwd in places:
         try:
             out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True,
-                                 text=True, timeout=5)
+                                 text=True, timeout=5, check=False)
         except (OSError, subprocess.SubprocessError):
             continue
         sha = out.stdout.strip()
@@ -169,15 +169,15 @@ def _derivation(crit) -> list:
                  ("F_max (ISO/TS 15066)", f"{fmt_(r.f_max)} N"),
                  ("k (ISO/TS 15066)", f"{fmt_(r.k)} N/mm"),
                  ("E_index = (f_t F_max)² / (2k)",
-                  f"({fmt_(ft)} × {fmt_(r.f_max)} N)² / (2 × {fmt_(r.k * 1000)} N/m) = "
-                  f"{fmt_(crit['E_index_J'])} J")]
+                  (f"({fmt_(ft)} × {fmt_(r.f_max)} N)² / (2 × {fmt_(r.k * 1000)} N/m) = "
+                   f"{fmt_(crit['E_index_J'])} J"))]
     elif crit.get("E_index_J") is not None:
         rows.append(("E_index (given)", f"{fmt_(crit['E_index_J'])} J"))
     if crit.get("E_index_J") is not None:
         rows += [("v_c (contact velocity)", f"{fmt_(crit['v_c_m_s'])} m/s"),
                  ("L_index = 2 E_index / v_c",
-                  f"2 × {fmt_(crit['E_index_J'])} J / {fmt_(crit['v_c_m_s'])} m/s = "
-                  f"{fmt_(crit['L_index_Ns'])} N·s")]
+                  (f"2 × {fmt_(crit['E_index_J'])} J / {fmt_(crit['v_c_m_s'])} m/s = "
+                   f"{fmt_(crit['L_index_Ns'])} N·s"))]
     else:
         rows += [("E_index", "n/a (L_index given directly)"),
                  ("v_c (contact velocity)", f"{fmt_(crit.get('v_c_m_s'))} m/s"),
@@ -255,7 +255,7 @@ def build_summary(data) -> tuple[dict, dict]:
     if data.sweep is not None:
         df = data.sweep
         summary["sweep"] = {
-            "runs": int(len(df)),
+            "runs": len(df),
             "peak_contact_momentum_Ns": {"min": float(df["peak_contact_momentum_Ns"].min()),
                                          "max": float(df["peak_contact_momentum_Ns"].max())}
             if "peak_contact_momentum_Ns" in df else None,
@@ -318,7 +318,6 @@ def _pages(data, summary, extras):
     from momsafe_cli.report import figures as F
 
     subjects = data.subjects
-    li = summary["criteria"]["L_index_Ns"]
     l_plot = min(min(x) for x in summary["l_index_used_Ns"])
     pages = []
     chunks = [subjects[i:i + VERDICT_COLUMNS] for i in range(0, len(subjects),
@@ -387,12 +386,12 @@ def _pages(data, summary, extras):
                                            "sources": {x["trial"]: x["sha256"]
                                                        for x in f["sources"]}}
                                        for s, f in summary["fits"].items()})),
-        ("Repeat this run", f"momsafe run {pipeline_file}   (or the stages one by one:)\n"
+        ("Repeat this run", (f"momsafe run {pipeline_file}   (or the stages one by one:)\n"
          "momsafe ingest RAW -o RUN_DIR/store.h5\nmomsafe fit RUN_DIR/store.h5 -o RUN_DIR/fits\n"
          "momsafe criteria ... -o RUN_DIR/criteria.json\n"
          "momsafe simulate --tissue RUN_DIR/fits/<subject>/fit.json --strategy <s> "
          "[--no-compensator] -o RUN_DIR/sims/<subject>/<case>.h5\n"
-         "momsafe report RUN_DIR -o reports/NAME.pdf"),
+         "momsafe report RUN_DIR -o reports/NAME.pdf")),
     ]
     app = F.appendix_pages(sections)
     for i, fig in enumerate(app):
@@ -453,7 +452,7 @@ def build_report(run_dir, output, *, title: str | None = None) -> dict:
 
     from momsafe_cli.report import figures as F
 
-    date = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    date = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     with F.style():
         pages = _pages(data, summary, extras)
     total = len(pages) + 1
@@ -469,19 +468,18 @@ def build_report(run_dir, output, *, title: str | None = None) -> dict:
         tmp_pdf = stack.enter_context(atomic_path(out, suffix=".pdf.tmp"))
         tmp_js = stack.enter_context(atomic_path(js_path))
         tmp_csv = stack.enter_context(atomic_path(csv_path))
-        with F.style():
-            with PdfPages(tmp_pdf, metadata={
-                    "Title": summary["title"], "Author": "momsafe", "Subject":
-                    f"run {summary['run_dir']}, data sha256 {summary['input_sha256']}",
-                    "Creator": f"momsafe {__version__}", "CreationDate": None}) as pdf:
-                fig = F.cover_page(meta, contents)
-                F.footer(fig, footer, 1, total)
+        with F.style(), PdfPages(tmp_pdf, metadata={
+                "Title": summary["title"], "Author": "momsafe", "Subject":
+                f"run {summary['run_dir']}, data sha256 {summary['input_sha256']}",
+                "Creator": f"momsafe {__version__}", "CreationDate": None}) as pdf:
+            fig = F.cover_page(meta, contents)
+            F.footer(fig, footer, 1, total)
+            pdf.savefig(fig)
+            for i, (_title, make) in enumerate(pages):
+                fig = make()
+                F.footer(fig, footer, i + 2, total)
                 pdf.savefig(fig)
-                for i, (_title, make) in enumerate(pages):
-                    fig = make()
-                    F.footer(fig, footer, i + 2, total)
-                    pdf.savefig(fig)
-                    fig.clear()
+                fig.clear()
         tmp_js.write_text(js_text, encoding="utf-8")
         tmp_csv.write_text(csv_text, encoding="utf-8")
     result = dict(summary)

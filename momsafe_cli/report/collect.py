@@ -24,8 +24,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from momsafe_cli.errors import InputError, StageMissingError
-from momsafe_cli.layout import (CASES, CRITERIA_NAME, FIT_NAME, FITS_DIR, SIMS_DIR, STORE_NAME,
-                                criteria_path, fit_path, sim_path, store_path)
+from momsafe_cli.layout import (
+    CASES,
+    CRITERIA_NAME,
+    FIT_NAME,
+    FITS_DIR,
+    SIMS_DIR,
+    STORE_NAME,
+    criteria_path,
+    fit_path,
+    sim_path,
+    store_path,
+)
 
 #: The case every subject must have: the controller under test.
 REQUIRED_CASE = "adjust"

@@ -13,11 +13,15 @@ from __future__ import annotations
 import contextlib
 import json
 import textwrap
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from momsafe_cli.report.analysis import decimate
 from momsafe_cli.report.checks import CHECKS, OP_SYMBOLS, RATIONALE, fmt
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 #: A4 portrait [in].
 A4 = (8.27, 11.69)
@@ -53,7 +57,7 @@ def style():
         yield
 
 
-def page(title: str, section: str = "") -> "Figure":
+def page(title: str, section: str = "") -> Figure:
     """An empty A4 page with its title and section header."""
     from matplotlib.figure import Figure
 
@@ -132,7 +136,7 @@ def _ax(fig, rect, xlabel, ylabel, title=""):
 
 # ----------------------------------------------------------------------------------- cover
 
-def cover_page(meta: dict, contents: list) -> "Figure":
+def cover_page(meta: dict, contents: list) -> Figure:
     """Title, provenance, gains, criterion and the verdict headline; ``contents``: page titles."""
     from matplotlib.figure import Figure
 
@@ -195,7 +199,7 @@ def _unit(check) -> str:
     return "" if check["unit"] in ("—", "runs") else f" {check['unit']}"
 
 
-def verdict_page(checks: list, subjects: list, counts: dict, part: str = "") -> "Figure":
+def verdict_page(checks: list, subjects: list, counts: dict, part: str = "") -> Figure:
     """The table of checks (rows) by subject (columns): measured value and PASS/FAIL."""
     fig = page("Verdict" + (f" ({part})" if part else ""), "2  Verdict")
     colour = "#1b7837" if counts["all_passed"] else "#b2182b"
@@ -256,7 +260,7 @@ def verdict_page(checks: list, subjects: list, counts: dict, part: str = "") -> 
 
 # --------------------------------------------------------------------------------- tissue
 
-def tissue_page(subject: str, fit: dict, series: list) -> "Figure":
+def tissue_page(subject: str, fit: dict, series: list) -> Figure:
     """Fitted parameters ± CI beside Table I and the truth; measured vs model force per trial
     with residuals (the paper's Fig. 5); trial-to-trial spread.
 
@@ -347,7 +351,7 @@ def tissue_page(subject: str, fit: dict, series: list) -> "Figure":
 
 # -------------------------------------------------------------------------------- criteria
 
-def criteria_page(crit: dict, derivation: list, l_index_used: list) -> "Figure":
+def criteria_page(crit: dict, derivation: list, l_index_used: list) -> Figure:
     """Body region, E_index, v_c, L_index and how L_index was derived."""
     fig = page("Injury criterion: energy → momentum", "4  Criteria")
     rows = [(k, v) for k, v in derivation]
@@ -385,7 +389,7 @@ def _sig(run, name, axis=None, scale=1.0):
     return y * scale
 
 
-def closed_loop_tracking_page(subject: str, runs: dict, surface_x_m: float) -> "Figure":
+def closed_loop_tracking_page(subject: str, runs: dict, surface_x_m: float) -> Figure:
     """x and y tracking over time and the x–y path with the tissue surface (Fig. 7 a–c)."""
     fig = page(f"Closed loop: tracking — {subject}", "5  Closed loop")
     w = RIGHT - LEFT - 0.02
@@ -456,7 +460,7 @@ def closed_loop_tracking_page(subject: str, runs: dict, surface_x_m: float) -> "
     return fig
 
 
-def closed_loop_momentum_page(subject: str, runs: dict, l_index: float) -> "Figure":
+def closed_loop_momentum_page(subject: str, runs: dict, l_index: float) -> Figure:
     """L̂ and true L_ext against L_index, and the contact force (Fig. 7 d–e)."""
     fig = page(f"Closed loop: momentum and force — {subject}", "5  Closed loop")
     panels = [("With and without the adjustment loop", ("adjust", "none")),
@@ -521,7 +525,7 @@ def closed_loop_momentum_page(subject: str, runs: dict, l_index: float) -> "Figu
     return fig
 
 
-def overview_page(subjects: list, runs: dict, l_index: float) -> "Figure":
+def overview_page(subjects: list, runs: dict, l_index: float) -> Figure:
     """Every subject's adjust run: true and estimated contact momentum and force."""
     fig = page("Closed loop: every subject (adjust)", "5  Closed loop")
     ax = _ax(fig, [LEFT + 0.02, 0.56, RIGHT - LEFT - 0.02, 0.34], "time t [s]",
@@ -550,7 +554,7 @@ def overview_page(subjects: list, runs: dict, l_index: float) -> "Figure":
 
 # -------------------------------------------------------------------------------- observer
 
-def observer_page(subject: str, runs: dict, eq16: dict) -> "Figure":
+def observer_page(subject: str, runs: dict, eq16: dict) -> Figure:
     """L̂ against the true L_ext and the eq. 16 prediction over time, and the errors."""
     fig = page(f"Observer validation — {subject}", "6  Observer validation")
     y0 = 0.91
@@ -598,14 +602,14 @@ def observer_page(subject: str, runs: dict, eq16: dict) -> "Figure":
             "dotted and coloured lines coincide, the observer behaves as designed. Bottom: the "
             "error before contact is the phantom momentum of the singular start (M̄ is "
             "regularised there, MODEL.md §4), not a contact; during contact it is the lag. "
-            f"Once the adjustment moves the arm (adjust, from {fmt(engaged)} s) the observer departs "
-            "from eq. 16, which assumes a constant Jacobian: it estimates the joint-space "
+            f"Once the adjustment moves the arm (adjust, from {fmt(engaged)} s) the observer "
+            "departs "            "from eq. 16, which assumes a constant Jacobian: it estimates the joint-space "
             "impulse mapped through the new pose, so it settles below the true ∫F dt "
             "(docs/model.md §6).")
     return fig
 
 
-def observer_table_page(rows: list, part: str = "") -> "Figure":
+def observer_table_page(rows: list, part: str = "") -> Figure:
     """RMS/peak observer error, agreement with eq. 16 and lag, per subject and case."""
     fig = page("Observer validation: error, eq. 16 and lag" + (f" ({part})" if part else ""),
                "6  Observer validation")
@@ -633,7 +637,7 @@ def observer_table_page(rows: list, part: str = "") -> "Figure":
 # -------------------------------------------------------------------------------- strategy
 
 def strategy_page(rows: list, cases: list, l_index: float, part: str = "",
-                  chart: bool = True) -> "Figure":
+                  chart: bool = True) -> Figure:
     """The four strategies: peak force, peak true and estimated momentum, final force, escape."""
     fig = page("Strategy comparison" + (f" ({part})" if part else ""), "7  Strategy comparison")
     y = 0.91
@@ -687,7 +691,7 @@ def strategy_page(rows: list, cases: list, l_index: float, part: str = "",
 
 # -------------------------------------------------------------------------------- sweep
 
-def sweep_page(df) -> "Figure":
+def sweep_page(df) -> Figure:
     """Peak momentum and final force over a parameter sweep (sweep/summary.csv)."""
     fig = page("Parameter sweep", "7  Strategy comparison")
     w = RIGHT - LEFT - 0.02
