@@ -238,6 +238,16 @@ def test_each_figure_function(run_dir):
         _axes_have_units(fig)
         texts = " ".join(t.get_text() for t in fig.texts)
         assert texts.strip(), name
+    # a measured (non-synthetic) subject: no truth columns
+    measured = dict(summary["fits"]["S01"], truth_available=False, trial_spread_cv={},
+                    warnings=["hold shorter than 5 s"])
+    with F.style():
+        fig = F.tissue_page("M1", measured, extras["series"]["S01"])
+    from matplotlib.text import Text
+
+    text = " ".join(c.get_text() for ax in fig.axes for c in ax.findobj(Text))
+    assert "Truth" not in text and "hold shorter than 5 s" in " ".join(
+        t.get_text() for t in fig.texts)
     # the closed-loop page plots every case present
     labels = {ln.get_label() for ax in figs["momentum"].axes for ln in ax.get_lines()}
     for case in ("adjust", "none", "no-compensator", "safe-stop"):
