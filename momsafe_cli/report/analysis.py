@@ -80,7 +80,7 @@ def least_squares_lag(t, estimate, truth, max_lag_s: float = MAX_LAG_S):
     cross = correlate(a, b, mode="full", method="fft")[n - 1:n + kmax]  # sum a[k+i] b[i]
     cost = (ca[ks] + cb[n - ks] - 2.0 * cross) / (n - ks)
     best_k = int(np.argmin(cost))
-    return best_k * dt
+    return round(best_k * dt, 9)
 
 
 def observer_metrics(run) -> dict:
