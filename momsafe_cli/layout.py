@@ -7,6 +7,11 @@ A run directory (RUN_DIR) is what ``momsafe report`` reads and ``momsafe run`` w
     RUN_DIR/criteria.json                criteria: E_index, v_c, L_index and their source
     RUN_DIR/sims/<subject>/<case>.h5     simulate: one closed-loop run per subject and case
     RUN_DIR/sims/<subject>/<case>.json   its JSON summary
+    RUN_DIR/sweep/<subject>/chunk_NNNN.json, RUN_DIR/sweep/summary.csv   sweep (optional)
+    RUN_DIR/pipeline.json                the pipeline's options (written by ``momsafe run``)
+
+A report ``reports/NAME.pdf`` has its numbers beside it in ``NAME.summary.json`` and
+``NAME.summary.csv`` (so several reports can share one folder).
 
 A *case* names a strategy variant: ``adjust``, ``none``, ``no-compensator``, ``safe-stop``.
 """
@@ -20,6 +25,9 @@ FITS_DIR = "fits"
 FIT_NAME = "fit.json"
 CRITERIA_NAME = "criteria.json"
 SIMS_DIR = "sims"
+SWEEP_DIR = "sweep"
+SWEEP_SUMMARY = "summary.csv"
+PIPELINE_RECORD = "pipeline.json"
 
 #: The strategy comparison every report shows: case -> (strategy, compensator on?).
 CASES = {
@@ -44,3 +52,13 @@ def criteria_path(run_dir) -> Path:
 
 def sim_path(run_dir, subject: str, case: str, suffix: str = ".h5") -> Path:
     return Path(run_dir) / SIMS_DIR / subject / f"{case}{suffix}"
+
+
+def sweep_summary_path(run_dir) -> Path:
+    return Path(run_dir) / SWEEP_DIR / SWEEP_SUMMARY
+
+
+def report_summary_paths(pdf) -> tuple[Path, Path]:
+    """``NAME.summary.json`` and ``NAME.summary.csv`` beside ``NAME.pdf``."""
+    pdf = Path(pdf)
+    return pdf.with_suffix(".summary.json"), pdf.with_suffix(".summary.csv")

@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 from report_helpers import make_run_dir
 
+from momsafe_cli.layout import report_summary_paths
+
 pypdf = pytest.importorskip("pypdf")
 
 SECTIONS = ("Verdict", "Tissue identification", "Injury criterion", "Closed loop: tracking",
@@ -56,7 +58,7 @@ def test_pdf_opens_with_expected_pages(built):
     texts = _pages_text(pdf)
     assert len(texts) == len(summary["pages"])
     assert summary["pages"][0] == "Cover"
-    assert json.loads((pdf.parent / "summary.json").read_text())["pages"] == summary["pages"]
+    assert json.loads(report_summary_paths(pdf)[0].read_text())["pages"] == summary["pages"]
     assert "Test study" in texts[0]
     for s in SECTIONS:
         assert any(s in t for t in texts[1:]), s
@@ -74,7 +76,7 @@ def test_verify_report(built, tmp_path):
     assert verify_report(pdf) == []
     assert main([str(pdf)]) == 0
     # a summary that disagrees with the PDF is caught
-    doc = json.loads((pdf.parent / "summary.json").read_text())
+    doc = json.loads(report_summary_paths(pdf)[0].read_text())
     doc["checks"][0]["value"] = 123456.0
     doc["verdict"]["failed"] += 1
     doc["pages"].append("Extra page")
@@ -85,7 +87,7 @@ def test_verify_report(built, tmp_path):
     assert any("FAIL" in p for p in problems)
     assert any("pages" in p for p in problems)
     (tmp_path / "broken.pdf").write_bytes(b"%PDF-1.4 truncated")
-    assert main([str(tmp_path / "broken.pdf"), str(pdf.parent / "summary.json")]) == 1
+    assert main([str(tmp_path / "broken.pdf"), str(report_summary_paths(pdf)[0])]) == 1
 
 
 def test_cover_has_provenance(built):
@@ -116,7 +118,7 @@ def test_verdict_page_shows_every_check_value(built):
 
 def test_summary_files_hold_the_numbers(built):
     pdf, summary = built
-    js = json.loads((pdf.parent / "summary.json").read_text())
+    js = json.loads(report_summary_paths(pdf)[0].read_text())
     assert js["verdict"] == summary["verdict"]
     assert js["checks"] == summary["checks"]
     assert set(js["fits"]) == {"S01", "S02"}
@@ -125,7 +127,7 @@ def test_summary_files_hold_the_numbers(built):
         assert key in js["observer"]["S01"]["adjust"]
     assert "outputs" not in js and "render_s" not in js
     assert "elapsed_s" not in json.dumps(js) and "wall_time_s" not in json.dumps(js)
-    csv = (pdf.parent / "summary.csv").read_text().splitlines()
+    csv = report_summary_paths(pdf)[1].read_text().splitlines()
     assert csv[0] == "section,subject,case,quantity,value,unit,bound,passed"
     assert sum(1 for ln in csv if ln.startswith("check,")) == len(summary["checks"])
     # the strategy table's numbers are in the PDF too
@@ -186,8 +188,8 @@ def test_same_inputs_same_summary(run_dir, built, tmp_path):
 
     pdf, _ = built
     build_report(run_dir, tmp_path / "again.pdf", title="Test study")
-    assert (tmp_path / "summary.json").read_bytes() == (pdf.parent / "summary.json").read_bytes()
-    assert (tmp_path / "summary.csv").read_bytes() == (pdf.parent / "summary.csv").read_bytes()
+    assert report_summary_paths(tmp_path / "again.pdf")[0].read_bytes() == report_summary_paths(pdf)[0].read_bytes()
+    assert report_summary_paths(tmp_path / "again.pdf")[1].read_bytes() == report_summary_paths(pdf)[1].read_bytes()
 
 
 # ------------------------------------------------------------------------------- figures
@@ -406,7 +408,7 @@ def test_cli_report(failing_run, tmp_path):
 
     r = CliRunner().invoke(cli, ["report", str(failing_run), "-o", str(tmp_path / "a" / "r.pdf")])
     assert r.exit_code == 0, r.output
-    doc = json.loads((tmp_path / "a" / "summary.json").read_text())
+    doc = json.loads((tmp_path / "a" / "r.summary.json").read_text())
     v = doc["verdict"]
     assert f"report written to {tmp_path / 'a' / 'r.pdf'}" in r.output
     assert (f"verdict: {v['passed']} of {v['n_checks']} checks passed, {v['failed']} failed"
@@ -415,7 +417,7 @@ def test_cli_report(failing_run, tmp_path):
                                  "--json", "--title", "Tiny"])
     assert r.exit_code == 0
     doc = json.loads(r.output)
-    assert doc == json.loads((tmp_path / "b" / "summary.json").read_text())
+    assert doc == json.loads((tmp_path / "b" / "r.summary.json").read_text())
     assert doc["title"] == "Tiny"
     r = CliRunner().invoke(cli, ["report", str(failing_run), "-o",
                                  str(tmp_path / "c" / "r.pdf"), "--strict"])

@@ -8,8 +8,8 @@ import click
 @click.command()
 @click.argument("run_dir", type=click.Path(file_okay=False))
 @click.option("-o", "--out", "out", type=click.Path(dir_okay=False), default=None,
-              help="PDF to write [default: reports/<RUN_DIR name>.pdf]; summary.json and "
-                   "summary.csv go beside it.")
+              help="PDF to write [default: reports/<RUN_DIR name>.pdf]; NAME.summary.json and "
+                   "NAME.summary.csv go beside it.")
 @click.option("--title", default=None, help="Cover title [default: momsafe validation report].")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary (summary.json).")
 @click.option("--strict", is_flag=True,

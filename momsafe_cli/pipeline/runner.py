@@ -34,9 +34,6 @@ from momsafe_cli.pipeline.spec import PipelineSpec
 log = logging.getLogger(__name__)
 
 STAGES = ("ingest", "fit", "criteria", "simulate", "sweep", "sweep-summary", "report")
-SWEEP_DIR = "sweep"
-SWEEP_SUMMARY = "summary.csv"
-PIPELINE_RECORD = "pipeline.json"
 
 
 @dataclass
@@ -360,14 +357,14 @@ def plan(spec: PipelineSpec, out_dir) -> list[Item]:
                 for p in part:
                     if "mc" in p:
                         p["mc_seed"] = _mc_seed(spec.monte_carlo_seed, d.name, p["mc"])
-                path = out / SWEEP_DIR / d.name / f"chunk_{start // spec.sweep_chunk:04d}.json"
+                path = out / layout.SWEEP_DIR / d.name / f"chunk_{start // spec.sweep_chunk:04d}.json"
                 it = Item("sweep", f"{d.name}/{start // spec.sweep_chunk:04d}", {},
                           {"case": "adjust", "dt_s": spec.dt_s, "points": canonical_hash(part)},
                           [path], task_sweep_chunk, (None, None, "adjust", spec.dt_s, part,
                                                      str(path)), deps=deps)
                 chunks.append((d.name, it))
                 items.append(it)
-        merged = out / SWEEP_DIR / SWEEP_SUMMARY
+        merged = layout.sweep_summary_path(out)
         items.append(Item("sweep-summary", "csv", {}, {}, [merged], _merge_sweep,
                           ([(s, str(it.outputs[0])) for s, it in chunks], str(merged)),
                           deps=[it.id for _, it in chunks], local=True))
@@ -375,7 +372,7 @@ def plan(spec: PipelineSpec, out_dir) -> list[Item]:
     if spec.report_output is not None:
         pdf = spec.report_output
         items.append(Item("report", spec.name, {}, {"output": str(pdf), "name": spec.name},
-                          [pdf, pdf.with_name("summary.json"), pdf.with_name("summary.csv")],
+                          [pdf, *layout.report_summary_paths(pdf)],
                           _report, (str(out), str(pdf), spec.name),
                           deps=[it.id for it in items if it.stage in ("fit", "criteria",
                                                                       "simulate")]
@@ -444,7 +441,7 @@ def run(spec: PipelineSpec, out_dir, executor, force: bool = False,
     cache = Cache(out)
     items = plan(spec, out)
     _decide(items, cache, force)
-    write_text_atomic(out / PIPELINE_RECORD, json.dumps(
+    write_text_atomic(out / layout.PIPELINE_RECORD, json.dumps(
         {"name": spec.name, "pipeline_file": spec.path.name, "raw": spec.raw.name,
          "subjects": spec.subjects, "fit": {"model": spec.fit_model,
                                             "bootstrap": spec.fit_bootstrap},

@@ -4,9 +4,9 @@ Writes three files atomically (temporary files beside the targets, renamed only 
 are complete, so a failure never leaves a half-written PDF):
 
 * ``NAME.pdf`` — the report (matplotlib, Agg backend, A4 portrait pages);
-* ``summary.json`` beside it — every number the PDF shows (deterministic: the same inputs give a
+* ``NAME.summary.json`` beside ``NAME.pdf`` — every number the PDF shows (deterministic: the same inputs give a
   byte-identical file; no wall-clock date or timing in it);
-* ``summary.csv`` — the same numbers as a tidy table (section, subject, case, quantity,
+* ``NAME.summary.csv`` — the same numbers as a tidy table (section, subject, case, quantity,
   value, unit, bound, passed).
 """
 
@@ -36,10 +36,10 @@ TABLE_ROWS = 28
 
 
 def summary_paths(output) -> tuple[Path, Path]:
-    """``summary.json`` and ``summary.csv`` beside the PDF (one report per folder keeps them
-    unambiguous; the batch runner expects these names)."""
-    out = Path(output)
-    return out.with_name("summary.json"), out.with_name("summary.csv")
+    """``NAME.summary.json`` and ``NAME.summary.csv`` beside ``NAME.pdf``."""
+    from momsafe_cli.layout import report_summary_paths
+
+    return report_summary_paths(output)
 
 
 def git_commit() -> str:
@@ -408,7 +408,7 @@ def build_report(run_dir, output, *, title: str | None = None) -> dict:
     run_dir : path-like
         Outputs of ingest, fit, criteria and simulate (``momsafe_cli.layout``).
     output : path-like
-        The PDF to write (``reports/NAME.pdf``); ``summary.json`` and ``summary.csv`` are
+        The PDF to write (``reports/NAME.pdf``); ``NAME.summary.json`` and ``NAME.summary.csv`` are
         written beside it.
     title : str, optional
         Cover title (default "momsafe validation report").

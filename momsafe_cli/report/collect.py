@@ -23,6 +23,7 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from momsafe_cli import layout
 from momsafe_cli.errors import InputError, StageMissingError
 from momsafe_cli.layout import (
     CASES,
@@ -41,8 +42,7 @@ from momsafe_cli.layout import (
 REQUIRED_CASE = "adjust"
 #: Keys a criteria.json must hold.
 CRITERIA_KEYS = ("E_index_J", "v_c_m_s", "L_index_Ns", "source")
-PIPELINE_NAME = "pipeline.json"
-SWEEP_SUMMARY = Path("sweep") / "summary.csv"
+PIPELINE_NAME = layout.PIPELINE_RECORD
 
 
 @dataclass
@@ -290,7 +290,7 @@ def collect(run_dir) -> ReportData:
     if pp.is_file():
         pipeline = _read_json(pp, "the pipeline (`momsafe run`)")
     sweep = None
-    sp = run_dir / SWEEP_SUMMARY
+    sp = layout.sweep_summary_path(run_dir)
     if sp.is_file():
         import pandas as pd
 

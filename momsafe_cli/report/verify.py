@@ -1,7 +1,7 @@
 """Check a built report against its summary (what CI runs after building it).
 
 ``python -m momsafe_cli.report.verify reports/NAME.pdf`` exits 0 when the PDF opens, has one
-page per title listed in the summary.json beside it, every section title is present, and the
+page per title listed in the NAME.summary.json beside it, every section title is present, and the
 verdict pages show every check's value and as many PASS / FAIL cells as the summary counts;
 otherwise it prints each problem and exits 1.  Needs ``pypdf`` (a test dependency).
 """
@@ -60,7 +60,7 @@ def verify_report(pdf, summary_json=None) -> list:
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if not argv:
-        print("usage: python -m momsafe_cli.report.verify REPORT.pdf [summary.json]")
+        print("usage: python -m momsafe_cli.report.verify REPORT.pdf [REPORT.summary.json]")
         return 2
     problems = verify_report(*argv[:2])
     for p in problems:
