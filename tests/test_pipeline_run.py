@@ -12,6 +12,7 @@ import pytest
 from click.testing import CliRunner
 
 from momsafe_cli.cli import cli
+from momsafe_cli.layout import report_summary_paths
 from momsafe_cli.pipeline import runner
 from momsafe_cli.pipeline.executor import Executor
 from momsafe_cli.pipeline.spec import load_spec
@@ -73,16 +74,20 @@ def _statuses(report):
 
 @pytest.fixture(scope="module")
 def small(tmp_path_factory):
+    """A two-subject study with its report; the report's summary is kept aside because later
+    runs of the same pipeline file write the same report path."""
     tmp = tmp_path_factory.mktemp("small")
-    root, spec = _project(tmp)
+    root, spec = _project(tmp, report=True)
     out = root / "out"
     first = _run(spec, out)
-    return root, spec, out, first
+    summary = report_summary_paths(root / "reports" / "small.pdf")[0].read_bytes()
+    return root, spec, out, first, summary
 
 
 def test_cold_run_runs_every_item(small):
-    root, spec, out, first = small
+    root, spec, out, first, _ = small
     assert set(_statuses(first).values()) == {"ran"}
+    assert first.report_path.is_file()
     assert not first.failures
     assert (out / "fits" / "S01" / "fit.json").is_file()
     summary = json.loads((out / "sims" / "S02" / "adjust.json").read_text())
@@ -92,7 +97,7 @@ def test_cold_run_runs_every_item(small):
 
 
 def test_warm_rerun_recomputes_nothing(small):
-    root, spec, out, _ = small
+    root, spec, out, _, _ = small
     before = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()}
     again = _run(spec, out)
     assert set(_statuses(again).values()) == {"reused"}
@@ -158,6 +163,14 @@ def test_malformed_pipeline_file_is_named(tmp_path):
     assert "Traceback" not in result.output
 
 
+def test_output_under_raw_data_is_refused(tmp_path):
+    root, spec = _project(tmp_path)
+    result = CliRunner().invoke(cli, ["run", str(spec), "-o", str(root / "data/raw/out")])
+    assert result.exit_code == 2
+    assert "refusing to write under data/raw" in result.output
+    assert not (root / "data/raw/out").exists()
+
+
 def test_dry_run_and_status_write_nothing(tmp_path):
     root, spec = _project(tmp_path)
     out = root / "out"
@@ -171,8 +184,8 @@ def test_dry_run_and_status_write_nothing(tmp_path):
 
 
 def test_killed_run_resumes_to_the_same_results(small, tmp_path):
-    root, spec, reference_out, _ = small
-    out = tmp_path / "killed"
+    root, spec, reference_out, _, reference_summary = small
+    out = tmp_path / "out"  # same folder name: the report summary records it
     cmd = [sys.executable, "-m", "momsafe_cli", "run", str(spec), "-o", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 120
@@ -187,10 +200,12 @@ def test_killed_run_resumes_to_the_same_results(small, tmp_path):
     assert statuses["fit/S01"] == "reused"  # finished work is kept
     assert not list(out.rglob(".*.tmp"))
     assert _results(out) == _results(reference_out)
+    summary = report_summary_paths(resumed.report_path)[0].read_bytes()
+    assert summary == reference_summary
 
 
 def test_parallel_and_dask_give_identical_results(small, tmp_path):
-    root, spec, reference_out, _ = small
+    root, spec, reference_out, _, _ = small
     _run(spec, tmp_path / "two", workers=2)
     assert _results(tmp_path / "two") == _results(reference_out)
     _run(spec, tmp_path / "dask", workers=2, kind="dask")
