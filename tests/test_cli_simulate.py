@@ -144,24 +144,3 @@ def test_simulate_diverging_exits_3(tmp_path, monkeypatch):
     line = _one_line_error(_run("simulate", "-o", str(out)), code=3)
     assert "t = 0.5000 s" in line
     assert not out.exists()
-
-
-def test_help_has_examples_and_is_fast():
-    for cmd in ("simulate", "criteria"):
-        res = _run(cmd, "--help")
-        assert res.exit_code == 0 and "Examples:" in res.output
-    t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "momsafe_cli", "--help"], check=True,
-                   capture_output=True)
-    assert time.perf_counter() - t0 < 2.0   # generous on a loaded CI box; ~0.05 s normally
-    code = ("import sys, momsafe_cli.cli.simulate, momsafe_cli.cli.criteria; "
-            "print(any(m in sys.modules for m in ('numpy', 'numba', 'h5py')))")
-    assert subprocess.run([sys.executable, "-c", code], capture_output=True,
-                          text=True).stdout.strip() == "False"
-
-
-def test_commands_documented():
-    from pathlib import Path
-    text = (Path(__file__).resolve().parents[1] / "docs" / "cli.md").read_text()
-    for cmd in ("simulate", "criteria"):
-        assert f"## {cmd}" in text

@@ -68,8 +68,9 @@ def cli(verbose: int) -> None:
     Stage by stage:
       momsafe ingest data/raw -o out/run/store.h5
       momsafe fit out/run/store.h5 -o out/run/fits
-      momsafe criteria --body-region upper_arm_elbow --transient --json
-      momsafe simulate --tissue out/run/fits/S01/fit.json --json
+      momsafe criteria --body-region upper_arm_elbow --transient -o out/run/criteria.json
+      momsafe simulate --tissue out/run/fits/S01/fit.json --body-region upper_arm_elbow \\
+          -o out/run/sims/S01/adjust.h5          (for every subject; other cases optional)
       momsafe report out/run -o reports/run.pdf
     """
     level = logging.WARNING - 10 * verbose
