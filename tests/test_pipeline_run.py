@@ -212,6 +212,18 @@ def test_parallel_and_dask_give_identical_results(small, tmp_path):
     assert _results(tmp_path / "dask") == _results(reference_out)
 
 
+def test_dask_scheduler_address(small, tmp_path):
+    """--scheduler: connect to a running cluster (here a local one started by the test)."""
+    from dask.distributed import LocalCluster
+
+    root, spec, reference_out, _, _ = small
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster:
+        with Executor("dask", 1, scheduler=cluster.scheduler_address) as ex:
+            runner.run(load_spec(spec), tmp_path / "remote", ex)
+    assert _results(tmp_path / "remote") == _results(reference_out)
+
+
 def test_sweep_chunks_and_monte_carlo_are_deterministic(tmp_path):
     sweep = """
 [sweep]
