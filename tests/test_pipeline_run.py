@@ -247,3 +247,21 @@ chunk = 3
     _run(spec, root / "b", workers=2)
     assert (root / "b/sweep/summary.csv").read_text() == \
         (root / "a/sweep/summary.csv").read_text()
+
+
+def test_monte_carlo_draws_follow_the_fit_uncertainty():
+    import numpy as np
+
+    from momsafe_cli.rawdata import load_subjects
+    from momsafe_cli.tissue.fit import fit_subject
+
+    fit = fit_subject(load_subjects(REPO / "data" / "raw" / "S01")[0]).to_dict()
+    names = ("gamma1", "gamma2", "gamma3", "c2", "c3")
+    logs = np.log([runner.draw_tissue(fit, seed).as_array() for seed in range(3000)])
+    centre = np.log([fit["params"][n]["value"] for n in names])
+    sigma = np.array([(np.log(fit["params"][n]["ci95"][1]) - np.log(fit["params"][n]["ci95"][0]))
+                      / (2 * 1.96) for n in names])
+    assert np.allclose(np.median(logs, axis=0), centre, atol=0.1 * sigma.max())
+    assert np.allclose(logs.std(axis=0), sigma, rtol=0.1)
+    assert np.allclose(np.corrcoef(logs.T), fit["correlation"], atol=0.06)
+    assert runner.draw_tissue(fit, 5) == runner.draw_tissue(fit, 5)  # seeded

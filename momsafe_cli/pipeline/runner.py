@@ -173,26 +173,31 @@ def _sim_config(fit_file, criteria: dict, case: str, dt, point: dict | None = No
 
 
 def draw_tissue(fit_doc: dict, seed: int):
-    """Draw tissue parameters from a fit's 95 % CIs: independent log-normals, median = fit.
+    """Draw tissue parameters from a fit's uncertainty: a log-normal around the fitted values.
 
-    σ_log = (ln hi − ln lo) / (2 · 1.96); parameters without a usable CI keep the fitted value.
+    In log space each parameter has σ_i = (ln hi − ln lo) / (2 · 1.96) from its 95 % CI and the
+    draws are correlated with the fit's log-parameter correlation matrix (``fit.json``
+    ``correlation``; γ2 and c2 are typically strongly correlated, so independent draws would
+    exaggerate the spread of the force curve).  Without a usable correlation matrix the draws
+    are independent; a parameter without a usable CI keeps its fitted value.
     """
     import numpy as np
 
     from momsafe_cli.tissue.model import PARAM_NAMES, TissueParams
 
-    rng = np.random.default_rng(seed)
-    values = {}
-    for name in PARAM_NAMES:
-        p = fit_doc["params"][name]
-        lo, hi = (p.get("ci95") or [None, None])
-        z = rng.standard_normal()
-        if lo and hi and lo > 0 and hi > lo:
-            sigma = (math.log(hi) - math.log(lo)) / (2 * 1.96)
-            values[name] = float(p["value"] * math.exp(sigma * z))
-        else:
-            values[name] = float(p["value"])
-    return TissueParams(**values)
+    value = np.array([float(fit_doc["params"][n]["value"]) for n in PARAM_NAMES])
+    sigma = np.zeros(len(PARAM_NAMES))
+    for i, name in enumerate(PARAM_NAMES):
+        lo, hi = fit_doc["params"][name].get("ci95") or (None, None)
+        if lo and hi and 0 < lo < hi:
+            sigma[i] = (math.log(hi) - math.log(lo)) / (2 * 1.96)
+    z = np.random.default_rng(seed).standard_normal(len(PARAM_NAMES))
+    corr = np.asarray(fit_doc.get("correlation") or np.eye(len(PARAM_NAMES)), dtype=float)
+    try:
+        z = np.linalg.cholesky(corr) @ z
+    except np.linalg.LinAlgError:
+        pass  # not positive definite (e.g. a degenerate fit): independent draws
+    return TissueParams.from_array(value * np.exp(sigma * z))
 
 
 def task_simulate(fit_file, criteria: dict, case: str, dt, out_h5: str, out_json: str):
