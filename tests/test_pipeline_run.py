@@ -88,6 +88,10 @@ def test_cold_run_runs_every_item(small):
     root, spec, out, first, _ = small
     assert set(_statuses(first).values()) == {"ran"}
     assert first.report_path.is_file()
+    summary = json.loads(report_summary_paths(first.report_path)[0].read_text())
+    halving = [c for c in summary["checks"] if c["id"] == "convergence"]
+    assert [c["subject"] for c in halving] == ["S01", "S02"]
+    assert all(c["passed"] and 0 <= c["value"] < 0.01 for c in halving)
     assert not first.failures
     assert (out / "fits" / "S01" / "fit.json").is_file()
     summary = json.loads((out / "sims" / "S02" / "adjust.json").read_text())

@@ -73,9 +73,9 @@ def cli(verbose: int) -> None:
           -o out/run/sims/S01/adjust.h5          (for every subject; other cases optional)
       momsafe report out/run -o reports/run.pdf
     """
-    level = logging.WARNING - 10 * verbose
-    logging.basicConfig(level=max(level, logging.DEBUG),
-                        format="%(levelname)s %(name)s: %(message)s")
+    # -v raises momsafe's own loggers only; libraries (matplotlib, fontTools, dask) stay quiet.
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    logging.getLogger("momsafe_cli").setLevel(max(logging.WARNING - 10 * verbose, logging.DEBUG))
 
 
 def main() -> None:

@@ -55,6 +55,10 @@ def _text(summary, diag):
     ]
     if diag.get("safe_stop_s") is not None:
         lines.append(f"  safe stop at {diag['safe_stop_s']:.4f} s")
+    sh = diag.get("step_halving")
+    if sh is not None:
+        lines.append(f"  step halving (dt/2): peak |L_c| changes by {f(sh['relative_change'], '{:.3%}')}"
+                     f" (bound {sh['tolerance']:.0%})")
     return "\n".join(lines)
 
 
@@ -85,9 +89,12 @@ def _text(summary, diag):
               help="Spacing of the recorded signals [s].")
 @click.option("-o", "--out", "out", type=click.Path(dir_okay=False), default=None,
               help="Write the run (signals, configuration, summary) to this HDF5 file.")
+@click.option("--check-step", is_flag=True,
+              help="Also run at dt/2 and report the change of the peak contact momentum "
+                   "(numerical convergence, MODEL.md §6; bound 1 %).")
 @click.option("--json", "as_json", is_flag=True, help="Print the JSON summary.")
 def simulate(scenario, tissue_spec, strategy, no_compensator, l_index, energy, region,
-             transient, velocity, duration, dt, record_dt, out, as_json):
+             transient, velocity, duration, dt, record_dt, out, check_step, as_json):
     """Simulate the 2-DOF arm clamping a human upper arm under the momentum controller.
 
     The defaults reproduce the paper: paper-clamp, Table I tissue, adjust, compensator on,
@@ -99,6 +106,7 @@ def simulate(scenario, tissue_spec, strategy, no_compensator, l_index, energy, r
       momsafe simulate --strategy none --no-compensator -o out/none-nocomp.h5
       momsafe simulate --tissue out/fits/S01/fit.json --strategy safe-stop --json
       momsafe simulate --body-region upper_arm_elbow --transient --velocity 0.2
+      momsafe simulate --check-step --json
     """
     import json
 
@@ -124,11 +132,14 @@ def simulate(scenario, tissue_spec, strategy, no_compensator, l_index, energy, r
     cfg = SimConfig(scenario=sc, tissue=tissue, tissue_source=source, strategy=strategy,
                     compensator=not no_compensator, l_index=li, dt=dt, record_dt=record_dt,
                     criteria=crit)
-    res = run(cfg)
+    res = run(cfg, check_step=check_step)
     if out:
         res.save_h5(out)
     if as_json:
-        click.echo(json.dumps(res.summary, indent=2))
+        record = dict(res.summary)
+        if check_step:
+            record["step_halving"] = res.diagnostics.get("step_halving")
+        click.echo(json.dumps(record, indent=2))
     else:
         click.echo(_text(res.summary, res.diagnostics))
         if out:

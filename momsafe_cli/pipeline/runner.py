@@ -205,7 +205,7 @@ def task_simulate(fit_file, criteria: dict, case: str, dt, out_h5: str, out_json
     from momsafe_cli.sim import simulate
 
     config = _sim_config(fit_file, criteria, case, dt)
-    res = simulate(config)
+    res = simulate(config, check_step=True)
     res.save_h5(out_h5)
     write_text_atomic(out_json, json.dumps(res.record(), indent=1, sort_keys=True))
     return {k: res.summary[k] for k in ("peak_force_N", "final_force_N")}
@@ -347,7 +347,7 @@ def plan(spec: PipelineSpec, out_dir) -> list[Item]:
                                                                          ".json")
             it = Item("simulate", f"{d.name}/{case}", {}, {
                 "scenario": spec.scenario, "case": case, "tissue": spec.tissue,
-                "dt_s": spec.dt_s}, [h5, js], task_simulate, (None, None, case, spec.dt_s,
+                "dt_s": spec.dt_s, "step_halving": True}, [h5, js], task_simulate, (None, None, case, spec.dt_s,
                                                              str(h5), str(js)), deps=deps)
             sims.append(it)
             items.append(it)

@@ -16,6 +16,7 @@ free-motion tracking       RMS of |e| before contact (adjust)                   
 false-alarm margin         peak |L̂| before contact / L_index (adjust)            < 1
 fit quality: R²            R² of the global tissue fit                           ≥ 0.95
 fit quality: CI width      largest relative 95 % CI half-width of a parameter    ≤ 0.5
+numerical convergence      change of peak |L_c| when dt is halved (adjust)       ≤ 1 %
 =========================  ====================================================  =============
 """
 
@@ -41,6 +42,10 @@ FIT_R2_MIN = 0.95
 #: Largest relative 95 % CI half-width of a fitted parameter [-] (fit.WIDE_CI).
 FIT_CI_HALF_WIDTH_MAX = 0.5
 
+#: Allowed relative change of the peak contact momentum when the step is halved [-]
+#: (MODEL.md §6).
+STEP_HALVING_MAX = 0.01
+
 #: Check id -> (title, unit), in table order.
 CHECKS = {
     "sims_completed": ("Simulations completed", "runs"),
@@ -52,6 +57,7 @@ CHECKS = {
     "false_alarm": ("False-alarm margin: peak |L̂| before contact / L_index", "—"),
     "fit_r2": ("Fit quality: R²", "—"),
     "fit_ci": ("Fit quality: max CI half-width / value", "—"),
+    "convergence": ("Numerical convergence: Δ peak |L_c| at dt/2", "—"),
 }
 
 #: Why each bound: one line per check (shown under the verdict table, docs/report.md).
@@ -73,6 +79,8 @@ RATIONALE = {
     "fit_r2": "the tissue model explains at least 95 % of the force variance",
     "fit_ci": "every fitted parameter's 95 % CI half-width within 50 % of its value "
               "(otherwise the fit flags it poorly identified)",
+    "convergence": "halving the control step changes the peak true contact momentum by less "
+                   "than 1 % (MODEL.md §6): the numbers are not an artefact of the step",
 }
 
 OP_SYMBOLS = {"<=": "≤", "<": "<", ">=": "≥"}
@@ -156,6 +164,10 @@ def subject_checks(subject: str, fit_doc: dict, runs: dict) -> list:
     worst = max(hw, key=hw.get)
     out.append(_check("fit_ci", subject, hw[worst], FIT_CI_HALF_WIDTH_MAX, "<=",
                       note=f"widest: {worst}", case="fit"))
+    sh = d.get("step_halving")
+    if sh is not None:  # recorded by `momsafe run` / `simulate --check-step`
+        out.append(_check("convergence", subject, sh["relative_change"], STEP_HALVING_MAX,
+                          "<=", note=f"dt = {fmt(sh['dt_s'])} s vs dt/2"))
     return out
 
 

@@ -84,8 +84,37 @@ def _fail_message(config: SimConfig, step: int) -> str:
             f"the state became non-finite or too fast; try a smaller --dt")
 
 
+#: Step-halving tolerance on the peak contact momentum (MODEL.md §6) [-].
+STEP_HALVING_TOLERANCE = 0.01
+
+
+def step_halving(config: SimConfig, peak_contact_momentum: float) -> dict:
+    """Numerical convergence (MODEL.md §6): rerun at dt/2 and compare the peak contact momentum.
+
+    Parameters
+    ----------
+    config : SimConfig
+        The run that gave ``peak_contact_momentum``.
+    peak_contact_momentum : float
+        Its peak |L_c| [N*s].
+
+    Returns
+    -------
+    dict
+        ``dt_s`` [s], ``peak_contact_momentum_half_dt_Ns`` [N*s], ``relative_change`` [-]
+        (|peak(dt/2) − peak(dt)| / peak(dt); None without contact), ``tolerance`` [-].
+    """
+    half = _one_summary(config.replace(dt=config.dt / 2))
+    other = half["peak_contact_momentum_Ns"]
+    rel = None
+    if peak_contact_momentum and other is not None:
+        rel = abs(other - peak_contact_momentum) / peak_contact_momentum
+    return {"dt_s": config.dt, "peak_contact_momentum_half_dt_Ns": other,
+            "relative_change": rel, "tolerance": STEP_HALVING_TOLERANCE}
+
+
 def simulate(config: SimConfig | None = None, *, raise_on_failure: bool = True,
-             **overrides) -> SimResult:
+             check_step: bool = False, **overrides) -> SimResult:
     """Run one closed-loop simulation.
 
     Parameters
@@ -95,6 +124,9 @@ def simulate(config: SimConfig | None = None, *, raise_on_failure: bool = True,
     raise_on_failure : bool
         Raise :class:`SimulationError` (naming the time) if the state diverges; otherwise
         return a result with ``success = False``.
+    check_step : bool
+        Also run at dt/2 and record :func:`step_halving` in ``diagnostics["step_halving"]``
+        (doubles the cost: the half-step run records no signals).
     **overrides
         Fields of :class:`SimConfig` to replace (e.g. ``strategy="none"``).
 
@@ -122,6 +154,8 @@ def simulate(config: SimConfig | None = None, *, raise_on_failure: bool = True,
         units[name] = unit
     summary, diagnostics = _summaries(config, summ)
     diagnostics["wall_time_s"] = wall
+    if check_step and success:
+        diagnostics["step_halving"] = step_halving(config, summary["peak_contact_momentum_Ns"])
     return SimResult(t=signals["t"], signals=signals, units=units, summary=summary,
                      diagnostics=diagnostics, config=json_ready(config.to_dict()),
                      success=success, message=message)
