@@ -144,3 +144,14 @@ def test_simulate_diverging_exits_3(tmp_path, monkeypatch):
     line = _one_line_error(_run("simulate", "-o", str(out)), code=3)
     assert "t = 0.5000 s" in line
     assert not out.exists()
+
+
+def test_check_step_reports_convergence():
+    res = _run("simulate", "--check-step", "--json")
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.output)
+    sh = doc["step_halving"]
+    assert sh["dt_s"] == 1e-4 and sh["tolerance"] == 0.01
+    assert 0 <= sh["relative_change"] < 0.01
+    again = abs(sh["peak_contact_momentum_half_dt_Ns"] - doc["peak_contact_momentum_Ns"])
+    assert again / doc["peak_contact_momentum_Ns"] == pytest.approx(sh["relative_change"])
