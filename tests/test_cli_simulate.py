@@ -1,9 +1,6 @@
 """`momsafe simulate` and `momsafe criteria` through click's CliRunner."""
 
 import json
-import subprocess
-import sys
-import time
 
 import h5py
 import pytest

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import fnmatch
+import functools
 import json
 import logging
 import math
@@ -483,17 +484,18 @@ def run(spec: PipelineSpec, out_dir, executor, force: bool = False,
             remote = [it for it in todo if not it.local]
             bar_cm = progress(stage, len(todo)) if progress else contextlib.nullcontext()
             with bar_cm as bar:
-                def finished(batch, i, outcome):
-                    _finish(batch[i], outcome, cache)
-                    if bar is not None:
-                        bar.update(1)
-
-                Executor("local", 1).map(_call, [(it.task, it.args) for it in local],
-                                         lambda i, o: finished(local, i, o))
-                executor.map(_call, [(it.task, it.args) for it in remote],
-                             lambda i, o: finished(remote, i, o))
+                for batch, ex in ((local, Executor("local", 1)), (remote, executor)):
+                    ex.map(_call, [(it.task, it.args) for it in batch],
+                           functools.partial(_finished, batch, cache, bar))
         seconds[stage] = round(time.perf_counter() - started, 3)
     return RunReport(out, items, spec.report_output, seconds)
+
+
+def _finished(batch: list, cache: Cache, bar, index: int, outcome) -> None:
+    """Executor callback: record item ``index`` of ``batch`` and advance the progress bar."""
+    _finish(batch[index], outcome, cache)
+    if bar is not None:
+        bar.update(1)
 
 
 def _finish(it: Item, outcome, cache: Cache) -> None:

@@ -147,7 +147,7 @@ ARM_PRESETS = {"table2": TABLE_II}
 # Compiled scalar kernels -------------------------------------------------------------------
 @njit(cache=True, inline="always")
 def _abd(P):
-    l1, l2, m1, m2, r1, r2, I1, I2 = P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7]
+    l1, m1, m2, r1, r2, I1, I2 = P[0], P[2], P[3], P[4], P[5], P[6], P[7]
     a = m1 * r1 * r1 + I1 + m2 * (l1 * l1 + r2 * r2) + I2
     b = m2 * l1 * r2
     d = m2 * r2 * r2 + I2
