@@ -269,3 +269,21 @@ def test_monte_carlo_draws_follow_the_fit_uncertainty():
     assert np.allclose(logs.std(axis=0), sigma, rtol=0.1)
     assert np.allclose(np.corrcoef(logs.T), fit["correlation"], atol=0.06)
     assert runner.draw_tissue(fit, 5) == runner.draw_tissue(fit, 5)  # seeded
+
+
+def test_a_code_change_reruns_the_stages_that_run_it(small, monkeypatch):
+    """Within one version, editing the simulation code reruns simulate (and the report that
+    reads it) but no fit, and says why."""
+    from momsafe_cli.pipeline import cache as cache_mod
+
+    root, spec, out, _, _ = small
+    real = cache_mod.code_fingerprint
+
+    def edited(*parts):
+        return real(*parts) + ("-edited" if "sim" in parts else "")
+
+    monkeypatch.setattr(runner, "code_fingerprint", edited)
+    why = {it.id: it.decision.reason for it in runner.status(load_spec(spec), out).items}
+    assert why["simulate/S01/adjust"] == "momsafe's simulate code changed"
+    assert why["fit/S01"] == "up to date" and why["ingest/store"] == "up to date"
+    assert why["report/small"] == "input simulate/S01/adjust changed"

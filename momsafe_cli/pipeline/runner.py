@@ -28,7 +28,7 @@ from typing import Callable
 from momsafe_cli import layout
 from momsafe_cli.atomic import guard_not_raw, sha256_file, write_text_atomic
 from momsafe_cli.errors import ConfigError, InputError
-from momsafe_cli.pipeline.cache import Cache, Decision, canonical_hash
+from momsafe_cli.pipeline.cache import Cache, Decision, canonical_hash, code_fingerprint
 from momsafe_cli.pipeline.executor import Executor
 from momsafe_cli.pipeline.spec import PipelineSpec
 
@@ -313,9 +313,28 @@ def _mc_seed(base: int, subject: str, index: int) -> int:
     return (base * 1_000_003 + zlib.crc32(subject.encode()) * 7919 + index) % (2**63)
 
 
+#: The package source each stage runs (its fingerprint is one of the stage's inputs).
+STAGE_CODE = {
+    "ingest": ("rawdata.py", "store.py"),
+    "fit": ("tissue", "rawdata.py", "store.py"),
+    "criteria": ("criteria.py",),
+    "simulate": ("sim", "control", "robot", "tissue/model.py", "criteria.py"),
+    "sweep": ("sim", "control", "robot", "tissue/model.py", "pipeline/runner.py"),
+    "sweep-summary": ("pipeline/runner.py",),
+    "report": ("report",),
+}
+
+
 def plan(spec: PipelineSpec, out_dir) -> list[Item]:
     """Every stage item of the run, with inputs, options and outputs (nothing is run)."""
-    out = Path(out_dir)
+    items = _plan(spec, Path(out_dir))
+    code = {stage: code_fingerprint(*parts) for stage, parts in STAGE_CODE.items()}
+    for it in items:
+        it.inputs[f"code:{it.stage}"] = code[it.stage]
+    return items
+
+
+def _plan(spec: PipelineSpec, out: Path) -> list[Item]:
     dirs = select_subjects(spec)
     hashes = {d.name: subject_hashes(d) for d in dirs}
     store = layout.store_path(out)
@@ -330,7 +349,7 @@ def plan(spec: PipelineSpec, out_dir) -> list[Item]:
     for d in dirs:
         # Outputs are named by subject folder (known before ingest runs).
         path = layout.fit_path(out, d.name)
-        it = Item("fit", d.name, hashes[d.name], fit_opts, [path], task_fit,
+        it = Item("fit", d.name, dict(hashes[d.name]), fit_opts, [path], task_fit,
                   (str(store), d.name, str(path), spec.fit_model, spec.fit_bootstrap,
                    spec.fit_seed), after=[ingest.id])
         fits[d.name] = it
