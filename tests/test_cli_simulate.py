@@ -152,3 +152,18 @@ def test_check_step_reports_convergence():
     assert 0 <= sh["relative_change"] < 0.01
     again = abs(sh["peak_contact_momentum_half_dt_Ns"] - doc["peak_contact_momentum_Ns"])
     assert again / doc["peak_contact_momentum_Ns"] == pytest.approx(sh["relative_change"])
+
+
+def test_plot_is_written_atomically_and_checked(tmp_path):
+    import matplotlib.image as mpimg
+
+    png = tmp_path / "run.png"
+    res = _run("simulate", "--strategy", "none", "--duration", "12", "--plot", str(png))
+    assert res.exit_code == 0, res.output
+    assert f"plot written to {png}" in res.output
+    image = mpimg.imread(png)
+    assert image.shape[0] > 500 and image.shape[1] > 500
+    assert list(tmp_path.iterdir()) == [png]  # no temporary file left
+    line = _one_line_error(_run("simulate", "--duration", "12", "--plot",
+                                str(tmp_path / "run.jpg")))
+    assert "run.jpg" in line and ".png, .pdf or .svg" in line

@@ -89,12 +89,15 @@ def _text(summary, diag):
               help="Spacing of the recorded signals [s].")
 @click.option("-o", "--out", "out", type=click.Path(dir_okay=False), default=None,
               help="Write the run (signals, configuration, summary) to this HDF5 file.")
+@click.option("--plot", "plot", type=click.Path(dir_okay=False), default=None,
+              help="Also draw the run (tracking, momentum against L_index, force) to a "
+                   ".png, .pdf or .svg file.")
 @click.option("--check-step", is_flag=True,
               help="Also run at dt/2 and report the change of the peak contact momentum "
                    "(numerical convergence, MODEL.md §6; bound 1 %).")
 @click.option("--json", "as_json", is_flag=True, help="Print the JSON summary.")
 def simulate(scenario, tissue_spec, strategy, no_compensator, l_index, energy, region,
-             transient, velocity, duration, dt, record_dt, out, check_step, as_json):
+             transient, velocity, duration, dt, record_dt, out, plot, check_step, as_json):
     """Simulate the 2-DOF arm clamping a human upper arm under the momentum controller.
 
     The defaults reproduce the paper: paper-clamp, Table I tissue, adjust, compensator on,
@@ -107,11 +110,16 @@ def simulate(scenario, tissue_spec, strategy, no_compensator, l_index, energy, r
       momsafe simulate --tissue out/fits/S01/fit.json --strategy safe-stop --json
       momsafe simulate --body-region upper_arm_elbow --transient --velocity 0.2
       momsafe simulate --check-step --json
+      momsafe simulate --strategy none --plot out/none.png
     """
     import json
 
     from momsafe_cli.errors import ConfigError
 
+    if plot:
+        from momsafe_cli.report.figures import figure_format
+
+        figure_format(plot)  # refuse a bad plot path before running
     if l_index is not None and (energy is not None or region is not None):
         raise ConfigError("give either --l-index or --energy/--body-region, not both")
     crit = None
@@ -135,6 +143,11 @@ def simulate(scenario, tissue_spec, strategy, no_compensator, l_index, energy, r
     res = run(cfg, check_step=check_step)
     if out:
         res.save_h5(out)
+    if plot:
+        from momsafe_cli.report.figures import run_figure, save_figure, style
+
+        with style():
+            save_figure(run_figure(res), plot)
     if as_json:
         record = dict(res.summary)
         if check_step:
@@ -144,3 +157,5 @@ def simulate(scenario, tissue_spec, strategy, no_compensator, l_index, energy, r
         click.echo(_text(res.summary, res.diagnostics))
         if out:
             click.echo(f"  run written to {out}")
+        if plot:
+            click.echo(f"  plot written to {plot}")

@@ -769,3 +769,74 @@ def json_block(doc, prefix: str = "", depth: int = 99) -> str:
 
     walk(doc, prefix, 0)
     return "\n".join(lines)
+
+
+def run_figure(result, title: str = "") -> Figure:
+    """One closed-loop run at a glance (``momsafe simulate --plot``): x and y against the
+    setpoint, contact momentum (true and estimated) against L_index, and the contact force.
+
+    Parameters
+    ----------
+    result : momsafe_cli.sim.SimResult
+        The run (signals ``t`` [s], ``x``, ``x_d``, ``x_adj`` [m], ``L_ext``, ``L_hat`` [N*s],
+        ``F_ext`` [N]).
+    title : str
+        Figure title (default: strategy, compensator and tissue of the run).
+    """
+    from matplotlib.figure import Figure
+
+    s, cfg = result.summary, result.config
+    t = np.asarray(result.t)
+    x = np.asarray(result.signals["x"]) * 1000.0
+    sp = (np.asarray(result.signals["x_d"]) - np.asarray(result.signals["x_adj"])) * 1000.0
+    lc = -np.asarray(result.signals["L_ext"])
+    lh = -np.asarray(result.signals["L_hat"])
+    force = -np.asarray(result.signals["F_ext"])[:, 0]
+    tt, xx, xy, sx, sy, lcn, lhn, ff = decimate(
+        t, x[:, 0], x[:, 1], sp[:, 0], sp[:, 1], np.hypot(lc[:, 0], lc[:, 1]),
+        np.hypot(lh[:, 0], lh[:, 1]), force, max_points=MAX_POINTS)
+    fig = Figure(figsize=(8.27, 7.5), layout="constrained")
+    axes = fig.subplots(2, 2)
+    colour = CASE_COLORS.get(s["strategy"], "#1b7837")
+    for ax, actual, target, name in ((axes[0, 0], xx, sx, "x"), (axes[0, 1], xy, sy, "y")):
+        ax.plot(tt, target, "k--", lw=0.8, label=f"setpoint {name}_d − {name}_adj")
+        ax.plot(tt, actual, color=colour, label=f"actual {name}")
+        ax.set(xlabel="time t [s]", ylabel=f"{name} [mm]", title=f"{name} tracking")
+        ax.legend(loc="lower right")
+    li = min(s["L_index_Ns"])
+    ax = axes[1, 0]
+    ax.plot(tt, lcn, color=colour, label="true |L_c| = |∫F dt|")
+    ax.plot(tt, lhn, "--", color=colour, label="estimated |L̂_c|")
+    ax.axhline(li, color="k", ls=":", lw=0.8, label=f"L_index = {fmt(li)} N·s")
+    ax.set(xlabel="time t [s]", ylabel="contact momentum [N·s]", title="Momentum")
+    ax.legend(loc="center left")
+    ax = axes[1, 1]
+    ax.plot(tt, ff, color=colour)
+    ax.set(xlabel="time t [s]", ylabel="contact force F [N]", title="Contact force")
+    comp = "on" if s["compensator"] else "off"
+    fig.suptitle(title or f"{s['scenario']}: strategy {s['strategy']}, compensator {comp}, "
+                          f"tissue {cfg.get('tissue_source', '?')} — peak |L_c| "
+                          f"{fmt(s['peak_contact_momentum_Ns'])} N·s, final force "
+                          f"{fmt(s['final_force_N'])} N", fontsize=9)
+    return fig
+
+
+def figure_format(path) -> str:
+    """The file format a plot path names (png, pdf, svg); InputError for anything else."""
+    from pathlib import Path
+
+    from momsafe_cli.errors import InputError
+
+    fmt_name = Path(path).suffix.lstrip(".").lower()
+    if fmt_name not in ("png", "pdf", "svg"):
+        raise InputError("plot file must end in .png, .pdf or .svg", path=path)
+    return fmt_name
+
+
+def save_figure(fig, path) -> None:
+    """Write a figure atomically in the format its suffix names (png, pdf, svg)."""
+    from momsafe_cli.atomic import atomic_path
+
+    fmt_name = figure_format(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format=fmt_name, dpi=150)
