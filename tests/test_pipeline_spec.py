@@ -53,6 +53,8 @@ monte_carlo = { samples = 2, seed = 4 }
     ("[simulate]\ncases = ['adjust', 'brake']\n", "[simulate] cases entries must be one of"),
     ("[sweep]\nv_c_m_s = { start = 0.1, stop = 0.3 }\n", "missing num"),
     ("[report]\noutput = 'r.png'\n", "ending in .pdf"),
+    ("[sweep]\nl_index_Ns = { start = 1, stop = 9, num = 5000 }\n"
+     "v_c_m_s = { start = 0.1, stop = 0.3, num = 5000 }\n", "25,000,000 points per subject"),
     ("[fit\nmodel = 'ode'\n", "invalid TOML"),
     ("[extras]\n", "unknown key 'extras' in [top level]"),
 ])

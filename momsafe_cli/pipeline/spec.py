@@ -48,6 +48,8 @@ from momsafe_cli.errors import ConfigError
 from momsafe_cli.layout import CASES
 
 _FIT_MODELS = ("ode", "closed-form")
+#: Most sweep points per subject a pipeline may ask for (a typo in a range is caught early).
+MAX_SWEEP_POINTS = 1_000_000
 _CONTACTS = ("transient", "quasi-static")
 _TISSUES = ("fit", "table1")
 
@@ -290,6 +292,13 @@ def load_spec(path) -> PipelineSpec:
     mc_seed = _number(mc.get("seed", 0), path, "[sweep.monte_carlo] seed",
                       positive=False, integer=True)
     chunk = _number(sweep.get("chunk", 50), path, "[sweep] chunk", integer=True)
+
+    n_points = math.prod(len(axis) for axis in (l_axis, v_axis, *gains.values(),
+                                                *tissue_axes.values()) if axis)
+    n_points *= max(mc_samples, 1)
+    if n_points > MAX_SWEEP_POINTS:
+        raise _err(path, f"[sweep] asks for {n_points:,} points per subject "
+                         f"(at most {MAX_SWEEP_POINTS:,})")
 
     rep = _take(doc.get("report", {}), {"output": "path to a .pdf", "enabled": "true|false"},
                 path, "report")
