@@ -9,6 +9,7 @@ A run directory (RUN_DIR) is what ``momsafe report`` reads and ``momsafe run`` w
     RUN_DIR/sims/<subject>/<case>.json   its JSON summary
     RUN_DIR/sweep/<subject>/chunk_NNNN.json, RUN_DIR/sweep/summary.csv   sweep (optional)
     RUN_DIR/pipeline.json                the pipeline's options (written by ``momsafe run``)
+    RUN_DIR/failures.json                what failed in that run, shown by the report
 
 A report ``reports/NAME.pdf`` has its numbers beside it in ``NAME.summary.json`` and
 ``NAME.summary.csv`` (so several reports can share one folder).
@@ -28,6 +29,8 @@ SIMS_DIR = "sims"
 SWEEP_DIR = "sweep"
 SWEEP_SUMMARY = "summary.csv"
 PIPELINE_RECORD = "pipeline.json"
+#: Items of the last ``momsafe run`` that failed or were skipped (the report lists them).
+FAILURES_RECORD = "failures.json"
 
 #: The strategy comparison every report shows: case -> (strategy, compensator on?).
 CASES = {

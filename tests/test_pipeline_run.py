@@ -138,7 +138,7 @@ def test_changed_raw_file_reruns_only_that_subject_and_says_why(tmp_path):
 
 
 def test_bad_subject_is_isolated(tmp_path):
-    root, spec = _project(tmp_path)
+    root, spec = _project(tmp_path, report=True)
     bad = root / "data/raw/S09"
     shutil.copytree(root / "data/raw/S01", bad)
     toml = bad / "subject.toml"
@@ -156,6 +156,17 @@ def test_bad_subject_is_isolated(tmp_path):
     assert "skipped fit/S09" in result.output.replace("  ", " ") or "fit/S09" in result.output
     assert (out / "sims/S01/adjust.json").is_file() and (out / "sims/S02/none.json").is_file()
     assert not (out / "fits/S09").exists()
+    # The report covers the good subjects and lists the failed one: never hidden.
+    summary = json.loads(report_summary_paths(root / "reports/small.pdf")[0].read_text())
+    assert summary["subjects"] == ["S01", "S02"]
+    assert summary["verdict"]["all_passed"] is False
+    assert summary["verdict"]["pipeline_failures"] >= 1
+    assert any(f["id"] == "fit/S09" and csv.name in f["message"]
+               for f in summary["pipeline_failures"])
+    from pypdf import PdfReader
+
+    verdict = PdfReader(root / "reports/small.pdf").pages[1].extract_text()
+    assert "Pipeline failures: not in this report" in verdict and "fit/S09" in verdict
 
 
 def test_malformed_pipeline_file_is_named(tmp_path):

@@ -487,6 +487,7 @@ def run(spec: PipelineSpec, out_dir, executor, force: bool = False,
             if stage == "fit" and it.name in failed_ingest(by_id):
                 bad.append(f"ingest of {it.name}: {failed_ingest(by_id)[it.name]}")
             if stage == "report":
+                _record_failures(items, out)
                 _redecide_report(it, by_id, cache, force)
             elif bad:
                 it.status, it.message = "skipped", f"upstream failed: {bad[0]}"
@@ -540,6 +541,16 @@ def failed_ingest(by_id: dict) -> dict:
     """Subject folders the ingest rejected this run: folder -> error."""
     it = by_id["ingest/store"]
     return (it.value or {}).get("failures", {}) if it.status == "ran" else {}
+
+
+def _record_failures(items: list, out: Path) -> None:
+    """failures.json: the items that failed or were skipped this run (the report lists them)."""
+    failed = [{"id": it.id, "status": it.status, "message": it.message}
+              for it in items if it.status in ("failed", "skipped")]
+    path = out / layout.FAILURES_RECORD
+    text = json.dumps({"items": failed}, indent=1, sort_keys=True)
+    if not path.is_file() or path.read_text(encoding="utf-8") != text:
+        write_text_atomic(path, text)
 
 
 def _redecide_report(it: Item, by_id: dict, cache: Cache, force: bool) -> None:

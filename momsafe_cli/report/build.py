@@ -200,7 +200,7 @@ def build_summary(data) -> tuple[dict, dict]:
     from momsafe_cli.report.checks import all_checks, verdict_counts
 
     checks = all_checks(data)
-    counts = verdict_counts(checks)
+    counts = verdict_counts(checks, data.failures)
     fits, series = {}, {}
     for sid in data.subjects:
         fits[sid], series[sid] = _fit_entry(sid, data.fits[sid], data.trials[sid])
@@ -235,6 +235,7 @@ def build_summary(data) -> tuple[dict, dict]:
         "gains": cfg.get("gains"),
         "verdict": counts,
         "checks": checks,
+        "pipeline_failures": data.failures,
         "fits": fits,
         "strategies": strategies,
         "observer": observer,
@@ -325,8 +326,9 @@ def _pages(data, summary, extras):
     for i, ch in enumerate(chunks):
         part = f"{i + 1} of {len(chunks)}" if len(chunks) > 1 else ""
         pages.append(("Verdict" + (f" ({part})" if part else ""),
-                      lambda ch=ch, part=part: F.verdict_page(summary["checks"], ch,
-                                                              summary["verdict"], part)))
+                      lambda ch=ch, part=part, first=(i == 0): F.verdict_page(
+                          summary["checks"], ch, summary["verdict"], part,
+                          summary["pipeline_failures"] if first else ())))
     for sid in subjects:
         pages.append((f"Tissue identification — {sid}",
                       lambda sid=sid: F.tissue_page(sid, summary["fits"][sid],

@@ -179,8 +179,11 @@ def all_checks(data) -> list:
     return out
 
 
-def verdict_counts(checks) -> dict:
+def verdict_counts(checks, pipeline_failures=()) -> dict:
+    """Pass/fail counts; any failed pipeline item (a subject missing from the report) also
+    makes the verdict not all-passed."""
     passed = sum(1 for c in checks if c["passed"])
     return {"n_checks": len(checks), "passed": passed, "failed": len(checks) - passed,
-            "all_passed": passed == len(checks),
+            "all_passed": passed == len(checks) and not pipeline_failures,
+            "pipeline_failures": len(pipeline_failures),
             "failed_checks": [f"{c['subject']}: {c['id']}" for c in checks if not c["passed"]]}

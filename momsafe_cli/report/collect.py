@@ -82,6 +82,9 @@ class ReportData:
         subject -> case -> :class:`CaseRun` (cases in ``layout.CASES`` order).
     pipeline : dict or None
         pipeline.json, if present.
+    failures : list of dict
+        Pipeline items that failed or were skipped (failures.json of ``momsafe run``): their
+        subjects are missing from the report and the verdict says so.
     sweep : pandas.DataFrame or None
         sweep/summary.csv, if present.
     """
@@ -95,6 +98,7 @@ class ReportData:
     runs: dict
     pipeline: dict | None = None
     sweep: object = None
+    failures: list = field(default_factory=list)
     notes: list = field(default_factory=list)
 
     @property
@@ -289,6 +293,10 @@ def collect(run_dir) -> ReportData:
     pp = run_dir / PIPELINE_NAME
     if pp.is_file():
         pipeline = _read_json(pp, "the pipeline (`momsafe run`)")
+    failures = []
+    fp = run_dir / layout.FAILURES_RECORD
+    if fp.is_file():
+        failures = list(_read_json(fp, "the pipeline (`momsafe run`)").get("items", []))
     sweep = None
     sp = layout.sweep_summary_path(run_dir)
     if sp.is_file():
@@ -301,4 +309,5 @@ def collect(run_dir) -> ReportData:
                              path=sp) from None
     return ReportData(run_dir=run_dir, subjects=subjects, fits=fits,
                       trials={s: stored[s].trials for s in subjects}, store=store,
-                      criteria=crit, runs=runs, pipeline=pipeline, sweep=sweep)
+                      criteria=crit, runs=runs, pipeline=pipeline, sweep=sweep,
+                      failures=failures)

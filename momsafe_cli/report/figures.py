@@ -199,12 +199,18 @@ def _unit(check) -> str:
     return "" if check["unit"] in ("—", "runs") else f" {check['unit']}"
 
 
-def verdict_page(checks: list, subjects: list, counts: dict, part: str = "") -> Figure:
-    """The table of checks (rows) by subject (columns): measured value and PASS/FAIL."""
+def verdict_page(checks: list, subjects: list, counts: dict, part: str = "",
+                 failures: list = ()) -> Figure:
+    """The table of checks (rows) by subject (columns): measured value and PASS/FAIL; then the
+    pipeline items that failed (their subjects are not in the table)."""
     fig = page("Verdict" + (f" ({part})" if part else ""), "2  Verdict")
     colour = "#1b7837" if counts["all_passed"] else "#b2182b"
-    msg = (f"All {counts['n_checks']} checks passed." if counts["all_passed"] else
-           f"{counts['failed']} of {counts['n_checks']} checks FAILED; {counts['passed']} passed.")
+    if counts["failed"]:
+        msg = f"{counts['failed']} of {counts['n_checks']} checks FAILED; {counts['passed']} passed."
+    else:
+        msg = f"All {counts['n_checks']} checks passed."
+    if counts.get("pipeline_failures"):
+        msg += f" {counts['pipeline_failures']} pipeline item(s) FAILED (listed below)."
     fig.text(LEFT, 0.915, msg, size=10, weight="bold", color=colour)
     by = {(c["subject"], c["id"]): c for c in checks}
     ids = [cid for cid in CHECKS if any((s, cid) in by for s in subjects)]
@@ -251,6 +257,14 @@ def verdict_page(checks: list, subjects: list, counts: dict, part: str = "") -> 
         if len(failed) > shown:
             lines.append(f"... and {len(failed) - shown} more: "
                          + ", ".join(f"{c['subject']} {c['id']}" for c in failed[shown:]))
+        y = paragraph(fig, y, "\n".join(lines), width=135, size=7.0)
+    if failures:
+        fig.text(LEFT, y - 0.004, "Pipeline failures: not in this report", size=9,
+                 weight="bold", color="#b2182b", va="top")
+        y -= 0.024
+        lines = [f"{f['id']} ({f['status']}): {f['message']}" for f in failures[:8]]
+        if len(failures) > 8:
+            lines.append(f"... and {len(failures) - 8} more (see the summary file)")
         y = paragraph(fig, y, "\n".join(lines), width=135, size=7.0)
     fig.text(LEFT, y - 0.008, "What each check measures", size=9, weight="bold", va="top")
     expl = "\n".join(f"• {CHECKS[cid][0]}: {RATIONALE[cid]}." for cid in ids)
