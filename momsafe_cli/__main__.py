@@ -1,3 +1,4 @@
 from momsafe_cli.cli import main
 
-main()
+if __name__ == "__main__":  # spawned worker processes (Dask, process pools) re-import this
+    main()
