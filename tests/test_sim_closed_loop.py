@@ -270,3 +270,36 @@ def test_load_run_rejects_other_files(tmp_path):
         f.attrs["format"] = "momsafe-run/1"
     with pytest.raises(InputError, match="damaged"):
         load_run(broken)
+
+
+def test_pose_singular_along_x_is_reported_not_crashed():
+    """Eq. 27 lifts only the (2,2) entry of J M⁻¹ Jᵀ: an arm stretched along x stays singular.
+    The run stops with a clear SimulationError naming the time (no ZeroDivisionError)."""
+    from momsafe_cli.errors import SimulationError
+    from momsafe_cli.sim import SimConfig, simulate
+    from momsafe_cli.sim.scenario import ScenarioConfig, Segment
+
+    sc = ScenarioConfig("stretched-x", (Segment(0.0, 1.0, (0.37, 0.0), (0.30, 0.05), "quintic",
+                                                "M-I"),), surface_x=0.5, duration=1.5,
+                        theta0=(0.0, 0.0), free_motion_end=1.5, safe_stop_armed_from=1.5)
+    config = SimConfig(scenario=sc)
+    with pytest.raises(SimulationError, match=r"singular at t = 0\.0000 s.*\(2,2\) entry"):
+        simulate(config)
+    res = simulate(config, raise_on_failure=False)
+    assert not res.success and "singular" in res.message
+
+
+def test_sweep_keeps_the_base_scenario():
+    """A v_c sweep changes only the approach speed of the base scenario."""
+    from momsafe_cli.sim import SimConfig
+    from momsafe_cli.sim.closed_loop import sweep
+    from momsafe_cli.sim.scenario import paper_clamp, with_approach_speed
+    from momsafe_cli.tissue.model import TABLE_I
+
+    base_sc = paper_clamp(compression=0.020, approach_start=11.0, duration=16.0)
+    moved = with_approach_speed(base_sc, 0.2)
+    assert moved.segments[-1].end == base_sc.segments[-1].end
+    assert moved.segments[-1].t0 == 11.0 and moved.duration == 16.0
+    assert moved.approach_speed == 0.2
+    df = sweep([10.0], [0.2], [TABLE_I.as_array()], base=SimConfig(scenario=base_sc), workers=1)
+    assert df.loc[0, "final_x_mm"] <= 270.0 + 1e-6  # M-III ends at x_s + 20 mm, not + 32.4 mm

@@ -15,7 +15,7 @@ escape                     final contact force (adjust)                         
 free-motion tracking       RMS of |e| before contact (adjust)                    < 1 mm
 false-alarm margin         peak |L̂| before contact / L_index (adjust)            < 1
 fit quality: R²            R² of the global tissue fit                           ≥ 0.95
-fit quality: CI width      largest relative 95 % CI half-width of a parameter    ≤ 0.5
+fit quality: CI extent     largest distance of a 95 % CI end from its value      ≤ 0.5
 numerical convergence      change of peak |L_c| when dt is halved (adjust)       ≤ 1 %
 =========================  ====================================================  =============
 """
@@ -39,8 +39,9 @@ FREE_MOTION_RMS_MM = 1.0
 FALSE_ALARM_FRACTION = 1.0
 #: Minimum R² of a tissue fit [-].
 FIT_R2_MIN = 0.95
-#: Largest relative 95 % CI half-width of a fitted parameter [-] (fit.WIDE_CI).
-FIT_CI_HALF_WIDTH_MAX = 0.5
+#: Largest relative distance of a 95 % CI end from the fitted value [-]: the fit's own
+#: "poorly identified" rule (``tissue.fit.WIDE_CI`` with ``tissue.fit.ci_extent``).
+FIT_CI_EXTENT_MAX = 0.5
 
 #: Allowed relative change of the peak contact momentum when the step is halved [-]
 #: (MODEL.md §6).
@@ -56,7 +57,7 @@ CHECKS = {
     "free_motion": ("Free-motion tracking RMS", "mm"),
     "false_alarm": ("False-alarm margin: peak |L̂| before contact / L_index", "—"),
     "fit_r2": ("Fit quality: R²", "—"),
-    "fit_ci": ("Fit quality: max CI half-width / value", "—"),
+    "fit_ci": ("Fit quality: max CI extent / value", "—"),
     "convergence": ("Numerical convergence: Δ peak |L_c| at dt/2", "—"),
 }
 
@@ -77,8 +78,8 @@ RATIONALE = {
     "false_alarm": "peak phantom |L̂| before contact (leaving the singular start, MODEL.md §4) "
                    "below L_index: it must not trigger the adjustment",
     "fit_r2": "the tissue model explains at least 95 % of the force variance",
-    "fit_ci": "every fitted parameter's 95 % CI half-width within 50 % of its value "
-              "(otherwise the fit flags it poorly identified)",
+    "fit_ci": "both ends of every fitted parameter's 95 % CI within ±50 % of its value "
+              "(the rule by which the fit flags a parameter poorly identified)",
     "convergence": "halving the control step changes the peak true contact momentum by less "
                    "than 1 % (MODEL.md §6): the numbers are not an artefact of the step",
 }
@@ -160,9 +161,11 @@ def subject_checks(subject: str, fit_doc: dict, runs: dict) -> list:
                            "while leaving the singular start (MODEL.md §4)"))
     out.append(_check("fit_r2", subject, fit_doc["r2"], FIT_R2_MIN, ">=",
                       note=f"RMSE {fmt(fit_doc['rmse_N'])} N", case="fit"))
-    hw = ci_half_widths(fit_doc)
-    worst = max(hw, key=hw.get)
-    out.append(_check("fit_ci", subject, hw[worst], FIT_CI_HALF_WIDTH_MAX, "<=",
+    from momsafe_cli.tissue.fit import ci_extent
+
+    ext = {n: ci_extent(p["value"], *p["ci95"]) for n, p in fit_doc["params"].items()}
+    worst = max(ext, key=ext.get)
+    out.append(_check("fit_ci", subject, ext[worst], FIT_CI_EXTENT_MAX, "<=",
                       note=f"widest: {worst}", case="fit"))
     sh = d.get("step_halving")
     if sh is not None:  # recorded by `momsafe run` / `simulate --check-step`

@@ -79,7 +79,11 @@ def _summaries(config: SimConfig, summ: np.ndarray):
     return summary, diagnostics
 
 
-def _fail_message(config: SimConfig, step: int) -> str:
+def _fail_message(config: SimConfig, step: int, status: int = 1) -> str:
+    if status == 2:
+        return (f"operational inertia singular at t = {step * config.dt:.4f} s (step {step}): "
+                "J M^-1 J^T has no inverse even after eq. 27, which only lifts its (2,2) "
+                "entry (a pose singular along x, e.g. the arm stretched horizontally)")
     return (f"simulation diverged at t = {step * config.dt:.4f} s (step {step}); "
             f"the state became non-finite or too fast; try a smaller --dt")
 
@@ -141,7 +145,7 @@ def simulate(config: SimConfig | None = None, *, raise_on_failure: bool = True,
         config = config.replace(**overrides)
     status, step, rec, summ, wall = _run_arrays(config, record=True)
     success = status == 0
-    message = "ok" if success else _fail_message(config, step)
+    message = "ok" if success else _fail_message(config, step, status)
     if not success and raise_on_failure:
         raise SimulationError(message)
     if not success:
@@ -167,7 +171,7 @@ def _one_summary(config: SimConfig) -> dict:
     out = dict(summary)
     out["diagnostics"] = diagnostics
     out["success"] = status == 0
-    out["message"] = "ok" if status == 0 else _fail_message(config, step)
+    out["message"] = "ok" if status == 0 else _fail_message(config, step, status)
     return out
 
 
@@ -235,7 +239,7 @@ def sweep(l_index, v_c, tissue_params, base: SimConfig | None = None,
     """
     import pandas as pd
 
-    from momsafe_cli.sim.scenario import paper_clamp
+    from momsafe_cli.sim.scenario import with_approach_speed
     from momsafe_cli.tissue.model import TissueParams
 
     base = base or SimConfig()
@@ -259,8 +263,7 @@ def sweep(l_index, v_c, tissue_params, base: SimConfig | None = None,
     sc0 = base.scenario
     configs = []
     for i in range(n):
-        sc = paper_clamp(approach_speed=float(vc[i]), surface_x=sc0.surface_x,
-                         duration=sc0.duration)
+        sc = with_approach_speed(sc0, float(vc[i]))
         configs.append(base.replace(scenario=sc, l_index=(float(li[i, 0]), float(li[i, 1])),
                                     tissue=TissueParams.from_array(tp[i]),
                                     tissue_source="sweep"))

@@ -79,13 +79,17 @@ N_S = len(S_NAMES)
 
 OK = 0
 DIVERGED = 1
+#: J M⁻¹ Jᵀ singular even after eq. 27 (which only lifts its (2,2) entry): a pose singular
+#: along x, e.g. the arm stretched horizontally.
+SINGULAR = 2
 
 
 @njit(cache=True, nogil=True)
 def run_closed_loop(P, seg, n, dt, stride, rec, summ):
     """Run n steps of dt [s]; write every ``stride``-th sample into ``rec``, figures into ``summ``.
 
-    Returns (status, step): status 0 = ok, 1 = diverged at ``step``.
+    Returns (status, step): status 0 = ok, 1 = diverged at ``step``, 2 = M̄ singular at
+    ``step`` (a pose eq. 27 cannot regularise).
     """
     l1, l2, m1, m2, r1, r2, I1, I2, g = P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8]
     kpx, kpy, kdx, kdy = P[9], P[10], P[11], P[12]
@@ -196,6 +200,10 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ):
         a11, a12, a22 = project_inverse_inertia(n11, n12, n22, j11, j12, j21, j22)
         a11, a12, a22 = regularise(a11, a12, a22, alpha)   # eq. 27
         deta = a11 * a22 - a12 * a12
+        if not deta > 1e-12 * (a11 * a11 + a22 * a22 + 1e-300):
+            status = SINGULAR
+            last = k
+            break
         ideta = 1.0 / deta
         l11, l12, l22 = a22 * ideta, -a12 * ideta, a11 * ideta   # M̄
         # observer outputs (eq. 15) and the adjustment loop (eq. 18)

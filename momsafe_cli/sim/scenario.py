@@ -193,6 +193,18 @@ def paper_clamp(approach_speed: float = 0.25, surface_x: float = 0.250,
                           approach_speed=float(approach_speed))
 
 
+def with_approach_speed(sc: ScenarioConfig, approach_speed: float) -> ScenarioConfig:
+    """A ``paper-clamp`` scenario at another contact velocity, keeping its surface, penetration,
+    M-III start and duration [m/s].  Other scenarios have no approach speed to change."""
+    if sc.name != "paper-clamp":
+        raise ParameterError(f"a contact-velocity sweep needs the paper-clamp scenario, "
+                             f"not {sc.name!r}")
+    approach = sc.segments[-1]
+    return paper_clamp(approach_speed=approach_speed, surface_x=sc.surface_x,
+                       compression=approach.end[0] - sc.surface_x,
+                       duration=sc.duration, approach_start=approach.t0)
+
+
 #: Named scenarios.
 SCENARIOS = {"paper-clamp": paper_clamp}
 

@@ -384,7 +384,8 @@ def _bootstrap(fit, trials, protocol, model, n_boot, method, seed, exponents, de
             starts = rng.integers(0, n, nb)
             idx = (starts[:, None] + np.arange(block)[None, :]).ravel()[:n] % n
             # plus a random error of the removed sensor bias, as in the Jacobian covariance
-            data = fh + r[idx] + rng.normal(0.0, math.sqrt(vb))
+            # residual r = model - data, so a resampled data set is fitted - r*
+            data = fh - r[idx] + rng.normal(0.0, math.sqrt(vb))
             ns = _Series(s.name, s.t, s.delta, data, s.tau, s.xmax, s.keep)
             if s.keep is not None:
                 # forces are compared at kept samples only; rebuild a full-length array
@@ -416,13 +417,22 @@ def _bootstrap(fit, trials, protocol, model, n_boot, method, seed, exponents, de
                                     for i, n in enumerate(PARAM_NAMES)}}
 
 
+def ci_extent(value: float, lo: float, hi: float) -> float:
+    """Largest relative distance of a 95 % CI end from the estimate [-].
+
+    max(hi / value − 1, 1 − lo / value): above :data:`WIDE_CI` the parameter is flagged poorly
+    identified (here and in the report's verdict).
+    """
+    return max(hi / value - 1.0, 1.0 - lo / value)
+
+
 def _warnings(params: TissueParams, ci: dict, x, hold_s: float) -> list:
     out = []
     lo, hi = _log_bounds()
     for i, n in enumerate(PARAM_NAMES):
         v = getattr(params, n)
         a, b = ci[n]
-        if b > v * (1 + WIDE_CI) or a < v * (1 - WIDE_CI):
+        if ci_extent(v, a, b) > WIDE_CI:
             out.append(f"{n}: 95 % CI [{a:.4g}, {b:.4g}] {PARAM_UNITS[n]} is wider than "
                        f"±{WIDE_CI * 100:.0f} % of the value {v:.4g} (poorly identified)")
         if x[i] - lo[i] < AT_BOUND_LOG or hi[i] - x[i] < AT_BOUND_LOG:
@@ -501,7 +511,8 @@ def fit_subject(subject, model: str = "ode", *, n_bootstrap: int = 0,
                                                                    method=boot["method"])
     else:
         ci, ci_method, ci_note = ci_ess, "jacobian-ess", CI_NOTE_JACOBIAN
-    hold = min(float(s.t[-1] - s.t[0]) for s in fit["series"])
+    # hold: from the end of the ramp (peak compression) to the end of the fit window
+    hold = min(float(s.t[-1] - s.t[int(np.argmax(s.delta))]) for s in fit["series"])
     warns = _warnings(fit["params"], ci, fit["x"], hold)
 
     trial_rows = []
