@@ -41,20 +41,27 @@ def fingerprint(subjects) -> str:
     return json.dumps(items, separators=(",", ":"))
 
 
+def _store_format(path):
+    """(format, version) of an HDF5 file's root attributes, or None if it is not HDF5."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as h5:
+            version = h5.attrs.get("format_version")
+            return h5.attrs.get("format"), None if version is None else int(version)
+    except (OSError, ValueError, TypeError):
+        return None
+
+
 def stored_fingerprint(path) -> str | None:
-    """The fingerprint of an existing store, or None if there is none readable."""
+    """The fingerprint of an existing store of the current format, else None."""
     import h5py
 
     p = Path(path)
-    if not p.is_file():
+    if not p.is_file() or _store_format(p) != (STORE_FORMAT, STORE_FORMAT_VERSION):
         return None
-    try:
-        with h5py.File(p, "r") as h5:
-            if h5.attrs.get("format") != STORE_FORMAT:
-                return None
-            return str(h5.attrs.get("fingerprint", ""))
-    except (OSError, ValueError):
-        return None
+    with h5py.File(p, "r") as h5:
+        return str(h5.attrs.get("fingerprint", ""))
 
 
 def write_store(subjects, path, source: str = "") -> str:
@@ -78,6 +85,10 @@ def write_store(subjects, path, source: str = "") -> str:
     import h5py
 
     guard_not_raw(path)
+    p = Path(path)
+    if p.exists() and (not p.is_file() or (_store_format(p) or (None,))[0] != STORE_FORMAT):
+        raise IngestError("exists and is not a momsafe store; refusing to overwrite it "
+                          "(choose another -o)", path=path)
     fp = fingerprint(subjects)
     if stored_fingerprint(path) == fp:
         return "unchanged"
@@ -143,6 +154,12 @@ def read_store(path):
         with h5py.File(path, "r") as h5:
             if h5.attrs.get("format") != STORE_FORMAT:
                 raise IngestError("not a momsafe store (missing format attribute)", path=path)
+            version = h5.attrs.get("format_version")
+            if version is None or int(version) != STORE_FORMAT_VERSION:
+                raise IngestError(f"store from an older or unknown format version "
+                                  f"({None if version is None else int(version)}; this momsafe "
+                                  f"reads version {STORE_FORMAT_VERSION}); re-run momsafe ingest "
+                                  "to rewrite it", path=path)
             if "subjects" not in h5:
                 raise IngestError("store has no /subjects group", path=path)
             for sid, g in h5["subjects"].items():

@@ -307,3 +307,22 @@ def test_far_beyond_max_names_the_line(subj):
     rewrite_csv(subj / "T1.csv", lambda ls: ls[:100] + [ls[100].split(",")[0] + ",99.0,1.0"]
                 + ls[101:])
     _assert_one_line_error(_ingest_check(subj), "T1.csv:101", "99.00 mm far beyond")
+
+
+def test_old_format_store_is_rewritten_and_refused_until_then(tree, tmp_path):
+    store = tmp_path / "store.h5"
+    write_store(load_subjects(tree), store)
+    with h5py.File(store, "a") as h5:
+        h5.attrs["format_version"] = 0
+    with pytest.raises(IngestError, match=r"older or unknown format version \(0;"):
+        read_store(store)
+    assert write_store(load_subjects(tree), store) == "written"  # not "unchanged"
+    assert read_store(store)
+
+
+def test_ingest_refuses_to_overwrite_a_file_that_is_not_a_store(tree, tmp_path):
+    other = tmp_path / "notes.json"
+    other.write_text('{"keep": "me"}')
+    result = CliRunner().invoke(cli, ["ingest", str(tree), "-o", str(other)])
+    _assert_one_line_error(result, str(other), "not a momsafe store")
+    assert other.read_text() == '{"keep": "me"}'

@@ -145,8 +145,9 @@ def _read_store(run_dir: Path):
         raise InputError(f"not an HDF5 store; re-run `momsafe ingest RAW -o {p}`",
                          path=p) from None
     if fmt != STORE_FORMAT or version is None or int(version) != STORE_FORMAT_VERSION:
+        shown = None if version is None else int(version)
         raise InputError(f"store from an older or unknown format (format {fmt!r}, version "
-                         f"{version!r}; this momsafe reads {STORE_FORMAT} version "
+                         f"{shown}; this momsafe reads {STORE_FORMAT} version "
                          f"{STORE_FORMAT_VERSION}); re-run `momsafe ingest RAW -o {p}`", path=p)
     subjects = read_store(p)
     return ({s.subject_id: s for s in subjects},
