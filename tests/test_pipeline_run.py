@@ -298,3 +298,41 @@ def test_a_code_change_reruns_the_stages_that_run_it(small, monkeypatch):
     assert why["simulate/S01/adjust"] == "momsafe's simulate code changed"
     assert why["fit/S01"] == "up to date" and why["ingest/store"] == "up to date"
     assert why["report/small"] == "input simulate/S01/adjust changed"
+
+
+def test_subject_going_bad_after_a_good_run_keeps_the_report(tmp_path):
+    """A subject that worked, then gets a bad file: its old outputs go, the report covers the
+    others and lists it; nothing else is recomputed."""
+    root, spec = _project(tmp_path, report=True)
+    out = root / "out"
+    _run(spec, out)
+    csv = sorted((root / "data/raw/S02").glob("*.csv"))[0]
+    csv.write_text(csv.read_text() + "not,a,number\n")
+    report = _run(spec, out)
+    status = _statuses(report)
+    assert status["report/small"] == "ran" and status["fit/S01"] == "reused"
+    assert status["fit/S02"] == "skipped"
+    assert not (out / "fits/S02").exists() and not (out / "sims/S02").exists()
+    summary = json.loads(report_summary_paths(report.report_path)[0].read_text())
+    assert summary["subjects"] == ["S01"]
+    assert {f["id"] for f in summary["pipeline_failures"]} >= {"fit/S02", "simulate/S02/adjust"}
+
+
+def test_unusable_output_locations_fail_cleanly(tmp_path):
+    root, spec = _project(tmp_path)
+    blocked = root / "out_file"
+    blocked.write_text("a file, not a folder")
+    result = CliRunner().invoke(cli, ["run", str(spec), "-o", str(blocked / "sub")])
+    assert result.exit_code == 2 and "cannot create the output directory" in result.output
+    # a file where a stage's folder should be: that item fails, the run reports it
+    out = root / "out"
+    out.mkdir()
+    (out / "fits").write_text("in the way")
+    result = CliRunner().invoke(cli, ["run", str(spec), "-o", str(out)])
+    assert result.exit_code == 1, result.output
+    assert "Traceback" not in result.output and "failed  fit/S01" in result.output
+    # a stamp that is valid JSON but not a stamp is treated as no previous run
+    stamp = out / ".momsafe/stamps/criteria/L_index.json"
+    stamp.write_text("[]")
+    why = {it.id: it.decision.reason for it in runner.status(load_spec(spec), out).items}
+    assert why["criteria/L_index"] == "no previous run"

@@ -57,6 +57,12 @@ monte_carlo = { samples = 2, seed = 4 }
      "v_c_m_s = { start = 0.1, stop = 0.3, num = 5000 }\n", "25,000,000 points per subject"),
     ("[fit\nmodel = 'ode'\n", "invalid TOML"),
     ("[extras]\n", "unknown key 'extras' in [top level]"),
+    ("[criteria]\nbody_region = 'elbow'\n", "[criteria] unknown body region 'elbow'"),
+    ("[criteria]\nbody_region = 'face'\n", "not permissible"),
+    ("[simulate]\ndt_s = 0.5\n", "too large for stability"),
+    ("[sweep]\ngains = { gc = [100, 5000] }\n", "use dt_s <= 4e-05"),
+    ("[fit]\nmodel = 'closed-form'\n", "cannot feed the simulation"),
+    ("[report]\noutput = 'data/raw/r.pdf'\n", "under data/raw"),
 ])
 def test_malformed_spec_is_named(tmp_path, text, needle):
     path = _write(tmp_path, text)

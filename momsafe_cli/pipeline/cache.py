@@ -106,9 +106,10 @@ class Cache:
 
     def read(self, stage: str, item: str) -> dict | None:
         try:
-            return json.loads(self._stamp_path(stage, item).read_text(encoding="utf-8"))
+            stamp = json.loads(self._stamp_path(stage, item).read_text(encoding="utf-8"))
         except (OSError, ValueError):
             return None  # absent or unreadable: treated as never run
+        return stamp if isinstance(stamp, dict) else None
 
     def decide(self, stage: str, item: str, inputs: dict, options: dict, outputs,
                force: bool = False) -> Decision:
@@ -152,4 +153,7 @@ class Cache:
 
     def forget(self, stage: str, item: str) -> None:
         """Remove an item's stamp (its outputs are gone or stale)."""
-        self._stamp_path(stage, item).unlink(missing_ok=True)
+        try:
+            self._stamp_path(stage, item).unlink(missing_ok=True)
+        except OSError:
+            pass  # e.g. a file where the stamps folder should be: the stamp is unusable anyway

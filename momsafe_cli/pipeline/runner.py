@@ -418,8 +418,17 @@ def _decide(items: list[Item], cache: Cache, force: bool) -> None:
 
 
 def _remove_stale(it: Item, cache: Cache) -> None:
+    """Remove a failed or skipped item's old outputs (and folders left empty) and its stamp."""
     for out in it.outputs:
-        Path(out).unlink(missing_ok=True)
+        path = Path(out)
+        try:
+            path.unlink(missing_ok=True)
+            parent = path.parent
+            while parent != cache.out_dir and cache.out_dir in parent.parents:
+                parent.rmdir()  # only if empty: OSError otherwise
+                parent = parent.parent
+        except OSError:
+            pass  # not removable (not empty, not a file): nothing stale of ours to remove
     cache.forget(it.stage, it.name.replace("/", "__"))
 
 
@@ -459,7 +468,11 @@ def run(spec: PipelineSpec, out_dir, executor, force: bool = False,
         ``progress(stage, total)`` returns a context manager with an ``update(n)`` method.
     """
     out = guard_not_raw(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot create the output directory: {exc.strerror}",
+                         path=out_dir) from None
     removed = _clean_temp_files(out)
     if removed:
         log.info("removed %d temporary files left by an interrupted run", removed)

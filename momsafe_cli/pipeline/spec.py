@@ -44,7 +44,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from momsafe_cli.errors import ConfigError
+from momsafe_cli.errors import ConfigError, InputError
 from momsafe_cli.layout import CASES
 
 _FIT_MODELS = ("ode", "closed-form")
@@ -168,6 +168,39 @@ def _sweep_axis(value, path, where) -> tuple[float, ...]:
     raise _err(path, f"{where} must be a list of numbers or {{start, stop, num}}, got {value!r}")
 
 
+def _check_criteria(criteria: dict, path) -> None:
+    """Derive the criterion once now, so that an unknown or non-permissible body region is
+    reported with the pipeline file before anything runs."""
+    from momsafe_cli.criteria import criteria as compute
+
+    if "l_index_Ns" in criteria:
+        return
+    try:
+        if "energy_J" in criteria:
+            compute(energy=criteria["energy_J"], velocity=criteria["velocity_m_s"])
+        else:
+            compute(region=criteria["body_region"], contact=criteria["contact"],
+                    velocity=criteria["velocity_m_s"])
+    except InputError as exc:
+        raise _err(path, f"[criteria] {exc}") from None
+
+
+def _check_step(dt_s, gains: dict, path) -> None:
+    """The control step against the stability bound for the largest swept gains."""
+    import dataclasses
+
+    from momsafe_cli.control.controller import PAPER_GAINS
+    from momsafe_cli.sim.config import DEFAULT_DT, MAX_STEP_RATE
+
+    names = {"Kp": "kp", "Kd": "kd", "K1": "k1", "K2": "k2", "gc": "gc"}
+    worst = {names[g]: (max(v) if g == "gc" else (max(v), max(v))) for g, v in gains.items()}
+    rate = dataclasses.replace(PAPER_GAINS, **worst).max_rate()
+    dt = dt_s if dt_s is not None else DEFAULT_DT
+    if dt * rate > MAX_STEP_RATE:
+        raise _err(path, f"[simulate] dt_s = {dt:g} s is too large for stability with the "
+                         f"fastest loop rate {rate:g} 1/s: use dt_s <= {MAX_STEP_RATE / rate:g}")
+
+
 def find_root(path: Path) -> Path:
     """The project root for a pipeline file: the parent of ``pipelines/``, else its folder."""
     folder = path.parent
@@ -250,6 +283,8 @@ def load_spec(path) -> PipelineSpec:
             raise _err(path, f"[criteria] body_region must be a string, got {region!r}")
         criteria["body_region"] = region
 
+    _check_criteria(criteria, path)
+
     sim = _take(doc.get("simulate", {}), {"scenario": "paper-clamp", "cases": "list of cases",
                                           "tissue": "|".join(_TISSUES), "dt_s": "number > 0"},
                 path, "simulate")
@@ -262,6 +297,10 @@ def load_spec(path) -> PipelineSpec:
         _choice(case, tuple(CASES), path, "[simulate] cases entries")
     tissue = _choice(sim.get("tissue", "fit"), _TISSUES, path, "[simulate] tissue")
     dt_s = _number(sim["dt_s"], path, "[simulate] dt_s") if "dt_s" in sim else None
+    if model != "ode" and tissue == "fit":
+        raise _err(path, f"[fit] model = {model!r} cannot feed the simulation, which needs "
+                         "rate-form (ode) tissue parameters: use model = 'ode' or "
+                         "[simulate] tissue = 'table1'")
 
     sweep = _take(doc.get("sweep", {}),
                   {"l_index_Ns": "list or {start, stop, num}", "v_c_m_s": "list or range",
@@ -293,6 +332,8 @@ def load_spec(path) -> PipelineSpec:
                       positive=False, integer=True)
     chunk = _number(sweep.get("chunk", 50), path, "[sweep] chunk", integer=True)
 
+    if dt_s is not None or gains:
+        _check_step(dt_s, gains, path)
     n_points = math.prod(len(axis) for axis in (l_axis, v_axis, *gains.values(),
                                                 *tissue_axes.values()) if axis)
     n_points *= max(mc_samples, 1)
@@ -308,6 +349,13 @@ def load_spec(path) -> PipelineSpec:
     enabled = rep.get("enabled", True)
     if not isinstance(enabled, bool):
         raise _err(path, f"[report] enabled must be true or false, got {enabled!r}")
+    from momsafe_cli.atomic import guard_not_raw
+
+    try:
+        guard_not_raw(root / output)
+    except InputError:
+        raise _err(path, f"[report] output {output!r} is under data/raw (raw data is "
+                         "read-only)") from None
 
     return PipelineSpec(
         path=path.resolve(), root=root, name=name, raw=(root / raw).resolve(),

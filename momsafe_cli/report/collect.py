@@ -154,12 +154,17 @@ def _read_store(run_dir: Path):
             {"fingerprint": fingerprint, "source": source, "format_version": int(version)})
 
 
-def _read_fits(run_dir: Path, stored: dict) -> dict:
+def _read_fits(run_dir: Path, stored: dict, excluded=frozenset()) -> dict:
     from momsafe_cli.tissue.fit import FIT_FORMAT, FIT_FORMAT_VERSION, validate_fit_dict
 
     root = run_dir / FITS_DIR
-    dirs = sorted(d for d in root.iterdir() if d.is_dir()) if root.is_dir() else []
+    dirs = sorted(d for d in root.iterdir()
+                  if d.is_dir() and d.name not in excluded) if root.is_dir() else []
     hint = f"`momsafe fit {store_path(run_dir)} -o {root}`"
+    if not dirs and excluded:
+        raise StageMissingError(f"no subject could be fitted and simulated (failed: "
+                                f"{', '.join(sorted(excluded))}; see failures.json)",
+                                path=run_dir)
     if not dirs:
         raise StageMissingError(f"no fits ({FITS_DIR}/<subject>/{FIT_NAME}): the fit stage has "
                                 f"not run; run {hint}", path=run_dir)
@@ -208,6 +213,18 @@ def _read_criteria(run_dir: Path) -> dict:
         raise InputError(f"L_index_Ns must be a positive number [N*s], got {li!r}; re-run "
                          f"{hint}", path=p)
     return doc
+
+
+def _failed_subjects(failures: list) -> set:
+    """Subjects the pipeline could not fit or simulate under ``adjust`` (left out of the
+    report, listed as failures); a failed optional case leaves its subject in."""
+    out = set()
+    for f in failures:
+        parts = f.get("id", "").split("/")
+        if (parts[0] == "fit" and len(parts) == 2) or parts[0] == "simulate" and \
+                len(parts) == 3 and parts[2] == REQUIRED_CASE:
+            out.add(parts[1])
+    return out
 
 
 def _read_runs(run_dir: Path, subjects) -> dict:
@@ -278,13 +295,19 @@ def collect(run_dir) -> ReportData:
         raise StageMissingError("empty run directory: no stage has run; run `momsafe run` or "
                                 f"`momsafe ingest RAW -o {store_path(run_dir)}` first",
                                 path=run_dir)
+    failures = []
+    fp = run_dir / layout.FAILURES_RECORD
+    if fp.is_file():
+        failures = list(_read_json(fp, "the pipeline (`momsafe run`)").get("items", []))
+    excluded = _failed_subjects(failures)
     stored, store = _read_store(run_dir)
-    fits = _read_fits(run_dir, stored)
+    fits = _read_fits(run_dir, stored, excluded)
     crit = _read_criteria(run_dir)
     subjects = sorted(fits)
     sims_root = run_dir / SIMS_DIR
     if sims_root.is_dir():
-        extra = sorted(d.name for d in sims_root.iterdir() if d.is_dir() and d.name not in fits)
+        extra = sorted(d.name for d in sims_root.iterdir()
+                       if d.is_dir() and d.name not in fits and d.name not in excluded)
         if extra:
             raise StageMissingError(f"simulations of {', '.join(extra)} but no fit; run "
                                     f"`momsafe fit {store_path(run_dir)} -o "
@@ -294,10 +317,6 @@ def collect(run_dir) -> ReportData:
     pp = run_dir / PIPELINE_NAME
     if pp.is_file():
         pipeline = _read_json(pp, "the pipeline (`momsafe run`)")
-    failures = []
-    fp = run_dir / layout.FAILURES_RECORD
-    if fp.is_file():
-        failures = list(_read_json(fp, "the pipeline (`momsafe run`)").get("items", []))
     sweep = None
     sp = layout.sweep_summary_path(run_dir)
     if sp.is_file():
