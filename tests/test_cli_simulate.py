@@ -167,3 +167,20 @@ def test_plot_is_written_atomically_and_checked(tmp_path):
     line = _one_line_error(_run("simulate", "--duration", "12", "--plot",
                                 str(tmp_path / "run.jpg")))
     assert "run.jpg" in line and ".png, .pdf or .svg" in line
+
+
+def test_oversized_runs_are_refused_up_front(tmp_path):
+    line = _one_line_error(_run("simulate", "--duration", "1e9"))
+    assert "control steps" in line and "shorten the duration" in line
+    line = _one_line_error(_run("simulate", "--duration", "3000", "--record-dt", "1e-4"))
+    assert "recorded samples" in line and "record_dt" in line
+
+
+def test_unwritable_plot_leaves_no_run_file(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    run_file = tmp_path / "run.h5"
+    res = _run("simulate", "--duration", "12", "-o", str(run_file),
+               "--plot", str(blocker / "p.png"))
+    assert res.exit_code == 2 and "cannot write output" in res.output
+    assert not run_file.exists()

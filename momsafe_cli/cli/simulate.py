@@ -141,13 +141,13 @@ def simulate(scenario, tissue_spec, strategy, no_compensator, l_index, energy, r
                     compensator=not no_compensator, l_index=li, dt=dt, record_dt=record_dt,
                     criteria=crit)
     res = run(cfg, check_step=check_step)
-    if out:
-        res.save_h5(out)
-    if plot:
+    if plot:  # before the run file: a plot that cannot be written leaves no run file behind
         from momsafe_cli.report.figures import run_figure, save_figure, style
 
         with style():
             save_figure(run_figure(res), plot)
+    if out:
+        res.save_h5(out)
     if as_json:
         record = dict(res.summary)
         if check_step:

@@ -22,6 +22,9 @@ DEFAULT_DT = 1e-4
 DEFAULT_RECORD_DT = 1e-3
 #: Stability bound on dt * max(g_c, K_d, K2, sqrt(K_p), sqrt(K1)) [-].
 MAX_STEP_RATE = 0.2
+#: Largest run: control steps (~5 s of compute) and recorded samples (~0.4 GB of signals).
+MAX_STEPS = 50_000_000
+MAX_RECORDED_SAMPLES = 2_000_000
 
 
 @dataclass(frozen=True)
@@ -89,6 +92,12 @@ class SimConfig:
                 f"{rate:g} 1/s, use dt <= {MAX_STEP_RATE / rate:g} s")
         if self.dt > self.scenario.duration:
             raise ParameterError("dt is longer than the run duration")
+        if self.n_steps > MAX_STEPS:
+            raise ParameterError(f"{self.n_steps:,} control steps (duration / dt) is more than "
+                                 f"{MAX_STEPS:,}: shorten the duration or enlarge dt")
+        if self.n_steps // self.stride + 1 > MAX_RECORDED_SAMPLES:
+            raise ParameterError(f"{self.n_steps // self.stride + 1:,} recorded samples is more "
+                                 f"than {MAX_RECORDED_SAMPLES:,}: enlarge record_dt")
         reach = self.arm.l1 + self.arm.l2
         for s in self.scenario.segments:
             for p in (s.start, s.end):
