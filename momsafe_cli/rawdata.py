@@ -41,6 +41,9 @@ UNITS = {
     "force": {"N": 1.0, "kN": 1e3, "mN": 1e-3},
 }
 DEFAULT_UNITS = {"time": "s", "position": "mm", "force": "N"}
+#: Magnitudes no compression log can hold (a wrong unit or a corrupted cell): a day [s],
+#: 10 m [mm], 100 kN [N].
+PLAUSIBLE_LIMITS = {"time": 86_400.0, "position": 10_000.0, "force": 100_000.0}
 
 #: Minimum number of pre-contact samples needed to estimate the sensor bias.
 MIN_PRECONTACT_SAMPLES = 10
@@ -360,6 +363,12 @@ def parse_trial_csv(data: bytes, path="trial.csv", columns: ColumnMap | None = N
         if not np.all(np.isfinite(arr)):
             i = int(np.flatnonzero(~np.isfinite(arr))[0])
             raise IngestError(f"value overflows after conversion to {DEFAULT_UNITS[quantity]}",
+                              path=path, line=linenos[i], column=want[quantity])
+        limit = PLAUSIBLE_LIMITS[quantity]
+        if np.any(np.abs(arr) > limit):
+            i = int(np.flatnonzero(np.abs(arr) > limit)[0])
+            raise IngestError(f"implausible value {arr[i]:.6g} {DEFAULT_UNITS[quantity]} "
+                              f"(|value| > {limit:g}; check the units in [columns])",
                               path=path, line=linenos[i], column=want[quantity])
     dt = np.diff(t)
     bad = np.flatnonzero(dt <= 0)

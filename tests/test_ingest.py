@@ -115,6 +115,8 @@ BAD_CSV = {
     "inf": (lambda ls: ls[:9] + ["inf," + ls[9].split(",", 1)[1]] + ls[10:],
             ["T1.csv:10", "column time_s", "non-finite"]),
     "ragged row": (lambda ls: ls[:7] + [ls[7] + ",1.0"] + ls[8:], ["T1.csv:8", "expected 3"]),
+    "implausible force": (lambda ls: ls[:11] + [ls[11].rsplit(",", 1)[0] + ",1e300"] + ls[12:],
+                          ["T1.csv:12", "column force_N", "implausible value 1e+300 N"]),
     "duplicated time": (lambda ls: ls[:20] + [ls[19]] + ls[21:],
                         ["T1.csv:21", "column time_s", "duplicated time"]),
     "non-monotonic time": (lambda ls: ls[:30] + [ls[31], ls[30]] + ls[32:],
