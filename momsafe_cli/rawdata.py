@@ -208,6 +208,13 @@ def parse_subject_toml(text: str, path="subject.toml") -> dict:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"malformed TOML: {exc}", path=path) from None
+    # [sensor]: acquisition metadata (rate, noise, bias), recorded but not used by the fit
+    top = {"subject_id", "body_region", "protocol", "columns", "truth", "synthetic", "sensor",
+           "notes", "description"}
+    unknown = sorted(set(doc) - top)
+    if unknown:
+        raise ConfigError(f"unknown key '{unknown[0]}' (known: {', '.join(sorted(top))})",
+                          path=path)
     subject_id = _require(doc, "subject_id", str, path)
     if not _SAFE_NAME.match(subject_id):
         raise ConfigError(f"subject_id {subject_id!r} must be letters, digits, '_', '-', '.'",

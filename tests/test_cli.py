@@ -47,3 +47,17 @@ def test_library_errors_become_one_clean_line():
     assert result.output.count("\n") == 1 and result.output.startswith("Error: ")
     assert "upper_arm_elbow" in result.output  # the valid names are listed
     assert result.exception is None or isinstance(result.exception, SystemExit)
+
+
+def test_report_output_must_be_a_pdf(tmp_path):
+    result = CliRunner().invoke(cli, ["report", str(tmp_path), "-o", str(tmp_path / "r.png")])
+    assert result.exit_code == 2 and "ending in .pdf" in result.output
+
+
+def test_synth_refuses_a_subject_folder(tmp_path):
+    subject = tmp_path / "S01"
+    subject.mkdir()
+    (subject / "subject.toml").write_text('subject_id = "S01"\nsynthetic = true\n')
+    result = CliRunner().invoke(cli, ["synth", str(subject), "--subjects", "1"])
+    assert result.exit_code == 2 and "is a subject folder" in result.output
+    assert sorted(p.name for p in subject.iterdir()) == ["subject.toml"]

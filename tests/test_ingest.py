@@ -159,6 +159,7 @@ BAD_TOML = {
     "bad type": (lambda s: s.replace("max_compression_mm = 32.0", 'max_compression_mm = "a"'),
                  "must be a number"),
     "bad id": (lambda s: s.replace('subject_id = "S01"', 'subject_id = "../x"'), "subject_id"),
+    "misspelt table": (lambda s: s.replace("[protocol]", "[protocl]"), "unknown key 'protocl'"),
 }
 
 

@@ -336,3 +336,22 @@ def test_unusable_output_locations_fail_cleanly(tmp_path):
     stamp.write_text("[]")
     why = {it.id: it.decision.reason for it in runner.status(load_spec(spec), out).items}
     assert why["criteria/L_index"] == "no previous run"
+
+
+def test_ctrl_c_exits_130_with_a_resume_hint(tmp_path):
+    root, spec = _project(tmp_path, subjects=("S01", "S02"))
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "momsafe_cli", "run", str(spec), "-o",
+                             str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    stamp = out / ".momsafe/stamps/fit/S01.json"
+    deadline = time.time() + 120
+    while time.time() < deadline and not stamp.exists():
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "run the same command again to resume" in err
+    assert "Traceback" not in err
+    resumed = _statuses(_run(spec, out))
+    assert resumed["fit/S01"] == "reused" and "failed" not in resumed.values()

@@ -54,6 +54,9 @@ class LazyGroup(click.Group):
             return super().invoke(ctx)
         except MomsafeError as exc:
             raise _CleanError(str(exc), exc.exit_code) from None
+        except KeyboardInterrupt:
+            raise _CleanError("interrupted; finished work is kept (outputs are written "
+                              "atomically): run the same command again to resume", 130) from None
 
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})

@@ -38,10 +38,16 @@ def ingest(raw, out, check, as_json):
             "subjects": [{"subject": s.subject_id, "trials": [t.name for t in s.trials]}
                          for s in report.subjects],
             "failures": [{"source": name, "error": str(exc)} for name, exc in report.failures]}))
-    elif check:
-        click.echo(f"OK: {len(report.subjects)} subjects, {n_trials} trials valid"
-                   + (f"; {len(report.failures)} invalid" if report.failures else ""))
+    elif check and not report.failures:
+        click.echo(f"OK: {_n(len(report.subjects), 'subject')}, {_n(n_trials, 'trial')} valid")
+    elif check and report.subjects:
+        click.echo(f"{_n(len(report.subjects), 'subject')} valid, "
+                   f"{len(report.failures)} invalid")
     elif target:
-        click.echo(f"{report.status}: {target} ({len(report.subjects)} subjects, "
-                   f"{n_trials} trials)")
+        click.echo(f"{report.status}: {target} ({_n(len(report.subjects), 'subject')}, "
+                   f"{_n(n_trials, 'trial')})")
     report.raise_for_failures("ingest")
+
+
+def _n(count: int, noun: str) -> str:
+    return f"{count} {noun}{'' if count == 1 else 's'}"

@@ -57,11 +57,15 @@ class Executor:
 
     def __enter__(self):
         if self.kind == "dask":
+            # Dask's INFO chatter only with -vv (momsafe's own logger at DEBUG).
+            quiet = not logging.getLogger("momsafe_cli").isEnabledFor(logging.DEBUG)
             try:
                 from dask.distributed import Client, LocalCluster
             except ImportError:
                 raise ConfigError("--executor dask needs the dask extra: "
                                   "pip install 'momsafe[dask]'") from None
+            if quiet:  # after the import: distributed sets its own levels when imported
+                logging.getLogger("distributed").setLevel(logging.WARNING)
             if self.scheduler:
                 try:
                     self._client = self._stack.enter_context(Client(self.scheduler, timeout=20))
@@ -71,7 +75,8 @@ class Executor:
             else:
                 cluster = self._stack.enter_context(LocalCluster(
                     n_workers=self.workers, threads_per_worker=1, processes=True,
-                    dashboard_address=None))
+                    dashboard_address=None,
+                    silence_logs=logging.WARNING if quiet else logging.INFO))
                 self._client = self._stack.enter_context(Client(cluster))
         elif self.workers > 1:
             self._pool = self._stack.enter_context(ProcessPoolExecutor(self.workers))

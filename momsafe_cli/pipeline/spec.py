@@ -136,9 +136,9 @@ def _number(value, path, where, *, positive=True, integer=False) -> float:
     if ok and positive:
         ok = value > 0
     if not ok:
-        form = "a positive" if positive else "a"
-        raise _err(path, f"{where} must be {form} {'integer' if integer else 'number'}, "
-                         f"got {value!r}")
+        kind = "integer" if integer else "number"
+        form = f"a positive {kind}" if positive else f"an {kind}" if integer else f"a {kind}"
+        raise _err(path, f"{where} must be {form}, got {value!r}")
     return int(value) if integer else float(value)
 
 

@@ -435,6 +435,8 @@ def build_report(run_dir, output, *, title: str | None = None) -> dict:
     if out.exists() and out.is_dir():
         raise InputError("output is a directory; give a file name such as reports/NAME.pdf",
                          path=output)
+    if out.suffix.lower() != ".pdf":
+        raise InputError("the report is a PDF: give a file name ending in .pdf", path=output)
     from momsafe_cli.atomic import atomic_path, guard_not_raw
     from momsafe_cli.report.collect import collect
 

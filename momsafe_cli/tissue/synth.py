@@ -179,6 +179,9 @@ def _check_out(out: Path) -> None:
         return
     if not out.is_dir():
         raise InputError("output exists and is not a directory", path=out)
+    if (out / "subject.toml").exists():
+        raise InputError("is a subject folder; give the raw tree that should hold the "
+                         "synthetic subjects (e.g. its parent)", path=out)
     for toml in out.glob("*/subject.toml"):
         text = toml.read_text(encoding="utf-8", errors="replace")
         if "synthetic = true" not in text:
