@@ -329,3 +329,11 @@ def test_ingest_refuses_to_overwrite_a_file_that_is_not_a_store(tree, tmp_path):
     result = CliRunner().invoke(cli, ["ingest", str(tree), "-o", str(other)])
     _assert_one_line_error(result, str(other), "not a momsafe store")
     assert other.read_text() == '{"keep": "me"}'
+
+
+def test_store_inside_the_raw_tree_is_refused(tree, tmp_path):
+    raw = tmp_path / "raw"
+    shutil.copytree(tree, raw)
+    result = CliRunner().invoke(cli, ["ingest", str(raw), "-o", str(raw / "S01" / "s.h5")])
+    _assert_one_line_error(result, "inside the raw data it reads")
+    assert not (raw / "S01" / "s.h5").exists()

@@ -80,6 +80,9 @@ def run_ingest(raw, out=None, *, check: bool = False) -> StageReport:
         report.status = "nothing to write"
         return report
     target = Path(out) if out is not None else DEFAULT_STORE
+    if Path(raw).resolve() in target.resolve().parents:
+        raise InputError("the store would be written inside the raw data it reads; choose an "
+                         "output outside it", path=target)
     report.status = write_store(subjects, target, source=str(raw))
     report.written.append(target)
     return report
