@@ -128,13 +128,15 @@ def write_store(subjects, path, source: str = "") -> str:
     return "written"
 
 
-def read_store(path):
+def read_store(path, subject_ids=None):
     """Subjects from a store written by :func:`write_store`.
 
     Parameters
     ----------
     path : path-like
         Store file.
+    subject_ids : iterable of str, optional
+        Read only these subjects (default: all), e.g. one per worker in a batch.
 
     Returns
     -------
@@ -162,7 +164,10 @@ def read_store(path):
                                   "to rewrite it", path=path)
             if "subjects" not in h5:
                 raise IngestError("store has no /subjects group", path=path)
+            wanted = None if subject_ids is None else set(subject_ids)
             for sid, g in h5["subjects"].items():
+                if wanted is not None and sid not in wanted:
+                    continue
                 trials = []
                 for name, d in g["trials"].items():
                     trials.append(Trial(

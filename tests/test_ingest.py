@@ -337,3 +337,12 @@ def test_store_inside_the_raw_tree_is_refused(tree, tmp_path):
     result = CliRunner().invoke(cli, ["ingest", str(raw), "-o", str(raw / "S01" / "s.h5")])
     _assert_one_line_error(result, "inside the raw data it reads")
     assert not (raw / "S01" / "s.h5").exists()
+
+
+def test_read_store_can_read_one_subject(tree, tmp_path):
+    store = tmp_path / "store.h5"
+    write_store(load_subjects(tree), store)
+    every = read_store(store)
+    one = read_store(store, [every[-1].subject_id])
+    assert [s.subject_id for s in one] == [every[-1].subject_id]
+    assert np.array_equal(one[0].trials[0].force, every[-1].trials[0].force)

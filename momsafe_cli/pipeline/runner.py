@@ -101,12 +101,11 @@ def _store_subject(store: str, folder: str):
     from momsafe_cli.store import read_store
 
     with h5py.File(store, "r") as h5:
-        ids = [g.attrs["subject_id"] for g in h5["subjects"].values()
+        ids = [name for name, g in h5["subjects"].items()
                if Path(str(g.attrs["source"])).name == folder]
-    subject = next((s for s in read_store(store) if ids and s.subject_id == ids[0]), None)
-    if subject is None:
+    if not ids:
         raise InputError(f"subject folder {folder} is not in the store", path=store)
-    return subject
+    return read_store(store, ids[:1])[0]
 
 
 def task_fit(store: str, folder: str, out: str, model: str, bootstrap: int, seed: int):
