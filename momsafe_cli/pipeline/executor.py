@@ -30,6 +30,12 @@ class Outcome:
     error: str | None = None
 
 
+def _ignore_sigint() -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _guarded(fn: Callable, args: tuple) -> Outcome:
     try:
         return Outcome(True, fn(*args))
@@ -79,7 +85,9 @@ class Executor:
                     silence_logs=logging.WARNING if quiet else logging.INFO))
                 self._client = self._stack.enter_context(Client(cluster))
         elif self.workers > 1:
-            self._pool = self._stack.enter_context(ProcessPoolExecutor(self.workers))
+            # Workers ignore Ctrl-C: the main process stops the run between items.
+            self._pool = self._stack.enter_context(
+                ProcessPoolExecutor(self.workers, initializer=_ignore_sigint))
         return self
 
     def __exit__(self, *exc):

@@ -19,6 +19,8 @@ import functools
 import json
 import logging
 import math
+import signal
+import threading
 import time
 import zlib
 from dataclasses import dataclass, field
@@ -485,10 +487,42 @@ def run(spec: PipelineSpec, out_dir, executor, force: bool = False,
          "criteria": spec.criteria, "cases": list(spec.cases), "tissue": spec.tissue,
          "dt_s": spec.dt_s, "sweep_points": len(spec.sweep_points())}, indent=1,
         sort_keys=True))
+    with _interrupt_guard() as interrupted:
+        return _run_stages(spec, out, items, cache, executor, force, progress, interrupted)
+
+
+@contextlib.contextmanager
+def _interrupt_guard():
+    """Ctrl-C stops the run cleanly: the first press sets a flag that is checked as each item
+    finishes (the run stops there, nothing half-done is recorded); a second press interrupts at
+    once.  Raising from the handler directly could land inside a task that turns exceptions into
+    item failures, or inside an interpreter callback that only prints it."""
+    interrupted = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield interrupted
+        return
+
+    def handler(signum, frame):
+        if interrupted.is_set():
+            raise KeyboardInterrupt
+        interrupted.set()
+        log.warning("interrupted: stopping after the items now running (Ctrl-C again to stop "
+                    "at once)")
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield interrupted
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _run_stages(spec, out, items, cache, executor, force, progress, interrupted):
     by_id = {it.id: it for it in items}
     seconds = {}
 
     for stage in STAGES:
+        if interrupted.is_set():
+            raise KeyboardInterrupt
         stage_items = [it for it in items if it.stage == stage]
         if not stage_items:
             continue
@@ -518,13 +552,15 @@ def run(spec: PipelineSpec, out_dir, executor, force: bool = False,
             with bar_cm as bar:
                 for batch, ex in ((local, Executor("local", 1)), (remote, executor)):
                     ex.map(_call, [(it.task, it.args) for it in batch],
-                           functools.partial(_finished, batch, cache, bar))
+                           functools.partial(_finished, batch, cache, bar, interrupted))
         seconds[stage] = round(time.perf_counter() - started, 3)
     return RunReport(out, items, spec.report_output, seconds)
 
 
-def _finished(batch: list, cache: Cache, bar, index: int, outcome) -> None:
+def _finished(batch: list, cache: Cache, bar, interrupted, index: int, outcome) -> None:
     """Executor callback: record item ``index`` of ``batch`` and advance the progress bar."""
+    if interrupted.is_set():
+        raise KeyboardInterrupt  # the item may have been cut short: record nothing
     _finish(batch[index], outcome, cache)
     if bar is not None:
         bar.update(1)
