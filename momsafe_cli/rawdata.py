@@ -550,14 +550,31 @@ def scan_subjects(path):
     failures : list of (str, MomsafeError)
         Subject folder (or name) and the error that rejected it.
     """
-    from momsafe_cli.errors import MomsafeError
-
     if is_store(path):
         from momsafe_cli.store import read_store
 
         return read_store(path), []
+    return read_subject_dirs(subject_dirs(path))
+
+
+def read_subject_dirs(dirs):
+    """Read subject folders, collecting per-subject failures (duplicate ids included).
+
+    Parameters
+    ----------
+    dirs : iterable of path-like
+        Subject folders.
+
+    Returns
+    -------
+    subjects : list of Subject
+    failures : list of (str, MomsafeError)
+        Subject folder and the error that rejected it.
+    """
+    from momsafe_cli.errors import MomsafeError
+
     subjects, failures = [], []
-    for d in subject_dirs(path):
+    for d in dirs:
         try:
             subjects.append(read_subject_dir(d))
         except MomsafeError as exc:

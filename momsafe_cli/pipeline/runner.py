@@ -134,7 +134,9 @@ def _tissue(fit_file: str | None):
 def _l_index_for(criteria: dict, v_c: float) -> tuple:
     """L_index per axis [N*s] at contact velocity ``v_c`` [m/s] from the criteria record."""
     if criteria.get("E_index_J") is not None:
-        value = 2.0 * criteria["E_index_J"] / v_c  # L_index = 2 E_index / v_c (MODEL.md §2)
+        from momsafe_cli.criteria import momentum_index
+
+        value = momentum_index(criteria["E_index_J"], v_c)  # 2 E_index / v_c (MODEL.md §2)
         return (value, value)
     li = criteria["L_index_Ns"]
     return tuple(li) if isinstance(li, (list, tuple)) else (li, li)
@@ -249,21 +251,14 @@ def _merge_sweep(chunks: list, out_csv: str):
 
 
 def _ingest(subject_dirs: list, store: str):
-    """Validate the selected subjects and write the store; per-subject failures returned."""
-    from momsafe_cli.errors import MomsafeError
-    from momsafe_cli.rawdata import read_subject_dir
+    """Validate the selected subjects and write the store; per-folder failures returned."""
+    from momsafe_cli.rawdata import read_subject_dirs
     from momsafe_cli.store import write_store
 
-    subjects, failures = [], {}
-    for d in subject_dirs:
-        try:
-            subjects.append(read_subject_dir(d))
-        except MomsafeError as exc:
-            failures[Path(d).name] = str(exc)
+    subjects, failed = read_subject_dirs(subject_dirs)
     if subjects:
         write_store(subjects, store, source=str(Path(subject_dirs[0]).parent))
-    return {"subjects": [s.subject_id for s in subjects], "folders": {
-        Path(s.source).name: s.subject_id for s in subjects}, "failures": failures}
+    return {"failures": {Path(folder).name: str(exc) for folder, exc in failed}}
 
 
 def _criteria(crit: dict, out: str):
