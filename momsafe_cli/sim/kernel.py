@@ -84,6 +84,13 @@ DIVERGED = 1
 SINGULAR = 2
 
 
+@njit(cache=True, inline="always")
+def _accumulate_error(sum_sq, peak_sq, dx, dy):
+    """Running sum and peak of the squared norm of an error vector (for RMS and peak)."""
+    e2 = dx * dx + dy * dy
+    return sum_sq + e2, max(peak_sq, e2)
+
+
 @njit(cache=True, nogil=True)
 def run_closed_loop(P, seg, n, dt, stride, rec, summ):
     """Run n steps of dt [s]; write every ``stride``-th sample into ``rec``, figures into ``summ``.
@@ -266,18 +273,8 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ):
             peak_F = F
         if engaged and math.isnan(adjust_t):
             adjust_t = t
-        dox = lhx - Lx
-        doy = lhy - Ly
-        do2 = dox * dox + doy * doy
-        obs_ss += do2
-        if do2 > obs_peak:
-            obs_peak = do2
-        dqx = lhx - q1x
-        dqy = lhy - q1y
-        dq2 = dqx * dqx + dqy * dqy
-        eq_ss += dq2
-        if dq2 > eq_peak:
-            eq_peak = dq2
+        obs_ss, obs_peak = _accumulate_error(obs_ss, obs_peak, lhx - Lx, lhy - Ly)
+        eq_ss, eq_peak = _accumulate_error(eq_ss, eq_peak, lhx - q1x, lhy - q1y)
         if k == next_rec:
             next_rec += stride
             row += 1
