@@ -15,9 +15,7 @@ _out_opt = click.option("-o", "--out", "out", type=click.Path(file_okay=False), 
 
 
 def _out_dir(spec, out):
-    from pathlib import Path
-
-    return Path(out) if out else spec.root / "out" / spec.name
+    return out or spec.default_out
 
 
 def _table(report, verbose: bool) -> str:

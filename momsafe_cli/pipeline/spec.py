@@ -88,6 +88,11 @@ class PipelineSpec:
     report_output: Path | None = None
 
     @property
+    def default_out(self) -> Path:
+        """Where a run writes when no ``-o`` is given: ``<root>/out/<name>``."""
+        return self.root / "out" / self.name
+
+    @property
     def has_sweep(self) -> bool:
         return bool(self.sweep_l_index or self.sweep_v_c or self.monte_carlo_samples
                     or self.sweep_gains or self.sweep_tissue)
