@@ -145,3 +145,76 @@ def criteria(energy: float | None = None, region: str | None = None,
         source = "energy given"
     return {"E_index_J": e, "v_c_m_s": float(velocity),
             "L_index_Ns": momentum_index(e, velocity), "source": source}
+
+
+#: The ways a criterion can be given (one at a time), in the pipeline file's spelling.
+CRITERION_KINDS = ("l_index_Ns", "energy_J", "body_region")
+
+
+def criterion_inputs(*, l_index=None, energy: float | None = None, body_region: str | None = None,
+                     contact: str = "transient", velocity: float = DEFAULT_VELOCITY) -> dict:
+    """The criterion's inputs in one form (the pipeline file's ``[criteria]`` table).
+
+    Parameters
+    ----------
+    l_index : float or (float, float), optional
+        Momentum limit given directly, per axis [N*s].
+    energy : float, optional
+        Energy limit E_index [J].
+    body_region : str, optional
+        ISO/TS 15066 body region (E = (f_t F_max)² / (2k)).
+    contact : {"transient", "quasi-static"}
+        Contact type for ``body_region``.
+    velocity : float
+        Contact velocity v_c [m/s].
+
+    Exactly one of ``l_index``, ``energy`` and ``body_region`` must be given.
+    """
+    given = [name for name, v in zip(CRITERION_KINDS, (l_index, energy, body_region))
+             if v is not None]
+    if len(given) != 1:
+        raise ParameterError("give exactly one of an L_index [N*s], an energy [J] or a body "
+                             f"region{f' (got {len(given)})' if given else ''}")
+    inputs: dict = {"velocity_m_s": float(velocity), "contact": contact}
+    if l_index is not None:
+        values = [float(v) for v in (l_index if isinstance(l_index, (list, tuple))
+                                     else [l_index])]
+        inputs["l_index_Ns"] = values * 2 if len(values) == 1 else values
+    elif energy is not None:
+        inputs["energy_J"] = float(energy)
+    else:
+        inputs["body_region"] = body_region
+    return inputs
+
+
+def criterion_record(inputs: dict) -> dict:
+    """E_index, v_c, L_index and their source from :func:`criterion_inputs`' form.
+
+    ``L_index_Ns`` is a list [x, y] when given directly, else one number (2 E / v_c).
+    """
+    v = inputs["velocity_m_s"]
+    if "l_index_Ns" in inputs:
+        li = [float(x) for x in inputs["l_index_Ns"]]
+        if len(li) != 2 or not all(math.isfinite(x) and x > 0 for x in li):
+            raise ParameterError(f"L_index must be one or two finite numbers > 0 [N*s], got {li}")
+        return {"E_index_J": None, "v_c_m_s": v, "L_index_Ns": li,
+                "source": "L_index given directly"}
+    if "energy_J" in inputs:
+        return criteria(energy=inputs["energy_J"], velocity=v)
+    return criteria(region=inputs["body_region"], contact=inputs.get("contact", "transient"),
+                    velocity=v)
+
+
+def l_index_at(record: dict, velocity: float) -> tuple[float, float]:
+    """L_index per axis [N*s] of a criterion record at contact velocity ``velocity`` [m/s].
+
+    An energy criterion gives 2 E_index / v_c at that velocity (MODEL.md §2); a momentum given
+    directly does not depend on it.
+    """
+    if record.get("E_index_J") is not None:
+        value = momentum_index(record["E_index_J"], velocity)
+        return (value, value)
+    li = record["L_index_Ns"]
+    if isinstance(li, (list, tuple)):
+        return (float(li[0]), float(li[1]))
+    return (float(li), float(li))

@@ -123,7 +123,7 @@ def test_fit_json_write_is_atomic(tree, tmp_path, monkeypatch):
     monkeypatch.setattr(pathlib.Path, "write_text", half_then_fail)
     out = tmp_path / "fits"
     with pytest.raises(KeyboardInterrupt):
-        from momsafe_cli.tissue.stages import run_fit
+        from momsafe_cli.stages.fit import fit as run_fit
 
         run_fit(tree / "S01", out)
     monkeypatch.undo()

@@ -27,16 +27,15 @@ def criteria(energy, region, transient, velocity, as_json, out):
     """
     import json
 
-    from momsafe_cli.criteria import criteria as compute
+    from momsafe_cli.criteria import criterion_inputs
+    from momsafe_cli.stages.criteria import criteria as criteria_stage
 
-    rec = compute(energy=energy, region=region,
-                  contact="transient" if transient else "quasi-static", velocity=velocity)
-    text = json.dumps(rec, indent=2)
-    if out:
-        from momsafe_cli.atomic import write_text_atomic
-        write_text_atomic(out, text + "\n")
+    inputs = criterion_inputs(energy=energy, body_region=region,
+                              contact="transient" if transient else "quasi-static",
+                              velocity=velocity)
+    rec = criteria_stage(inputs, out)
     if as_json:
-        click.echo(text)
+        click.echo(json.dumps(rec, indent=2))
     else:
         click.echo(f"E_index = {rec['E_index_J']:.6g} J, v_c = {rec['v_c_m_s']:.6g} m/s -> "
                    f"L_index = {rec['L_index_Ns']:.6g} N*s  ({rec['source']})")

@@ -63,12 +63,12 @@ def fit(path, out_dir, model, n_bootstrap, bootstrap_method, seed, decimate, max
 
     from tqdm import tqdm
 
-    from momsafe_cli.tissue.stages import run_fit
+    from momsafe_cli.stages.fit import fit as fit_stage
 
     def bar(items):
         return tqdm(items, desc="fit", unit="subject", file=sys.stderr, disable=None, leave=False)
 
-    report = run_fit(path, out_dir, model=model, n_bootstrap=n_bootstrap,
+    report = fit_stage(path, out_dir, model=model, n_bootstrap=n_bootstrap,
                      bootstrap_method=bootstrap_method, seed=seed, max_nfev=max_nfev,
                      decimate=decimate, write=not no_write, progress=bar)
     docs = [json.loads(r.to_json()) for r in report.results]

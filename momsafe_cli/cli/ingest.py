@@ -25,9 +25,9 @@ def ingest(raw, out, check, as_json):
     """
     import json
 
-    from momsafe_cli.tissue.stages import run_ingest
+    from momsafe_cli.stages.ingest import ingest as ingest_stage
 
-    report = run_ingest(raw, out, check=check)
+    report = ingest_stage(raw, out, check=check)
     for line in report.failure_lines():
         click.echo(line, err=True)
     n_trials = sum(len(s.trials) for s in report.subjects)

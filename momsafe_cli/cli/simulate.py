@@ -12,23 +12,9 @@ def _parse_l_index(text):
         vals = [float(v) for v in text.split(",")]
     except ValueError:
         raise ConfigError(f"--l-index must be LX,LY or one number [N*s], got {text!r}") from None
-    if len(vals) == 1:
-        vals = vals * 2
-    if len(vals) != 2:
+    if len(vals) not in (1, 2):
         raise ConfigError(f"--l-index must be LX,LY or one number [N*s], got {text!r}")
-    return tuple(vals)
-
-
-def _tissue(spec):
-    """(TissueParams, source label) from ``table1`` or a fit.json path."""
-    from momsafe_cli.tissue.model import TABLE_I
-
-    if spec.lower() in ("table1", "table-i", "paper"):
-        return TABLE_I, "table1"
-    from momsafe_cli.tissue.fit import load_fit_json
-
-    params, doc = load_fit_json(spec, require_model="ode")
-    return params, f"fit:{doc.get('subject', '?')}"
+    return vals
 
 
 def _text(summary, diag):
@@ -120,27 +106,20 @@ def simulate(scenario, tissue_spec, strategy, no_compensator, l_index, energy, r
         from momsafe_cli.report.figures import figure_format
 
         figure_format(plot)  # refuse a bad plot path before running
-    if l_index is not None and (energy is not None or region is not None):
-        raise ConfigError("give either --l-index or --energy/--body-region, not both")
-    crit = None
-    if energy is not None or region is not None:
-        from momsafe_cli.criteria import criteria as compute
-        crit = compute(energy=energy, region=region,
-                       contact="transient" if transient else "quasi-static", velocity=velocity)
-        li = (crit["L_index_Ns"], crit["L_index_Ns"])
-    elif l_index is not None:
-        li = _parse_l_index(l_index)
-    else:
-        li = (10.0, 10.0)
-    tissue, source = _tissue(tissue_spec)
+    from momsafe_cli.criteria import criterion_inputs, criterion_record
+    from momsafe_cli.stages.simulate import sim_config
+    from momsafe_cli.stages.simulate import simulate as simulate_stage
 
-    from momsafe_cli.sim import SimConfig, get_scenario, simulate as run
-
-    sc = get_scenario(scenario, approach_speed=velocity, duration=duration)
-    cfg = SimConfig(scenario=sc, tissue=tissue, tissue_source=source, strategy=strategy,
-                    compensator=not no_compensator, l_index=li, dt=dt, record_dt=record_dt,
-                    criteria=crit)
-    res = run(cfg, check_step=check_step)
+    if l_index is None and energy is None and region is None:
+        l_index = "10"  # the paper's L_index = [10, 10] N*s
+    inputs = criterion_inputs(l_index=_parse_l_index(l_index) if l_index is not None else None,
+                              energy=energy, body_region=region,
+                              contact="transient" if transient else "quasi-static",
+                              velocity=velocity)
+    cfg = sim_config(criterion=criterion_record(inputs), tissue=tissue_spec, scenario=scenario,
+                     strategy=strategy, compensator=not no_compensator, velocity=velocity,
+                     duration=duration, dt=dt, record_dt=record_dt)
+    res = simulate_stage(cfg, check_step=check_step)
     if plot:  # before the run file: a plot that cannot be written leaves no run file behind
         from momsafe_cli.report.figures import run_figure, save_figure, style
 

@@ -44,8 +44,13 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from momsafe_cli.atomic import guard_not_raw
+from momsafe_cli.criteria import criterion_record
 from momsafe_cli.errors import ConfigError, InputError
 from momsafe_cli.layout import CASES
+from momsafe_cli.sim.config import DEFAULT_DT, MAX_STEP_RATE
+from momsafe_cli.stages.simulate import gains_with
+from momsafe_cli.tissue.model import PARAM_NAMES, PARAM_UNITS
 
 _FIT_MODELS = ("ode", "closed-form")
 #: Most sweep points per subject a pipeline may ask for (a typo in a range is caught early).
@@ -176,30 +181,15 @@ def _sweep_axis(value, path, where) -> tuple[float, ...]:
 def _check_criteria(criteria: dict, path) -> None:
     """Derive the criterion once now, so that an unknown or non-permissible body region is
     reported with the pipeline file before anything runs."""
-    from momsafe_cli.criteria import criteria as compute
-
-    if "l_index_Ns" in criteria:
-        return
     try:
-        if "energy_J" in criteria:
-            compute(energy=criteria["energy_J"], velocity=criteria["velocity_m_s"])
-        else:
-            compute(region=criteria["body_region"], contact=criteria["contact"],
-                    velocity=criteria["velocity_m_s"])
+        criterion_record(criteria)
     except InputError as exc:
         raise _err(path, f"[criteria] {exc}") from None
 
 
 def _check_step(dt_s, gains: dict, path) -> None:
     """The control step against the stability bound for the largest swept gains."""
-    import dataclasses
-
-    from momsafe_cli.control.controller import PAPER_GAINS
-    from momsafe_cli.sim.config import DEFAULT_DT, MAX_STEP_RATE
-
-    names = {"Kp": "kp", "Kd": "kd", "K1": "k1", "K2": "k2", "gc": "gc"}
-    worst = {names[g]: (max(v) if g == "gc" else (max(v), max(v))) for g, v in gains.items()}
-    rate = dataclasses.replace(PAPER_GAINS, **worst).max_rate()
+    rate = gains_with({g: max(v) for g, v in gains.items()}).max_rate()
     dt = dt_s if dt_s is not None else DEFAULT_DT
     if dt * rate > MAX_STEP_RATE:
         raise _err(path, f"[simulate] dt_s = {dt:g} s is too large for stability with the "
@@ -324,7 +314,6 @@ def load_spec(path) -> PipelineSpec:
             gains[gname] = _sweep_axis(axis, path, f"[sweep.gains] {gname}")
     tissue_axes = {}
     if "tissue" in sweep:
-        from momsafe_cli.tissue.model import PARAM_NAMES, PARAM_UNITS
 
         allowed = {n: f"list or range [{PARAM_UNITS[n]}]" for n in PARAM_NAMES}
         for pname, axis in _take(sweep["tissue"], allowed, path, "sweep.tissue").items():
@@ -354,7 +343,6 @@ def load_spec(path) -> PipelineSpec:
     enabled = rep.get("enabled", True)
     if not isinstance(enabled, bool):
         raise _err(path, f"[report] enabled must be true or false, got {enabled!r}")
-    from momsafe_cli.atomic import guard_not_raw
 
     try:
         guard_not_raw(root / output)

@@ -1,0 +1,35 @@
+"""The criteria stage: the momentum limit L_index and its provenance (``momsafe criteria``)."""
+
+from __future__ import annotations
+
+import json
+
+from momsafe_cli.atomic import write_text_atomic
+from momsafe_cli.criteria import criterion_record
+
+
+def criteria(inputs: dict, out=None) -> dict:
+    """The criterion record of ``inputs`` (:func:`momsafe_cli.criteria.criterion_inputs`' form),
+    with those inputs under ``"inputs"``; written atomically to ``out`` as JSON when given.
+
+    Parameters
+    ----------
+    inputs : dict
+        ``velocity_m_s`` [m/s], ``contact`` and one of ``l_index_Ns`` [N*s], ``energy_J`` [J],
+        ``body_region``.
+    out : path-like, optional
+        JSON file to write (``criteria.json`` of a run directory).
+    """
+    record = criterion_record(inputs)
+    record["inputs"] = dict(inputs)
+    if out is not None:
+        write_text_atomic(out, json.dumps(record, indent=1, sort_keys=True))
+    return record
+
+
+def read_criteria(path) -> dict:
+    """A criterion record written by :func:`criteria` (its ``inputs`` removed)."""
+    with open(path, encoding="utf-8") as fh:
+        record = json.load(fh)
+    record.pop("inputs", None)
+    return record

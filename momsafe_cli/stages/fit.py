@@ -1,0 +1,108 @@
+"""The fit stage: the 5-element tissue model per subject, with uncertainty (``momsafe fit``).
+
+Reads a subject folder, a raw tree or a store and writes ``<out_dir>/<name>/fit.json`` per
+subject, atomically.  The stage never modifies what it reads (a store stays the ingest
+stage's output; the fits are their own files).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import h5py
+
+from momsafe_cli.atomic import guard_not_raw, write_text_atomic
+from momsafe_cli.errors import InputError, MomsafeError
+from momsafe_cli.layout import FIT_NAME, FITS_DIR
+from momsafe_cli.rawdata import is_store, scan_subjects
+from momsafe_cli.stages.common import StageReport
+from momsafe_cli.store import read_store
+from momsafe_cli.tissue.fit import MODELS, fit_subject
+
+#: Default fits directory for a raw source (a store's fits go next to it: <dir>/fits).
+DEFAULT_FITS = Path("out") / FITS_DIR
+
+
+def default_fits_dir(path) -> Path:
+    """``<dir>/fits`` beside a store, ``out/fits`` for raw data."""
+    if is_store(path):
+        return Path(path).parent / FITS_DIR
+    return DEFAULT_FITS
+
+
+def _store_subject_by_folder(store, folder: str):
+    """The subject a store holds from raw folder ``folder`` (pipeline outputs are named by
+    folder, which is known before ingest runs)."""
+    with h5py.File(store, "r") as h5:
+        ids = [name for name, g in h5["subjects"].items()
+               if Path(str(g.attrs["source"])).name == folder]
+    if not ids:
+        raise InputError(f"subject folder {folder} is not in the store", path=store)
+    return read_store(store, ids[:1])
+
+
+def fit(source, out_dir=None, *, folder: str | None = None, model: str = "ode",
+        n_bootstrap: int = 0, bootstrap_method: str = "blocks", seed: int = 0,
+        max_nfev: int | None = None, decimate: int = 1, write: bool = True,
+        progress=None) -> StageReport:
+    """Fit every subject of ``source`` and write ``<out_dir>/<name>/fit.json``.
+
+    Parameters
+    ----------
+    source : path-like
+        A subject folder, a raw tree or a store from the ingest stage.
+    out_dir : path-like, optional
+        Output directory (default: :func:`default_fits_dir`).
+    folder : str, optional
+        Fit only the subject of this raw folder name (a store only); its fit is then written
+        as ``<out_dir>/<folder>/fit.json`` (the pipeline's naming), otherwise by subject id.
+    model, n_bootstrap, bootstrap_method, seed, max_nfev, decimate
+        See :func:`momsafe_cli.tissue.fit.fit_subject` (``n_bootstrap`` [-], ``decimate`` [-]).
+    write : bool
+        Write fit.json files.
+    progress : callable, optional
+        Wraps the subject iterable (e.g. a progress bar).
+
+    Returns
+    -------
+    StageReport
+        ``results`` holds one FitResult per fitted subject; ``failures`` the subjects that could
+        not be read or fitted.
+    """
+    if model not in MODELS:
+        raise InputError(f"unknown model {model!r} (known: {', '.join(MODELS)})")
+    out_dir = Path(out_dir) if out_dir is not None else default_fits_dir(source)
+    if write:
+        guard_not_raw(out_dir)
+    if folder is not None:
+        if not is_store(source):
+            raise InputError("selecting a subject by folder needs a store", path=source)
+        subjects, failures = _store_subject_by_folder(source, folder), []
+    else:
+        subjects, failures = scan_subjects(source)
+    report = StageReport(failures=list(failures))
+    iterable = progress(subjects) if progress is not None else subjects
+    for s in iterable:
+        try:
+            res = fit_subject(s, model, n_bootstrap=n_bootstrap, bootstrap_method=bootstrap_method,
+                              seed=seed, max_nfev=max_nfev, decimate=decimate)
+        except MomsafeError as exc:
+            report.failures.append((s.subject_id, exc))
+            continue
+        report.subjects.append(s)
+        report.results.append(res)
+        if write:
+            target = out_dir / (folder or s.subject_id) / FIT_NAME
+            write_text_atomic(target, res.to_json())
+            report.written.append(target)
+    report.status = "written" if write else "fitted"
+    return report
+
+
+def fit_task(store: str, folder: str, fits_dir: str, model: str, n_bootstrap: int,
+             seed: int) -> dict:
+    """One pipeline fit item: the subject of raw folder ``folder``; raises if it fails."""
+    report = fit(store, fits_dir, folder=folder, model=model, n_bootstrap=n_bootstrap, seed=seed)
+    report.raise_for_failures("fit")
+    doc = report.results[0].to_dict()
+    return {"rmse_N": doc["rmse_N"], "warnings": len(doc["warnings"])}

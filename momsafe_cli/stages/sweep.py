@@ -1,0 +1,48 @@
+"""The sweep stage: many closed-loop runs over sweep points, summaries only (pipeline
+``[sweep]``), and the merge of their chunks into one CSV."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+
+from momsafe_cli.atomic import atomic_path, write_text_atomic
+from momsafe_cli.sim.closed_loop import simulate_batch
+from momsafe_cli.sim.result import json_ready
+from momsafe_cli.stages.criteria import read_criteria
+from momsafe_cli.stages.simulate import sim_config
+
+
+def sweep_chunk(tissue, criteria_file: str, case: str, scenario: str, dt, points: list,
+                out_json: str) -> dict:
+    """Run a chunk of sweep points (:func:`~momsafe_cli.stages.simulate.sim_config`'s
+    ``point``) and write their summaries to one JSON file atomically."""
+    criterion = read_criteria(criteria_file)
+    configs = [sim_config(criterion=criterion, tissue=tissue, case=case, scenario=scenario,
+                          dt=dt, point=p) for p in points]
+    rows = simulate_batch(configs, workers=1)
+    out = []
+    for p, r in zip(points, rows):
+        row = {k: v for k, v in p.items() if k != "mc_seed"}
+        row.update({k: v for k, v in r.items() if k != "diagnostics"})
+        row["false_alarm_fraction"] = r["diagnostics"].get("free_motion_false_alarm_fraction")
+        out.append(row)
+    write_text_atomic(out_json, json.dumps(json_ready(out), sort_keys=True))
+    return {"points": len(out), "failed": sum(1 for r in out if not r.get("success", True))}
+
+
+def merge_sweep(chunks: list, out_csv: str) -> dict:
+    """One CSV row per sweep point of every chunk: ``chunks`` is [(subject, chunk file)]."""
+    rows = []
+    for subject, path in chunks:
+        for r in json.loads(Path(path).read_text()):
+            li = r.pop("L_index_Ns", None)
+            fp = r.pop("final_position_mm", None) or [None, None]
+            rows.append({"subject": subject, **r, "L_index_x_Ns": li[0] if li else None,
+                         "final_x_mm": fp[0], "final_y_mm": fp[1]})
+    frame = pd.DataFrame(rows)
+    with atomic_path(out_csv) as tmp:
+        frame.to_csv(tmp, index=False, float_format="%.6g")
+    return {"rows": len(frame)}
