@@ -32,12 +32,14 @@ def guard_not_raw(path: os.PathLike | str) -> Path:
 
 
 @contextlib.contextmanager
-def atomic_path(path: os.PathLike | str, suffix: str | None = None):
+def atomic_path(path: os.PathLike | str, suffix: str | None = None, *, allow_raw: bool = False):
     """Yield a temporary path beside ``path``; rename it onto ``path`` on success.
 
-    On any exception the temporary file is removed and ``path`` is left untouched.
+    On any exception the temporary file is removed and ``path`` is left untouched.  The file
+    gets the permissions a plain ``open()`` would give it.  ``allow_raw`` lifts the raw-data
+    guard (only for ``momsafe synth``, the one producer of raw data).
     """
-    target = guard_not_raw(path)
+    target = Path(path).resolve() if allow_raw else guard_not_raw(path)
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix or ".tmp",
@@ -60,6 +62,13 @@ def write_text_atomic(path: os.PathLike | str, text: str) -> Path:
     """Write ``text`` to ``path`` atomically (UTF-8); return the final path."""
     with atomic_path(path) as tmp:
         tmp.write_text(text, encoding="utf-8")
+    return Path(path)
+
+
+def write_bytes_atomic(path: os.PathLike | str, data: bytes, *, allow_raw: bool = False) -> Path:
+    """Write ``data`` to ``path`` atomically; return the final path (see :func:`atomic_path`)."""
+    with atomic_path(path, allow_raw=allow_raw) as tmp:
+        tmp.write_bytes(data)
     return Path(path)
 
 

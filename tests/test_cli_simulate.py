@@ -105,7 +105,7 @@ def test_simulate_with_fit_json(tmp_path):
     (["--dt", "0.01"], "too large for stability"),
     (["--duration", "5"], "shorter than the scenario"),
     (["--scenario", "nope"], "valid: paper-clamp"),
-    (["--l-index", "10", "--energy", "1"], "not both"),
+    (["--l-index", "10", "--energy", "1"], "exactly one of"),
 ])
 def test_simulate_bad_input(tmp_path, args, needle):
     out = tmp_path / "x.h5"

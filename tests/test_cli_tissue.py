@@ -9,7 +9,6 @@ import pytest
 from click.testing import CliRunner
 
 from momsafe_cli.cli import cli
-from momsafe_cli.store import read_fit_from_store
 from momsafe_cli.tissue.fit import load_fit_json
 from momsafe_cli.tissue.model import PARAM_NAMES, PARAM_UNITS
 from tissue_helpers import RAW, make_tree, rewrite_csv, snapshot
@@ -34,6 +33,7 @@ def test_help_has_example(cmd):
 def test_quickstart_ingest_then_fit_store(tree, tmp_path):
     store = tmp_path / "out" / "store.h5"
     assert run("ingest", tree, "-o", store).exit_code == 0
+    before = store.read_bytes()
     r = run("fit", store, "-o", tmp_path / "out" / "fits")
     assert r.exit_code == 0, r.output
     assert "gamma1" in r.stdout and "N/mm^3" in r.stdout
@@ -41,8 +41,7 @@ def test_quickstart_ingest_then_fit_store(tree, tmp_path):
         f = tmp_path / "out" / "fits" / sid / "fit.json"
         params, doc = load_fit_json(f)
         assert doc["subject"] == sid
-        stored = json.loads(read_fit_from_store(store, sid))  # also written into the store
-        assert stored["params"] == doc["params"]
+    assert store.read_bytes() == before  # the fit stage never modifies what it reads
     # default output beside the store
     r = run("fit", store, "--json")
     assert r.exit_code == 0

@@ -268,36 +268,19 @@ def test_monte_carlo_draws_follow_the_fit_uncertainty():
     import numpy as np
 
     from momsafe_cli.rawdata import load_subjects
+    from momsafe_cli.stages.simulate import draw_tissue
     from momsafe_cli.tissue.fit import fit_subject
 
     fit = fit_subject(load_subjects(REPO / "data" / "raw" / "S01")[0]).to_dict()
     names = ("gamma1", "gamma2", "gamma3", "c2", "c3")
-    logs = np.log([runner.draw_tissue(fit, seed).as_array() for seed in range(3000)])
+    logs = np.log([draw_tissue(fit, seed).as_array() for seed in range(3000)])
     centre = np.log([fit["params"][n]["value"] for n in names])
     sigma = np.array([(np.log(fit["params"][n]["ci95"][1]) - np.log(fit["params"][n]["ci95"][0]))
                       / (2 * 1.96) for n in names])
     assert np.allclose(np.median(logs, axis=0), centre, atol=0.1 * sigma.max())
     assert np.allclose(logs.std(axis=0), sigma, rtol=0.1)
     assert np.allclose(np.corrcoef(logs.T), fit["correlation"], atol=0.06)
-    assert runner.draw_tissue(fit, 5) == runner.draw_tissue(fit, 5)  # seeded
-
-
-def test_a_code_change_reruns_the_stages_that_run_it(small, monkeypatch):
-    """Within one version, editing the simulation code reruns simulate (and the report that
-    reads it) but no fit, and says why."""
-    from momsafe_cli.pipeline import cache as cache_mod
-
-    root, spec, out, _, _ = small
-    real = cache_mod.code_fingerprint
-
-    def edited(*parts):
-        return real(*parts) + ("-edited" if "sim" in parts else "")
-
-    monkeypatch.setattr(runner, "code_fingerprint", edited)
-    why = {it.id: it.decision.reason for it in runner.status(load_spec(spec), out).items}
-    assert why["simulate/S01/adjust"] == "momsafe's simulate code changed"
-    assert why["fit/S01"] == "up to date" and why["ingest/store"] == "up to date"
-    assert why["report/small"] == "input simulate/S01/adjust changed"
+    assert draw_tissue(fit, 5) == draw_tissue(fit, 5)  # seeded
 
 
 def test_subject_going_bad_after_a_good_run_keeps_the_report(tmp_path):

@@ -78,3 +78,17 @@ def test_bundled_data_matches_its_command(tmp_path):
             np.testing.assert_allclose(x, y, rtol=0, atol=2e-4, err_msg=rel)
         else:
             assert a.read_text() == b.read_text(), rel
+
+
+def test_synth_files_get_the_permissions_of_any_output(tmp_path):
+    """Written through the one atomic writer: not the 0600 of a bare temporary file."""
+    import os
+
+    from momsafe_cli.tissue.synth import write_synth
+
+    umask = os.umask(0)
+    os.umask(umask)
+    write_synth(tmp_path / "raw", n_subjects=1, seed=3)
+    files = [p for p in (tmp_path / "raw").rglob("*") if p.is_file()]
+    assert files and all(p.stat().st_mode & 0o777 == 0o666 & ~umask for p in files)
+    assert not list((tmp_path / "raw").rglob("*.tmp"))

@@ -12,14 +12,12 @@ seed ``s`` uses ``numpy.random.default_rng([s, i])``.
 
 from __future__ import annotations
 
-import contextlib
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from momsafe_cli.atomic import write_bytes_atomic
 from momsafe_cli.errors import InputError
 from momsafe_cli.tissue.model import PARAM_NAMES, TABLE_I, TissueParams, rate_form_force
 
@@ -129,20 +127,6 @@ def synth_trial(params: TissueParams, rng: np.random.Generator, cfg: SynthConfig
     return t, pos, clean + bias_N + e
 
 
-def _write_bytes_atomic(path: Path, data: bytes) -> None:
-    """Atomic write without the raw-data guard: synth is the one producer of raw data."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
 def trial_csv_bytes(t, pos, force) -> bytes:
     """Canonical CSV (``time_s,position_mm,force_N``) with fixed formats."""
     lines = ["time_s,position_mm,force_N"]
@@ -236,9 +220,11 @@ def write_synth(out, n_subjects: int = 6, seed: int = 0, cfg: SynthConfig = Synt
             t, pos, force = synth_trial(params, rng, cfg, noise_N=sensor["noise_N"],
                                         ar1=sensor["ar1"], bias_N=sensor["bias_N"],
                                         hold_s=float(holds[k]))
-            _write_bytes_atomic(folder / f"T{k + 1}.csv", trial_csv_bytes(t, pos, force))
-        _write_bytes_atomic(folder / "subject.toml",
-                            subject_toml_text(sid, params, cfg, seed, i, sensor).encode())
+            write_bytes_atomic(folder / f"T{k + 1}.csv", trial_csv_bytes(t, pos, force),
+                               allow_raw=True)
+        write_bytes_atomic(folder / "subject.toml",
+                           subject_toml_text(sid, params, cfg, seed, i, sensor).encode(),
+                           allow_raw=True)
         written.append(folder)
         rows.append(f"| {sid} | " + " | ".join(f"{getattr(params, n):.4g}" for n in PARAM_NAMES)
                     + f" | {sensor['noise_N']:.3f} | {sensor['bias_N']:+.3f} |")
@@ -258,5 +244,5 @@ def write_synth(out, n_subjects: int = 6, seed: int = 0, cfg: SynthConfig = Synt
         "| subject | gamma1 [N/mm^3] | gamma2 [N/mm^4] | gamma3 [N/mm^4] | c2 [N*s/mm] | "
         "c3 [N*s/mm] | noise [N] | bias [N] |\n|---|---|---|---|---|---|---|---|\n"
         + "\n".join(rows) + "\n")
-    _write_bytes_atomic(out / "README.md", readme.encode())
+    write_bytes_atomic(out / "README.md", readme.encode(), allow_raw=True)
     return written
