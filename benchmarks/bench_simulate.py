@@ -1,11 +1,16 @@
 """Benchmark of the closed-loop simulation (not a test).
 
-Prints: the paper scenario (20 s at dt = 0.1 ms) with the compiled core after warm-up (median
-of several runs), the same scenario with the straightforward per-step Python/NumPy reference
-implementation and the ratio, and a batch of 1,000 scenarios (L_index x v_c x tissue
-parameters) on all CPUs.
+Prints: the paper scenario (20 s at dt = 0.1 ms) with ``simulate()`` after warm-up and with the
+lean loop of ``lean_loop.py`` (the same closed loop as one bare compiled function: the least
+work the loop can be done in), both the median of several runs measured alternately in this
+process, and their ratio (target: ``simulate()`` at most 1.5 times the lean loop); the same
+scenario with the straightforward per-step Python/NumPy reference implementation; and a batch
+of scenarios (L_index x v_c x tissue parameters) on all CPUs.  Exits with status 1 if the lean
+loop and ``simulate()`` disagree (peak contact momentum, final position and joint state to
+1e-9 relative): then the yardstick is not the same closed loop.
 
     python benchmarks/bench_simulate.py [--reference-seconds S] [--batch N] [--workers W]
+                                        [--repeat R]
 
 ``--reference-seconds`` limits the reference run to the first S simulated seconds (its time is
 then scaled to 20 s; default: the full 20 s).
@@ -14,11 +19,42 @@ then scaled to 20 s; default: the full 20 s).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import statistics
+import sys
 import time
 
 import numpy as np
+from lean_loop import run_lean  # beside this script
+
+from momsafe_cli.sim import SimConfig, simulate, sweep
+from momsafe_cli.sim.reference import reference_simulate
+from momsafe_cli.tissue.model import TABLE_I
+
+#: simulate() may take at most this many times the lean loop.
+TARGET_RATIO = 1.5
+#: Relative agreement required between the lean loop and simulate().
+AGREEMENT = 1e-9
+
+
+def _agreement(res, lean) -> dict:
+    """Relative differences between simulate()'s result and the lean loop's final figures."""
+    peak, x, y, th1, th2, w1, w2 = lean
+    pos = np.array(res.summary["final_position_mm"]) / 1000.0
+    theta = res.signals["theta"][-1]
+    dtheta = res.signals["dtheta"][-1]
+
+    def rel(a, b):
+        a, b = np.atleast_1d(a), np.atleast_1d(b)
+        return float(np.linalg.norm(a - b) / max(np.linalg.norm(b), 1e-300))
+
+    return {"peak contact momentum": rel(res.summary["peak_contact_momentum_Ns"], peak),
+            "final position": rel(pos, [x, y]),
+            "final joint angles": rel(theta, [th1, th2]),
+            # θ' is near rest at the end: relative to the largest speed of the run
+            "final joint velocities": float(np.linalg.norm(dtheta - [w1, w2])
+                                            / np.abs(res.signals["dtheta"]).max())}
 
 
 def main(argv=None):
@@ -29,25 +65,41 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=9)
     args = ap.parse_args(argv)
 
-    from momsafe_cli.sim import SimConfig, simulate, sweep
-    from momsafe_cli.sim.reference import reference_simulate
-    from momsafe_cli.tissue.model import TABLE_I
-
     cfg = SimConfig()
     t0 = time.perf_counter()
     simulate(cfg)
     first = time.perf_counter() - t0
-    times = []
-    for _ in range(args.repeat):
+    t0 = time.perf_counter()
+    run_lean(cfg)
+    first_lean = time.perf_counter() - t0
+    times, lean_times = [], []
+    for _ in range(args.repeat):      # alternate, so both see the same machine load
         t0 = time.perf_counter()
         res = simulate(cfg)
         times.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        lean = run_lean(cfg)
+        lean_times.append(time.perf_counter() - t0)
     compiled = statistics.median(times)
+    lean_t = statistics.median(lean_times)
+    ratio = compiled / lean_t
     kernel = res.diagnostics["wall_time_s"]
     print(f"paper scenario (20 s, dt = {cfg.dt:g} s, {cfg.n_steps} steps)")
-    print(f"  first call (load from the disk cache or compile): {first * 1e3:9.1f} ms")
-    print(f"  compiled, simulate() median of {args.repeat}:        {compiled * 1e3:9.1f} ms "
+    print(f"  first call (load from the disk cache or compile): {first * 1e3:9.1f} ms "
+          f"(lean loop {first_lean * 1e3:.1f} ms)")
+    print(f"  simulate(), median of {args.repeat}:                  {compiled * 1e3:9.1f} ms "
           f"(loop alone {kernel * 1e3:.1f} ms)")
+    print(f"  lean loop (lean_loop.py), median of {args.repeat}:    {lean_t * 1e3:9.1f} ms")
+    print(f"  simulate() / lean loop:                          {ratio:9.2f}   "
+          f"(target <= {TARGET_RATIO}: {'met' if ratio <= TARGET_RATIO else 'NOT met'})")
+    agree = _agreement(res, lean)
+    worst = max(agree.values())
+    print(f"  lean loop vs simulate(): max relative difference {worst:.1e} "
+          f"({', '.join(f'{k} {v:.1e}' for k, v in agree.items())})")
+    if not worst <= AGREEMENT:
+        print(f"error: the lean loop disagrees with simulate() (> {AGREEMENT:g} relative): "
+              "it is not the same closed loop", file=sys.stderr)
+        return 1
 
     T = min(args.reference_seconds, cfg.scenario.duration)
     t0 = time.perf_counter()
@@ -75,10 +127,6 @@ def main(argv=None):
 
 def _ref_prefix(cfg, T):
     """Reference run over the first T seconds (the scenario shortened, motions kept)."""
-    import dataclasses
-
-    from momsafe_cli.sim.reference import reference_simulate
-
     sc = cfg.scenario
     segs = tuple(s for s in sc.segments if s.t1 <= T) or sc.segments[:1]
     short = dataclasses.replace(sc, segments=segs, duration=max(T, segs[-1].t1))

@@ -87,7 +87,7 @@ def test_unforced_arm_conserves_energy_second_order():
     T = 2.0
     drifts = []
     for dt in (2e-3, 1e-3, 5e-4):
-        e = free_energy_history(th[0], th[1], 1.0, -2.0, dt, int(round(T / dt)), P)
+        e = free_energy_history(th[0], th[1], 1.0, -2.0, dt, round(T / dt), P)
         drifts.append(np.max(np.abs(e - e[0])))
     assert drifts[-1] < 1e-4 * abs(free_energy_history(th[0], th[1], 1.0, -2.0, 1e-3, 1, P)[0]) + 1e-3
     r1, r2 = drifts[0] / drifts[1], drifts[1] / drifts[2]

@@ -4,14 +4,21 @@ step halving, check values, divergence and bad input (MODEL.md §4–6)."""
 import math
 
 import numpy as np
-
-from momsafe_cli.sim.kernel import N_S as _N_S
 import pytest
 
 from momsafe_cli.control.controller import Gains
 from momsafe_cli.errors import ParameterError, SimulationError
-from momsafe_cli.sim import SUMMARY_KEYS, ScenarioConfig, Segment, SimConfig, simulate
-from momsafe_cli.sim import simulate_batch, sweep
+from momsafe_cli.sim import (
+    SUMMARY_KEYS,
+    ScenarioConfig,
+    Segment,
+    SimConfig,
+    simulate,
+    simulate_batch,
+    sweep,
+)
+from momsafe_cli.sim.kernel import N_S as _N_S
+from momsafe_cli.sim.kernel import N_SIG as _N_SIG
 from momsafe_cli.sim.reference import reference_simulate
 from momsafe_cli.tissue.model import TABLE_I
 
@@ -142,7 +149,7 @@ def test_divergence_reported_not_hidden(monkeypatch):
     import momsafe_cli.sim.closed_loop as cl
 
     def fake(config, record=True):
-        rec = np.zeros((config.n_steps // config.stride + 1, 26))
+        rec = np.zeros((_N_SIG, config.n_steps // config.stride + 1))
         return 1, 1234, rec, np.full(_N_S, np.nan), 0.0
     monkeypatch.setattr(cl, "_run_arrays", fake)
     with pytest.raises(SimulationError, match=r"t = 0\.1234 s"):
@@ -245,7 +252,8 @@ def test_disk_cache_depends_on_every_model_source():
     stamp = kernel.run_closed_loop._cache._cache_file._source_stamp
     h = hashlib.sha256()
     for mod in kernel._dependencies():
-        h.update(open(inspect.getfile(mod), "rb").read())
+        with open(inspect.getfile(mod), "rb") as fh:
+            h.update(fh.read())
     assert stamp[1] == h.hexdigest()
 
 

@@ -12,7 +12,7 @@ A = np.linalg.inv(LAM)
 
 def _drive(L_of_t, T=2.0, dt=5e-5, vcmd=(0.05, -0.02)):
     """True plant with constant J, M̄: x' = v_cmd + M̄⁻¹ L_ext; the observer sees x and p_ref."""
-    n = int(round(T / dt))
+    n = round(T / dt)
     t = np.arange(n + 1) * dt
     L = np.array([L_of_t(tt) for tt in t])
     p = LAM @ np.asarray(vcmd)                 # p_ref with v_cmd = M̄⁻¹ p_ref
@@ -49,7 +49,7 @@ def test_matches_eq16_transfer_function():
 
 def test_constant_force_steady_error_eq17():
     F = np.array([-8.0, 3.0])
-    t, L, Lhat, Fhat = _drive(lambda tt: F * tt, T=1.5)
+    _t, L, Lhat, Fhat = _drive(lambda tt: F * tt, T=1.5)
     # eq. 17: L_ext − L̂ -> K2 K1⁻¹ F_ext; the force estimate -> F
     np.testing.assert_allclose(L[-1] - Lhat[-1], K2 / K1 * F, rtol=1e-3)
     np.testing.assert_allclose(Fhat[-1], F, rtol=2e-3)

@@ -13,17 +13,27 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from momsafe_cli.errors import SimulationError
-from momsafe_cli.sim.config import SimConfig
+from momsafe_cli.errors import ParameterError, SimulationError
+from momsafe_cli.sim.config import CASES, SimConfig
+from momsafe_cli.sim.kernel import (
+    N_S,
+    N_SIG,
+    OK,
+    S_INDEX,
+    SIGNAL_COLS,
+    SIGNALS,
+    SINGULAR,
+    run_closed_loop,
+)
 from momsafe_cli.sim.result import SUMMARY_KEYS, SimResult, json_ready
+from momsafe_cli.sim.scenario import with_approach_speed
+from momsafe_cli.tissue.model import TissueParams
 
 
 def _run_arrays(config: SimConfig, record: bool = True):
-    from momsafe_cli.sim.kernel import N_S, N_SIG, run_closed_loop
-
     n = config.n_steps
     stride = config.stride if record else n + 1
-    rec = np.zeros((n // stride + 1, N_SIG))
+    rec = np.zeros((N_SIG, n // stride + 1))
     summ = np.full(N_S, np.nan)
     t0 = time.perf_counter()
     status, step = run_closed_loop(config.packed(), config.scenario.segment_array(), n,
@@ -37,10 +47,8 @@ def _nan_none(v):
 
 
 def _summaries(config: SimConfig, summ: np.ndarray):
-    from momsafe_cli.sim.kernel import S_INDEX as S
-
     def g(name):
-        return _nan_none(float(summ[S[name]]))
+        return _nan_none(float(summ[S_INDEX[name]]))
 
     summary = {
         "scenario": config.scenario.name,
@@ -65,8 +73,6 @@ def _summaries(config: SimConfig, summ: np.ndarray):
         "first_contact_s": g("first_contact_t"),
         "safe_stop_s": g("safe_stop_t"),
         "observer_peak_error_Ns": g("obs_peak"),
-        "eq16_rms_error_Ns": g("eq16_rms"),
-        "eq16_peak_error_Ns": g("eq16_peak"),
         "peak_estimated_over_L_index": g("peak_ratio"),
         "peak_estimated_momentum_all_Ns": g("peak_Lhat"),
         "free_motion_false_alarm_fraction": (None if free_peak is None
@@ -80,7 +86,7 @@ def _summaries(config: SimConfig, summ: np.ndarray):
 
 
 def _fail_message(config: SimConfig, step: int, status: int = 1) -> str:
-    if status == 2:
+    if status == SINGULAR:
         return (f"operational inertia singular at t = {step * config.dt:.4f} s (step {step}): "
                 "J M^-1 J^T has no inverse even after eq. 27, which only lifts its (2,2) "
                 "entry (a pose singular along x, e.g. the arm stretched horizontally)")
@@ -138,23 +144,22 @@ def simulate(config: SimConfig | None = None, *, raise_on_failure: bool = True,
     -------
     SimResult
     """
-    from momsafe_cli.sim.kernel import SIGNAL_COLS, SIGNALS
-
     config = config or SimConfig()
     if overrides:
         config = config.replace(**overrides)
     status, step, rec, summ, wall = _run_arrays(config, record=True)
-    success = status == 0
+    success = status == OK
     message = "ok" if success else _fail_message(config, step, status)
     if not success and raise_on_failure:
         raise SimulationError(message)
     if not success:
-        rec = rec[: step // config.stride + 1]
+        rec = rec[:, : step // config.stride + 1]
     signals = {}
     units = {}
     for name, _w, unit, _d in SIGNALS:
         c, w = SIGNAL_COLS[name]
-        signals[name] = rec[:, c].copy() if w == 1 else rec[:, c:c + w].copy()
+        # views, no copies: a 2-vector signal is the (n, 2) transpose of its two rows
+        signals[name] = rec[c] if w == 1 else rec[c:c + w].T
         units[name] = unit
     summary, diagnostics = _summaries(config, summ)
     diagnostics["wall_time_s"] = wall
@@ -170,8 +175,8 @@ def _one_summary(config: SimConfig) -> dict:
     summary, diagnostics = _summaries(config, summ)
     out = dict(summary)
     out["diagnostics"] = diagnostics
-    out["success"] = status == 0
-    out["message"] = "ok" if status == 0 else _fail_message(config, step, status)
+    out["success"] = status == OK
+    out["message"] = "ok" if status == OK else _fail_message(config, step, status)
     return out
 
 
@@ -203,11 +208,8 @@ def simulate_batch(configs, workers: int | None = None) -> list[dict]:
 
 
 def case_config(case: str, base: SimConfig | None = None, **overrides) -> SimConfig:
-    """The configuration of a named comparison case (``layout.CASES``: ``adjust``, ``none``,
+    """The configuration of a named comparison case (``config.CASES``: ``adjust``, ``none``,
     ``no-compensator``, ``safe-stop``) on top of ``base`` (default: the paper's settings)."""
-    from momsafe_cli.errors import ParameterError
-    from momsafe_cli.layout import CASES
-
     try:
         strategy, compensator = CASES[case]
     except KeyError:
@@ -237,14 +239,9 @@ def sweep(l_index, v_c, tissue_params, base: SimConfig | None = None,
     pandas.DataFrame
         One row per run: the inputs and the scalar figures of merit.
     """
-    import pandas as pd
-
-    from momsafe_cli.sim.scenario import with_approach_speed
-    from momsafe_cli.tissue.model import TissueParams
+    import pandas as pd  # heavy (~0.25 s) and needed only here: not at import of sim
 
     base = base or SimConfig()
-    from momsafe_cli.errors import ParameterError
-
     vc = np.asarray(v_c, dtype=float).ravel()
     n = vc.size
     li = np.asarray(l_index, dtype=float)

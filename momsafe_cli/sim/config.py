@@ -10,11 +10,25 @@ import numpy as np
 
 from momsafe_cli.control.controller import PAPER_GAINS, Gains
 from momsafe_cli.errors import ParameterError
-from momsafe_cli.robot.arm import TABLE_II, ArmParams
+from momsafe_cli.robot.arm import ARM_FIELDS, TABLE_II, ArmParams
+from momsafe_cli.sim.kernel import P_NAMES, STRATEGY_CODES
 from momsafe_cli.sim.scenario import ScenarioConfig, paper_clamp
-from momsafe_cli.tissue.model import DEFAULT_EXPONENTS, TABLE_I, TissueParams
+from momsafe_cli.tissue.model import (
+    DEFAULT_EXPONENTS,
+    PARAM_NAMES,
+    TABLE_I,
+    TissueParams,
+)
 
 STRATEGIES = ("adjust", "none", "safe-stop")
+
+#: The strategy comparison every report shows: case -> (strategy, compensator on?).
+CASES = {
+    "adjust": ("adjust", True),
+    "none": ("none", True),
+    "no-compensator": ("none", False),  # MODEL.md §4: `none` without the compensator
+    "safe-stop": ("safe-stop", True),
+}
 
 #: Default integration / control step [s] (the paper's 0.1 ms).
 DEFAULT_DT = 1e-4
@@ -109,13 +123,13 @@ class SimConfig:
 
     @property
     def n_steps(self) -> int:
-        return int(round(self.scenario.duration / self.dt))
+        return round(self.scenario.duration / self.dt)
 
     @property
     def stride(self) -> int:
-        return max(1, int(round(self.record_dt / self.dt)))
+        return max(1, round(self.record_dt / self.dt))
 
-    def replace(self, **kw) -> "SimConfig":
+    def replace(self, **kw) -> SimConfig:
         """A copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **kw)
 
@@ -129,7 +143,7 @@ class SimConfig:
                 "record_dt_s": self.record_dt, "criteria": self.criteria}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "SimConfig":
+    def from_dict(cls, d: dict) -> SimConfig:
         g = d["gains"]
         return cls(scenario=ScenarioConfig.from_dict(d["scenario"]), arm=ArmParams(**d["arm"]),
                    gains=Gains(**{k: (tuple(v) if isinstance(v, list) else v)
@@ -140,15 +154,18 @@ class SimConfig:
                    dt=d["dt_s"], record_dt=d["record_dt_s"], criteria=d.get("criteria"))
 
     def packed(self) -> np.ndarray:
-        """The packed parameter vector of the compiled core (layout ``kernel.P_NAMES``)."""
-        from momsafe_cli.sim.kernel import N_P, STRATEGY_CODES
+        """The packed parameter vector of the compiled core, in ``kernel.P_NAMES`` order."""
         g = self.gains
         sc = self.scenario
-        p = np.concatenate([
-            self.arm.as_array(), g.kp, g.kd, g.k1, g.k2, [g.gc, g.alpha], self.l_index,
-            self.tissue.as_array(), self.exponents,
-            [sc.surface_x, STRATEGY_CODES[self.strategy], 1.0 if self.compensator else 0.0,
-             g.safe_stop_force, sc.safe_stop_armed_from, sc.free_motion_end,
-             sc.theta0[0], sc.theta0[1]]]).astype(float)
-        assert p.shape == (N_P,)
-        return p
+        values = dict(zip(ARM_FIELDS, self.arm.as_array()))
+        for gain in ("kp", "kd", "k1", "k2"):
+            values[f"{gain}_x"], values[f"{gain}_y"] = getattr(g, gain)
+        values.update(zip((f"tissue_{n}" for n in PARAM_NAMES), self.tissue.as_array()))
+        values.update(zip(("n1", "n2", "n3"), self.exponents))
+        values.update(
+            gc=g.gc, alpha=g.alpha, L_index_x=self.l_index[0], L_index_y=self.l_index[1],
+            surface_x=sc.surface_x, strategy=STRATEGY_CODES[self.strategy],
+            compensator=1.0 if self.compensator else 0.0, safe_stop_force=g.safe_stop_force,
+            safe_stop_armed_from=sc.safe_stop_armed_from, free_motion_end=sc.free_motion_end,
+            theta1_0=sc.theta0[0], theta2_0=sc.theta0[1])
+        return np.array([values[n] for n in P_NAMES], dtype=float)

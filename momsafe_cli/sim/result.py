@@ -9,7 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
+from momsafe_cli.atomic import atomic_path, write_text_atomic
 from momsafe_cli.errors import InputError
+from momsafe_cli.sim.kernel import SIGNALS
 
 #: Version of the run-file layout.
 RUN_FORMAT = "momsafe-run/1"
@@ -53,8 +55,8 @@ class SimResult:
         The figures of merit (the ``momsafe simulate --json`` record, keys
         :data:`SUMMARY_KEYS`).
     diagnostics : dict
-        Further figures: first contact, safe-stop time, observer peak error, agreement with
-        eq. 16, false-alarm margin, final speed, steps, wall time.
+        Further figures: first contact, safe-stop time, observer peak error, false-alarm
+        margin, final speed, steps, wall time.
     config : dict
         The run's configuration (``SimConfig.to_dict()``).
     success : bool
@@ -78,7 +80,7 @@ class SimResult:
     def to_dataframe(self):
         """Signals as a pandas DataFrame indexed by t [s]; 2-vectors split into ``name_x``/``_y``
         (joint signals ``name_1``/``_2``); units in ``df.attrs["units"]``."""
-        import pandas as pd
+        import pandas as pd  # heavy (~0.25 s): imported only when asked for
 
         cols = {}
         units = {}
@@ -104,28 +106,24 @@ class SimResult:
         ``description``); root attributes ``format``, ``summary``, ``diagnostics``,
         ``config`` (JSON) and ``success``, ``message``.
         """
-        import h5py
-
-        from momsafe_cli.atomic import atomic_path
-        from momsafe_cli.sim.kernel import SIGNALS
+        import h5py  # heavy (~0.1 s): imported only to read or write a run file
 
         desc = {name: d for name, _w, _u, d in SIGNALS}
-        with atomic_path(path, suffix=".h5.tmp") as tmp:
-            with h5py.File(tmp, "w") as f:
-                f.attrs["format"] = RUN_FORMAT
-                f.attrs["summary"] = json.dumps(json_ready(self.summary))
-                f.attrs["diagnostics"] = json.dumps(json_ready(self.diagnostics))
-                f.attrs["config"] = json.dumps(json_ready(self.config))
-                f.attrs["success"] = bool(self.success)
-                f.attrs["message"] = self.message
-                d = f.create_dataset("t", data=self.t)
-                d.attrs["unit"] = "s"
-                grp = f.create_group("signals")
-                for name, arr in self.signals.items():
-                    ds = grp.create_dataset(name, data=arr, compression="gzip",
-                                            compression_opts=4, shuffle=True)
-                    ds.attrs["unit"] = self.units[name]
-                    ds.attrs["description"] = desc.get(name, "")
+        with atomic_path(path, suffix=".h5.tmp") as tmp, h5py.File(tmp, "w") as f:
+            f.attrs["format"] = RUN_FORMAT
+            f.attrs["summary"] = json.dumps(json_ready(self.summary))
+            f.attrs["diagnostics"] = json.dumps(json_ready(self.diagnostics))
+            f.attrs["config"] = json.dumps(json_ready(self.config))
+            f.attrs["success"] = bool(self.success)
+            f.attrs["message"] = self.message
+            d = f.create_dataset("t", data=self.t)
+            d.attrs["unit"] = "s"
+            grp = f.create_group("signals")
+            for name, arr in self.signals.items():
+                ds = grp.create_dataset(name, data=arr, compression="gzip",
+                                        compression_opts=4, shuffle=True)
+                ds.attrs["unit"] = self.units[name]
+                ds.attrs["description"] = desc.get(name, "")
         return Path(path)
 
     def record(self) -> dict:
@@ -136,12 +134,10 @@ class SimResult:
 
     def save_summary_json(self, path) -> Path:
         """Write the JSON summary (the ``--json`` record) atomically."""
-        from momsafe_cli.atomic import write_text_atomic
-
         return write_text_atomic(path, json.dumps(json_ready(self.summary), indent=2) + "\n")
 
     @classmethod
-    def load(cls, path) -> "SimResult":
+    def load(cls, path) -> SimResult:
         """Read a run file written by :meth:`save_h5`."""
         return load_run(path)
 
@@ -154,7 +150,7 @@ def load_run(path) -> SimResult:
     InputError
         If the file is missing or not a momsafe run file.
     """
-    import h5py
+    import h5py  # heavy (~0.1 s): imported only to read or write a run file
 
     p = Path(path)
     if not p.is_file():

@@ -17,6 +17,7 @@ velocity) separated by holds, a tissue surface (normal +x) at x_s with its base 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -118,7 +119,7 @@ class ScenarioConfig:
         """End time of the last motion [s]."""
         return self.segments[-1].t1
 
-    def with_duration(self, duration: float) -> "ScenarioConfig":
+    def with_duration(self, duration: float) -> ScenarioConfig:
         return _replace(self, duration=float(duration))
 
     def segment_array(self) -> np.ndarray:
@@ -136,7 +137,7 @@ class ScenarioConfig:
                               "profile": s.profile} for s in self.segments]}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "ScenarioConfig":
+    def from_dict(cls, d: dict) -> ScenarioConfig:
         segs = tuple(Segment(s["t0_s"], s["t1_s"], tuple(s["start_m"]), tuple(s["end_m"]),
                              s["profile"], s.get("name", "")) for s in d["segments"])
         return cls(name=d["name"], segments=segs, surface_x=d["surface_x_m"],
@@ -147,7 +148,6 @@ class ScenarioConfig:
 
 
 def _replace(obj, **kw):
-    import dataclasses
     return dataclasses.replace(obj, **kw)
 
 
@@ -218,30 +218,64 @@ def get_scenario(name: str, **kw) -> ScenarioConfig:
                              ) from None
 
 
-@njit(cache=True)
-def desired(t, seg):
-    """Desired position and velocity (x_d, y_d, x_d', y_d') [m, m/s] at time t [s].
+@njit(cache=True, inline="always")
+def compression_mm(x, surface_x):
+    """Tissue compression δ = max(0, x − x_s) [mm] for the end-effector x [m] and the surface
+    x_s [m] (MODEL.md §5); the tissue pushes back with F_ext = (−F, 0)."""
+    return max(0.0, x - surface_x) * 1000.0
 
-    Before the first segment the setpoint is its start, between segments the previous end
-    (hold), after the last its end.
+
+#: Columns of :meth:`ScenarioConfig.segment_array`.
+SEG_T0, SEG_T1, SEG_X0, SEG_Y0, SEG_X1, SEG_Y1, SEG_KIND = range(7)
+
+
+@njit(cache=True, inline="always")
+def desired_from(t, seg, i):
+    """Desired position and velocity at time t [s], searching the segments from row ``i`` on.
+
+    Parameters
+    ----------
+    t : float
+        Time [s].
+    seg : numpy.ndarray
+        Segment table of :meth:`ScenarioConfig.segment_array` [s, m].
+    i : int
+        First segment that may still contain t: 0, or the index this function returned for an
+        earlier time (t only grows in a run, so the search never goes back).
+
+    Returns
+    -------
+    x_d, y_d, x_d', y_d', i : float, float, float, float, int
+        Setpoint [m] and its velocity [m/s]; the segment index to pass at the next time.
+        Before the first segment the setpoint is its start, between segments the previous end
+        (hold), after the last its end.
     """
     n = seg.shape[0]
-    if t < seg[0, 0]:
-        return seg[0, 2], seg[0, 3], 0.0, 0.0
-    for i in range(n):
-        t0, t1 = seg[i, 0], seg[i, 1]
-        if t < t0:
-            return seg[i - 1, 4], seg[i - 1, 5], 0.0, 0.0
-        if t <= t1:
-            T = t1 - t0
-            tau = (t - t0) / T
-            if seg[i, 6] == 0.0:
-                s = tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau)
-                ds = 30.0 * tau * tau * (1.0 - 2.0 * tau + tau * tau) / T
-            else:
-                s = tau
-                ds = 1.0 / T
-            dx = seg[i, 4] - seg[i, 2]
-            dy = seg[i, 5] - seg[i, 3]
-            return seg[i, 2] + s * dx, seg[i, 3] + s * dy, ds * dx, ds * dy
-    return seg[n - 1, 4], seg[n - 1, 5], 0.0, 0.0
+    while i < n and t > seg[i, SEG_T1]:
+        i += 1
+    if i == n:
+        return seg[n - 1, SEG_X1], seg[n - 1, SEG_Y1], 0.0, 0.0, i
+    t0 = seg[i, SEG_T0]
+    if t < t0:
+        if i == 0:
+            return seg[0, SEG_X0], seg[0, SEG_Y0], 0.0, 0.0, i
+        return seg[i - 1, SEG_X1], seg[i - 1, SEG_Y1], 0.0, 0.0, i
+    T = seg[i, SEG_T1] - t0
+    tau = (t - t0) / T
+    if seg[i, SEG_KIND] == QUINTIC:
+        s = tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau)
+        ds = 30.0 * tau * tau * (1.0 - 2.0 * tau + tau * tau) / T
+    else:
+        s = tau
+        ds = 1.0 / T
+    dx = seg[i, SEG_X1] - seg[i, SEG_X0]
+    dy = seg[i, SEG_Y1] - seg[i, SEG_Y0]
+    return seg[i, SEG_X0] + s * dx, seg[i, SEG_Y0] + s * dy, ds * dx, ds * dy, i
+
+
+@njit(cache=True)
+def desired(t, seg):
+    """Desired position and velocity (x_d, y_d, x_d', y_d') [m, m/s] at time t [s]
+    (:func:`desired_from` searching from the first segment)."""
+    xd, yd, vxd, vyd, _ = desired_from(t, seg, 0)
+    return xd, yd, vxd, vyd
