@@ -6,7 +6,16 @@ import numpy as np
 import pytest
 
 from momsafe_cli.errors import ParameterError
-from momsafe_cli.robot.arm import TABLE_II, ArmParams, free_energy_history
+from momsafe_cli.robot.arm import (
+    TABLE_II,
+    ArmParams,
+    arm_constants,
+    free_energy_history,
+    heun_step,
+    heun_step_sc,
+    joint_acceleration,
+    pose_sc,
+)
 
 pin = pytest.importorskip("pinocchio")
 
@@ -54,6 +63,63 @@ def test_dynamics_match_pinocchio(arm):
         np.testing.assert_allclose(arm.coriolis(q, v), nle - G_pin, atol=1e-9, rtol=0)
         np.testing.assert_allclose(arm.jacobian(q), J_pin[:2, :], atol=1e-9, rtol=0)
         np.testing.assert_allclose(arm.forward_kinematics(q), x_pin[:2], atol=1e-9, rtol=0)
+
+
+@pytest.mark.parametrize("arm", ARMS, ids=["table2", "general"])
+def test_joint_acceleration_matches_pinocchio_forward_dynamics(arm):
+    """The closed loop's θ'' (pose_sc, M⁻¹, C, G, Jᵀ F) against Pinocchio's ABA."""
+    model, fid = _pin_model(arm)
+    data = model.createData()
+    P = arm.as_array()
+    rng = np.random.default_rng(3)
+    for _ in range(25):
+        q = rng.uniform(-math.pi, math.pi, 2)
+        v = rng.uniform(-3, 3, 2)
+        tau = rng.uniform(-5, 5, 2)
+        f = rng.uniform(-20, 20, 2)
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        J = pin.getFrameJacobian(model, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:2]
+        expected = pin.aba(model, data, q, v, tau + J.T @ f)
+        got = joint_acceleration(q[0], q[1], v[0], v[1], tau[0], tau[1], f[0], f[1], P)
+        np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("arm", ARMS, ids=["table2", "general"])
+def test_pose_quantities_are_the_matrix_methods(arm):
+    """pose_sc (what the closed loop evaluates once per pose) = the checked matrix methods."""
+    C = arm_constants(arm.as_array())
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        q = rng.uniform(-math.pi, math.pi, 2)
+        x, y, j11, j12, j21, j22, m11, m12, m22, h, g1, g2 = pose_sc(
+            math.sin(q[0]), math.cos(q[0]), math.sin(q[1]), math.cos(q[1]), C)
+        np.testing.assert_allclose([x, y], arm.forward_kinematics(q), rtol=0, atol=1e-15)
+        np.testing.assert_allclose([[j11, j12], [j21, j22]], arm.jacobian(q), rtol=0, atol=1e-15)
+        np.testing.assert_allclose([[m11, m12], [m12, m22]], arm.mass_matrix(q), rtol=1e-15)
+        np.testing.assert_allclose([g1, g2], arm.gravity(q), rtol=0, atol=1e-13)
+        w = rng.uniform(-3, 3, 2)
+        np.testing.assert_allclose(arm.coriolis(q, w), [-h * w[1] * (2 * w[0] + w[1]),
+                                                        h * w[0] ** 2], rtol=1e-15)
+
+
+def test_heun_step_is_the_explicit_trapezoid():
+    """heun_step_sc (the closed loop's step, predictor trig from the caller) is Heun's method
+    on joint_acceleration with τ and F_ext held."""
+    P = TABLE_II.as_array()
+    th = np.array([-0.4, 1.1])
+    w = np.array([0.7, -1.3])
+    tau, f, dt = (0.3, -0.2), (-4.0, 1.0), 1e-3
+    a = np.array(joint_acceleration(*th, *w, *tau, *f, P))
+    q = w + dt * a
+    b = np.array(joint_acceleration(*(th + dt * w), *q, *tau, *f, P))
+    expected = np.concatenate([th + 0.5 * dt * (w + q), w + 0.5 * dt * (a + b)])
+    p = th + dt * w
+    got = heun_step_sc(*th, *w, *a, math.sin(p[0]), math.cos(p[0]), math.sin(p[1]),
+                       math.cos(p[1]), *tau, *f, dt, arm_constants(P))
+    np.testing.assert_allclose(got, expected, rtol=1e-15, atol=1e-15)
+    np.testing.assert_allclose(heun_step(*th, *w, *a, *tau, *f, dt, P), expected, rtol=1e-15,
+                               atol=1e-15)
 
 
 def test_dkinetic_is_partial_of_kinetic_energy():

@@ -46,8 +46,10 @@ def test_compiled_core_matches_reference(strategy, comp, li):
         assert np.abs(ref["x_adj"]).max() > 1e-4               # ... and the adjustment acts
     if strategy == "safe-stop":
         assert res.diagnostics["safe_stop_s"] is not None
+    # the same discrete model: only rounding differs (measured ~1e-13 of each signal's range)
     for name in ref:
-        np.testing.assert_allclose(res.signals[name], ref[name], rtol=1e-8, atol=1e-9,
+        scale = np.abs(ref[name]).max()
+        np.testing.assert_allclose(res.signals[name], ref[name], rtol=0, atol=1e-11 * scale,
                                    err_msg=name)
 
 
@@ -232,8 +234,8 @@ def test_partial_run_file_never_remains(tmp_path, monkeypatch, paper):
 def test_case_config_and_summary_json(tmp_path, paper):
     import json
 
-    from momsafe_cli.layout import CASES
     from momsafe_cli.sim import case_config
+    from momsafe_cli.sim.config import CASES
     for case, (strategy, comp) in CASES.items():
         cfg = case_config(case, dt=2e-4)
         assert (cfg.strategy, cfg.compensator, cfg.dt) == (strategy, comp, 2e-4)
@@ -249,6 +251,11 @@ def test_disk_cache_depends_on_every_model_source():
     import inspect
 
     from momsafe_cli.sim import kernel
+    # found by following the compiled functions the loop calls (none can be left out)
+    assert {m.__name__ for m in kernel._dependencies()} == {
+        "momsafe_cli.control.adjustment", "momsafe_cli.control.controller",
+        "momsafe_cli.control.observer", "momsafe_cli.robot.arm", "momsafe_cli.sim.scenario",
+        "momsafe_cli.tissue.model"}
     stamp = kernel.run_closed_loop._cache._cache_file._source_stamp
     h = hashlib.sha256()
     for mod in kernel._dependencies():
