@@ -17,22 +17,13 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba import njit
 
+from momsafe_cli.robot.arm import ARM_FIELDS
 from momsafe_cli.sim import kernel as K
 
-# The packed layout's positions, as compile-time constants.
-_L1, _L2, _M1, _M2, _R1, _R2, _I1, _I2, _G = (K.P_INDEX[n] for n in
-                                               ("l1", "l2", "m1", "m2", "r1", "r2", "I1", "I2",
-                                                "g"))
-_KP, _KD, _K1, _K2 = K.P_KP_X, K.P_KD_X, K.P_K1_X, K.P_K2_X
-_GC, _ALPHA, _LI = K.P_GC, K.P_ALPHA, K.P_L_INDEX_X
-_GAMMA1, _GAMMA2, _GAMMA3 = K.P_TISSUE_GAMMA1, K.P_TISSUE_GAMMA2, K.P_TISSUE_GAMMA3
-_C2, _C3, _N1, _N2, _N3 = K.P_TISSUE_C2, K.P_TISSUE_C3, K.P_N1, K.P_N2, K.P_N3
-_XS, _STRATEGY, _COMP = K.P_SURFACE_X, K.P_STRATEGY, K.P_COMPENSATOR
-_STOP_F, _STOP_FROM = K.P_SAFE_STOP_FORCE, K.P_SAFE_STOP_ARMED_FROM
-_TH1, _TH2 = K.P_THETA1_0, K.P_THETA2_0
+# Positions of the arm's parameters in the packed vector (the kernel reads them as a slice).
+_L1, _L2, _M1, _M2, _R1, _R2, _I1, _I2, _G = (K.P_INDEX[n] for n in ARM_FIELDS)
 _ADJUST = K.STRATEGY_CODES["adjust"]
 _SAFE_STOP = K.STRATEGY_CODES["safe-stop"]
 
@@ -49,17 +40,18 @@ def lean_closed_loop(P, seg, n, dt):
     """
     l1, l2, m1, m2 = P[_L1], P[_L2], P[_M1], P[_M2]
     r1, r2, i1, i2, grav = P[_R1], P[_R2], P[_I1], P[_I2], P[_G]
-    kpx, kpy, kdx, kdy = P[_KP], P[K.P_KP_Y], P[_KD], P[K.P_KD_Y]
-    k1x, k1y, k2x, k2y = P[_K1], P[K.P_K1_Y], P[_K2], P[K.P_K2_Y]
-    gc, alpha, lix, liy = P[_GC], P[_ALPHA], P[_LI], P[K.P_L_INDEX_Y]
-    ga1, ga2, ga3, cd2, cd3 = P[_GAMMA1], P[_GAMMA2], P[_GAMMA3], P[_C2], P[_C3]
-    n1, n2, n3 = P[_N1], P[_N2], P[_N3]
-    xs = P[_XS]
-    strategy = int(P[_STRATEGY])
-    compensate = P[_COMP] != 0.0
-    stop_f2 = P[_STOP_F] * P[_STOP_F]
-    stop_from = P[_STOP_FROM]
-    th1, th2 = P[_TH1], P[_TH2]
+    kpx, kpy, kdx, kdy = P[K.P_KP_X], P[K.P_KP_Y], P[K.P_KD_X], P[K.P_KD_Y]
+    k1x, k1y, k2x, k2y = P[K.P_K1_X], P[K.P_K1_Y], P[K.P_K2_X], P[K.P_K2_Y]
+    gc, alpha, lix, liy = P[K.P_GC], P[K.P_ALPHA], P[K.P_L_INDEX_X], P[K.P_L_INDEX_Y]
+    ga1, ga2, ga3 = P[K.P_TISSUE_GAMMA1], P[K.P_TISSUE_GAMMA2], P[K.P_TISSUE_GAMMA3]
+    cd2, cd3 = P[K.P_TISSUE_C2], P[K.P_TISSUE_C3]
+    n1, n2, n3 = P[K.P_N1], P[K.P_N2], P[K.P_N3]
+    xs = P[K.P_SURFACE_X]
+    strategy = int(P[K.P_STRATEGY])
+    compensate = P[K.P_COMPENSATOR] != 0.0
+    stop_f2 = P[K.P_SAFE_STOP_FORCE] * P[K.P_SAFE_STOP_FORCE]
+    stop_from = P[K.P_SAFE_STOP_ARMED_FROM]
+    th1, th2 = P[K.P_THETA1_0], P[K.P_THETA2_0]
     w1 = w2 = 0.0
     ia = m1 * r1 * r1 + i1 + m2 * (l1 * l1 + r2 * r2) + i2
     ib = m2 * l1 * r2
@@ -135,8 +127,10 @@ def lean_closed_loop(P, seg, n, dt):
         elif iseg == nseg:
             xd, yd = seg[nseg - 1, 4], seg[nseg - 1, 5]
         elif t < seg[iseg, 0]:
-            j = iseg - 1 if iseg > 0 else 0
-            xd, yd = (seg[j, 4], seg[j, 5]) if iseg > 0 else (seg[0, 2], seg[0, 3])
+            if iseg == 0:
+                xd, yd = seg[0, 2], seg[0, 3]
+            else:
+                xd, yd = seg[iseg - 1, 4], seg[iseg - 1, 5]
         else:
             tt = seg[iseg, 1] - seg[iseg, 0]
             tau = (t - seg[iseg, 0]) / tt
@@ -225,6 +219,10 @@ def lean_closed_loop(P, seg, n, dt):
     return math.sqrt(peak_l), x, y, th1, th2, w1, w2
 
 
+# The packed layout's positions are compiled in as constants: recompile when it changes.
+K._stamp_with_dependencies(lean_closed_loop, (K, *K._dependencies()))
+
+
 def run_lean(config):
     """:func:`lean_closed_loop` of a :class:`~momsafe_cli.sim.SimConfig` (same inputs as the
     core)."""
@@ -232,4 +230,4 @@ def run_lean(config):
                             config.dt)
 
 
-__all__ = ["lean_closed_loop", "np", "run_lean"]
+__all__ = ["lean_closed_loop", "run_lean"]

@@ -62,7 +62,7 @@ def reference_simulate(config: SimConfig) -> dict:
     frozen = None
     names = ("t", "theta", "dtheta", "x", "x_d", "x_adj", "F_ext", "L_ext", "L_hat", "F_hat",
              "tau")
-    out = {k: [] for k in names}
+    out: dict[str, list] = {k: [] for k in names}
     for k in range(n + 1):
         t = k * dt
         x = arm.forward_kinematics(q)
