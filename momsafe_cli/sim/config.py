@@ -123,11 +123,11 @@ class SimConfig:
 
     @property
     def n_steps(self) -> int:
-        return round(self.scenario.duration / self.dt)
+        return int(round(self.scenario.duration / self.dt))  # noqa: RUF046 (NumPy 1 floats)
 
     @property
     def stride(self) -> int:
-        return max(1, round(self.record_dt / self.dt))
+        return max(1, int(round(self.record_dt / self.dt)))  # noqa: RUF046 (NumPy 1 floats)
 
     def replace(self, **kw) -> SimConfig:
         """A copy with some fields changed (validated again)."""
