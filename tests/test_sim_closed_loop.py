@@ -40,6 +40,11 @@ def test_compiled_core_matches_reference(strategy, comp, li):
     cfg = _short(strategy, comp, l_index=li)
     res = simulate(cfg)
     ref = reference_simulate(cfg)
+    if res.summary["outcome"] == "diverged":
+        # adjust at L_index = 0.3 N*s backs the setpoint out of the workspace (0.86 s): the
+        # kernel stops there (MODEL.md §7), the reference goes on; compare what both ran
+        assert "workspace" in res.summary["outcome_reason"] and res.t.size > 0.9 * ref["t"].size
+        ref = {k: v[:res.t.size] for k, v in ref.items()}
     assert res.t.shape == ref["t"].shape
     assert np.abs(ref["F_ext"]).max() > 1.0                    # the run reaches contact
     if strategy == "adjust":
@@ -137,27 +142,36 @@ def test_fit_tissue_changes_the_run():
     assert a < b
 
 
-def test_divergence_raises_with_time():
+def test_divergence_is_an_outcome_with_time_and_reason():
     """A fast observer (K2 = 9000/s) at the edge of the step bound goes unstable late in the
-    clamp: the run raises, naming the time, instead of returning garbage."""
+    clamp: the run stops there and says so (outcome, time, reason) instead of returning
+    garbage; raise_on_failure turns it into an error naming the time."""
     cfg = SimConfig(gains=Gains(k2=(9000.0, 9000.0)), dt=2.2e-5)
-    with pytest.raises(SimulationError, match=r"diverged at t = \d+\.\d+ s"):
-        simulate(cfg)
-    res = simulate(cfg, raise_on_failure=False)
+    res = simulate(cfg)
     assert not res.success and res.t[-1] < cfg.scenario.duration
+    assert res.summary["outcome"] == "diverged" and res.summary["outcome_reason"]
+    assert res.summary["end_s"] == pytest.approx(res.t[-1], abs=cfg.record_dt)
+    assert "smaller --dt" not in res.message       # the step was not checked
+    with pytest.raises(SimulationError, match=r"diverged at t = \d+\.\d+ s"):
+        simulate(cfg, raise_on_failure=True)
 
 
 def test_divergence_reported_not_hidden(monkeypatch):
     import momsafe_cli.sim.closed_loop as cl
 
+    from momsafe_cli.sim.kernel import REASON_JOINT_SPEED, S_DIVERGE_REASON, S_END_T
+
     def fake(config, record=True):
         rec = np.zeros((_N_SIG, config.n_steps // config.stride + 1))
-        return 1, 1234, rec, np.full(_N_S, np.nan), 0.0
+        summ = np.full(_N_S, np.nan)
+        summ[S_END_T], summ[S_DIVERGE_REASON] = 0.1234, REASON_JOINT_SPEED
+        return 1, 1234, rec, summ, 0.0
     monkeypatch.setattr(cl, "_run_arrays", fake)
-    with pytest.raises(SimulationError, match=r"t = 0\.1234 s"):
-        simulate()
-    res = simulate(raise_on_failure=False)
+    with pytest.raises(SimulationError, match=r"t = 0\.1234 s: a joint speed"):
+        simulate(raise_on_failure=True)
+    res = simulate()
     assert not res.success and "0.1234" in res.message
+    assert res.summary["outcome"] == "diverged"
 
 
 @pytest.mark.parametrize("kw,match", [
@@ -185,7 +199,7 @@ def test_bad_gains_and_duration():
 
 
 def test_batch_matches_single_runs():
-    cfgs = [_short(l_index=(li, li)) for li in (0.2, 0.5, 5.0)]
+    cfgs = [_short(l_index=(li, li)) for li in (2.0, 5.0, 10.0)]
     rows = simulate_batch(cfgs, workers=2)
     for cfg, row in zip(cfgs, rows):
         single = simulate(cfg).summary
@@ -254,8 +268,8 @@ def test_disk_cache_depends_on_every_model_source():
     # found by following the compiled functions the loop calls (none can be left out)
     assert {m.__name__ for m in kernel._dependencies()} == {
         "momsafe_cli.control.adjustment", "momsafe_cli.control.controller",
-        "momsafe_cli.control.observer", "momsafe_cli.robot.arm", "momsafe_cli.sim.scenario",
-        "momsafe_cli.tissue.model"}
+        "momsafe_cli.control.observer", "momsafe_cli.robot.arm", "momsafe_cli.sim.contact",
+        "momsafe_cli.sim.environment", "momsafe_cli.sim.scenario", "momsafe_cli.tissue.model"}
     stamp = kernel.run_closed_loop._cache._cache_file._source_stamp
     h = hashlib.sha256()
     for mod in kernel._dependencies():
@@ -289,7 +303,7 @@ def test_load_run_rejects_other_files(tmp_path):
 
 def test_pose_singular_along_x_is_reported_not_crashed():
     """Eq. 27 lifts only the (2,2) entry of J M⁻¹ Jᵀ: an arm stretched along x stays singular.
-    The run stops with a clear SimulationError naming the time (no ZeroDivisionError)."""
+    The run stops, diverged, with a clear reason naming the time (no ZeroDivisionError)."""
     from momsafe_cli.errors import SimulationError
     from momsafe_cli.sim import SimConfig, simulate
     from momsafe_cli.sim.scenario import ScenarioConfig, Segment
@@ -298,10 +312,11 @@ def test_pose_singular_along_x_is_reported_not_crashed():
                                                 "M-I"),), surface_x=0.5, duration=1.5,
                         theta0=(0.0, 0.0), free_motion_end=1.5, safe_stop_armed_from=1.5)
     config = SimConfig(scenario=sc)
-    with pytest.raises(SimulationError, match=r"singular at t = 0\.0000 s.*\(2,2\) entry"):
-        simulate(config)
-    res = simulate(config, raise_on_failure=False)
+    with pytest.raises(SimulationError, match=r"t = 0\.0000 s.*singular.*\(2,2\) entry"):
+        simulate(config, raise_on_failure=True)
+    res = simulate(config)
     assert not res.success and "singular" in res.message
+    assert res.summary["outcome"] == "diverged"
 
 
 def test_sweep_keeps_the_base_scenario():

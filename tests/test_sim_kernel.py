@@ -24,11 +24,13 @@ def test_parameter_constants_name_their_slot():
     consts = _constants("P_")
     assert K.P_NAMES[K.P_ARM:K.P_ARM + N_ARM] == ARM_FIELDS
     assert len(set(K.P_NAMES)) == K.N_P
-    named = {n for i, n in enumerate(K.P_NAMES) if not K.P_ARM <= i < K.P_ARM + N_ARM}
+    assert K.P_NAMES[K.P_CTRL:K.P_CTRL + N_ARM] == tuple(f"ctrl_{n}" for n in ARM_FIELDS)
+    named = {n for i, n in enumerate(K.P_NAMES) if not K.P_ARM <= i < K.P_ARM + N_ARM
+             and not K.P_CTRL <= i < K.P_CTRL + N_ARM}
     for name in named:
         assert consts[_const_name("P_", name)] == K.P_INDEX[name], name
     # nothing else: every P_ constant is one of these (or the arm slice's start)
-    assert set(consts) == {_const_name("P_", n) for n in named} | {"P_ARM"}
+    assert set(consts) == {_const_name("P_", n) for n in named} | {"P_ARM", "P_CTRL"}
 
 
 def test_record_and_summary_constants_name_their_slot():
@@ -61,6 +63,12 @@ def test_packed_is_built_by_name():
                     safe_stop_force=7.0, safe_stop_armed_from=sc.safe_stop_armed_from,
                     free_motion_end=sc.free_motion_end, theta1_0=sc.theta0[0],
                     theta2_0=sc.theta0[1])
+    expected.update({f"ctrl_{n}": v for n, v in zip(ARM_FIELDS, arm.as_array())})
+    expected.update(ctrl_exact=1.0, geometry=0.0, surface_y=0.0, normal_x=1.0, normal_y=0.0,
+                    limb_cx=0.0, limb_cy=0.0, limb_r=0.0, environment=0.0, env_k=0.0,
+                    env_c=0.0, human_free=0.0, human_mass=3.0, encoder_resolution=0.0,
+                    friction_coulomb=0.0, friction_viscous=0.0, delay=0.0,
+                    max_joint_speed=50.0, reach=0.55)
     assert got == expected
     assert cfg.packed().shape == (K.N_P,)
 

@@ -203,6 +203,24 @@ def jacobian_sc(s1, c1, s12, c12, C):
 
 
 @njit(cache=True, inline="always")
+def elbow_sc(s1, c1, C):
+    """Elbow position (the end of link 1) [m] from sin/cos of θ1 [-]."""
+    return C[0] * c1, C[0] * s1
+
+
+@njit(cache=True, inline="always")
+def point_jacobian_sc(link, s, s1, c1, s12, c12, C):
+    """Jacobian J_c (j11, j12, j21, j22) [m/rad] of the point at distance s [m] along link
+    ``link`` (1 or 2) from its joint, from sin/cos of θ1 and θ1+θ2 [-]: the map of a contact
+    force on a link to joint torques, τ_ext = J_cᵀ F (MODEL.md §7).  ``link = 2, s = l2`` is
+    the end effector's :func:`jacobian_sc`."""
+    if link == 1:
+        return -s * s1, 0.0, s * c1, 0.0
+    l1 = C[0]
+    return -l1 * s1 - s * s12, -s * s12, l1 * c1 + s * c12, s * c12
+
+
+@njit(cache=True, inline="always")
 def mass_matrix_sc(c2, C):
     """M(θ) entries (m11, m12, m22) [kg*m^2] from cos θ2 [-]."""
     b, d = C[3], C[4]

@@ -13,16 +13,18 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from momsafe_cli.criteria import get_region
 from momsafe_cli.errors import ParameterError, SimulationError
+from momsafe_cli.jsonsafe import finite_or_none
 from momsafe_cli.sim.config import CASES, SimConfig
 from momsafe_cli.sim.kernel import (
+    DIVERGE_REASONS,
     N_S,
     N_SIG,
     OK,
     S_INDEX,
     SIGNAL_COLS,
     SIGNALS,
-    SINGULAR,
     run_closed_loop,
 )
 from momsafe_cli.sim.result import SUMMARY_KEYS, SimResult, json_ready
@@ -35,29 +37,64 @@ def _run_arrays(config: SimConfig, record: bool = True):
     stride = config.stride if record else n + 1
     rec = np.zeros((N_SIG, n // stride + 1))
     summ = np.full(N_S, np.nan)
+    encoder_noise, torque_noise = config.nonideal.noise(n)
     t0 = time.perf_counter()
     status, step = run_closed_loop(config.packed(), config.scenario.segment_array(), n,
-                                   config.dt, stride, rec, summ)
+                                   config.dt, stride, rec, summ, encoder_noise, torque_noise)
     wall = time.perf_counter() - t0
     return int(status), int(step), rec, summ, wall
 
 
-def _nan_none(v):
-    return None if (v is None or (isinstance(v, float) and math.isnan(v))) else float(v)
+#: Final contact force below which the human has escaped [N] (MODEL.md §7).
+ESCAPE_FORCE = 0.5
+#: Final end-effector speed [m/s] and joint speed [rad/s] below which the arm is at rest.
+REST_SPEED = 0.005
+REST_JOINT_SPEED = 0.05
+#: Outcomes of a run (MODEL.md §7; ``moving``: no contact force at the end, but the arm has
+#: not come to rest within the run: lengthen it).
+OUTCOMES = ("escaped", "clamped", "diverged", "moving")
 
 
-def _summaries(config: SimConfig, summ: np.ndarray):
+def outcome(status: int, final_force: float | None, final_speed: float | None,
+            final_joint_speed: float | None) -> str:
+    """The outcome of a run from its status and its final contact force [N], end-effector speed
+    [m/s] and largest joint speed [rad/s]."""
+    if status != OK:
+        return "diverged"
+    if final_force is not None and final_force >= ESCAPE_FORCE:
+        return "clamped"
+    if (final_speed is not None and final_speed < REST_SPEED and final_joint_speed is not None
+            and final_joint_speed < REST_JOINT_SPEED):
+        return "escaped"
+    return "moving"
+
+
+def force_limit(config: SimConfig) -> float:
+    """Peak contact force allowed [N]: the body region's F_max, twice that for the transient
+    contact of a free human (ISO/TS 15066; a clamp is quasi-static)."""
+    f_max = get_region(config.region).f_max
+    return 2.0 * f_max if config.scenario.human == "free" else f_max
+
+
+def _summaries(config: SimConfig, summ: np.ndarray, status: int = OK):
     def g(name):
-        return _nan_none(float(summ[S_INDEX[name]]))
+        return finite_or_none(summ[S_INDEX[name]])
 
+    li = config.l_index
+    peak_axes = [g("peak_Lc_x"), g("peak_Lc_y")]
+    peak = g("peak_L")
+    f_lim = force_limit(config)
+    result = outcome(status, g("final_F"), g("final_speed"), g("final_joint_speed"))
+    engaged = (g("adjust_t") if config.strategy == "adjust"
+               else g("safe_stop_t") if config.strategy == "safe-stop" else None)
     summary = {
         "scenario": config.scenario.name,
         "strategy": config.strategy,
         "compensator": config.compensator,
-        "L_index_Ns": list(config.l_index),
+        "L_index_Ns": list(li),
         "free_motion_rms_error_mm": g("free_rms_mm"),
         "free_motion_max_error_mm": g("free_max_mm"),
-        "peak_contact_momentum_Ns": g("peak_L"),
+        "peak_contact_momentum_Ns": peak,
         "peak_estimated_momentum_Ns": g("peak_Lhat_contact"),
         "adjust_engaged_s": g("adjust_t"),
         "peak_force_N": g("peak_F"),
@@ -66,6 +103,22 @@ def _summaries(config: SimConfig, summ: np.ndarray):
         "observer_rms_error_Ns": g("obs_rms"),
         "free_motion_peak_estimated_momentum_Ns": g("free_peak_Lhat"),
         "steady_contact_error_mm": g("steady_err_mm"),
+        "outcome": result,
+        "outcome_reason": (DIVERGE_REASONS.get(int(summ[S_INDEX["diverge_reason"]]), "")
+                           if result == "diverged" else ""),
+        "end_s": g("end_t"),
+        "first_contact_s": g("first_contact_t"),
+        "engaged_s": engaged,
+        "peak_contact_momentum_per_axis_Ns": peak_axes,
+        "criterion_met": bool(peak is not None and result != "diverged"
+                              and peak_axes[0] <= li[0] and peak_axes[1] <= li[1]
+                              and peak <= min(li)),
+        "force_limit_N": f_lim,
+        "force_criterion_met": bool(result != "diverged" and (g("peak_F") or 0.0) <= f_lim),
+        "max_retreat_mm": g("max_retreat_mm"),
+        "environment": config.scenario.environment,
+        "tissue_scale": config.tissue_scale,
+        "body_region": config.region,
     }
     assert tuple(summary) == SUMMARY_KEYS
     free_peak = g("free_peak_Lhat")
@@ -79,19 +132,13 @@ def _summaries(config: SimConfig, summ: np.ndarray):
                                              else free_peak / min(config.l_index)),
         "free_motion_peak_estimated_force_N": g("free_peak_Fhat"),
         "final_speed_m_s": g("final_speed"),
+        "final_joint_speed_rad_s": g("final_joint_speed"),
+        "peak_external_momentum_Ns": g("peak_L_ext"),
+        "human_final_velocity_m_s": g("human_velocity"),
         "dt_s": config.dt,
         "steps": config.n_steps,
     }
     return summary, diagnostics
-
-
-def _fail_message(config: SimConfig, step: int, status: int = 1) -> str:
-    if status == SINGULAR:
-        return (f"operational inertia singular at t = {step * config.dt:.4f} s (step {step}): "
-                "J M^-1 J^T has no inverse even after eq. 27, which only lifts its (2,2) "
-                "entry (a pose singular along x, e.g. the arm stretched horizontally)")
-    return (f"simulation diverged at t = {step * config.dt:.4f} s (step {step}); "
-            f"the state became non-finite or too fast; try a smaller --dt")
 
 
 #: Step-halving tolerance on the peak contact momentum (MODEL.md §6) [-].
@@ -120,23 +167,38 @@ def step_halving(config: SimConfig, peak_contact_momentum: float) -> dict:
     if peak_contact_momentum and other is not None:
         rel = abs(other - peak_contact_momentum) / peak_contact_momentum
     return {"dt_s": config.dt, "peak_contact_momentum_half_dt_Ns": other,
-            "relative_change": rel, "tolerance": STEP_HALVING_TOLERANCE}
+            "relative_change": rel, "tolerance": STEP_HALVING_TOLERANCE,
+            "half_dt_outcome": half["outcome"], "half_dt_end_s": half["end_s"]}
 
 
-def simulate(config: SimConfig | None = None, *, raise_on_failure: bool = True,
+def _divergence_message(summary: dict, halving: dict | None) -> str:
+    """Why and when a run diverged; whether the step is to blame only if it was checked."""
+    msg = f"diverged at t = {summary['end_s']:.4f} s: {summary['outcome_reason']}"
+    if halving is None:
+        return msg
+    if halving["half_dt_outcome"] == "diverged":
+        return (msg + f"; at dt/2 it diverges too (t = {halving['half_dt_end_s']:.4f} s): not "
+                "a step-size problem")
+    return msg + "; at dt/2 it does not diverge: the step matters, try a smaller --dt"
+
+
+def simulate(config: SimConfig | None = None, *, raise_on_failure: bool = False,
              check_step: bool = False, **overrides) -> SimResult:
     """Run one closed-loop simulation.
+
+    A run that diverges is a result like any other (``summary["outcome"] == "diverged"``, its
+    signals up to that time, ``success`` False): divergence is an outcome, not a crash.
 
     Parameters
     ----------
     config : SimConfig, optional
         The run (default: the paper scenario with the paper's settings).
     raise_on_failure : bool
-        Raise :class:`SimulationError` (naming the time) if the state diverges; otherwise
-        return a result with ``success = False``.
+        Raise :class:`SimulationError` (naming the time and the reason) if the run diverges.
     check_step : bool
         Also run at dt/2 and record :func:`step_halving` in ``diagnostics["step_halving"]``
-        (doubles the cost: the half-step run records no signals).
+        (doubles the cost: the half-step run records no signals); for a diverged run it tells
+        whether the step is to blame.
     **overrides
         Fields of :class:`SimConfig` to replace (e.g. ``strategy="none"``).
 
@@ -149,11 +211,16 @@ def simulate(config: SimConfig | None = None, *, raise_on_failure: bool = True,
         config = config.replace(**overrides)
     status, step, rec, summ, wall = _run_arrays(config, record=True)
     success = status == OK
-    message = "ok" if success else _fail_message(config, step, status)
+    summary, diagnostics = _summaries(config, summ, status)
+    diagnostics["wall_time_s"] = wall
+    if check_step:
+        diagnostics["step_halving"] = step_halving(config, summary["peak_contact_momentum_Ns"])
+    message = "ok" if success else _divergence_message(summary,
+                                                       diagnostics.get("step_halving"))
     if not success and raise_on_failure:
         raise SimulationError(message)
     if not success:
-        rec = rec[:, : step // config.stride + 1]
+        rec = rec[:, : (step - 1) // config.stride + 1]   # the samples recorded before
     signals = {}
     units = {}
     for name, _w, unit, _d in SIGNALS:
@@ -161,22 +228,18 @@ def simulate(config: SimConfig | None = None, *, raise_on_failure: bool = True,
         # views, no copies: a 2-vector signal is the (n, 2) transpose of its two rows
         signals[name] = rec[c] if w == 1 else rec[c:c + w].T
         units[name] = unit
-    summary, diagnostics = _summaries(config, summ)
-    diagnostics["wall_time_s"] = wall
-    if check_step and success:
-        diagnostics["step_halving"] = step_halving(config, summary["peak_contact_momentum_Ns"])
     return SimResult(t=signals["t"], signals=signals, units=units, summary=summary,
                      diagnostics=diagnostics, config=json_ready(config.to_dict()),
                      success=success, message=message)
 
 
 def _one_summary(config: SimConfig) -> dict:
-    status, step, _rec, summ, _wall = _run_arrays(config, record=False)
-    summary, diagnostics = _summaries(config, summ)
+    status, _step, _rec, summ, _wall = _run_arrays(config, record=False)
+    summary, diagnostics = _summaries(config, summ, status)
     out = dict(summary)
     out["diagnostics"] = diagnostics
     out["success"] = status == OK
-    out["message"] = "ok" if status == OK else _fail_message(config, step, status)
+    out["message"] = "ok" if status == OK else _divergence_message(summary, None)
     return out
 
 

@@ -9,8 +9,20 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from momsafe_cli.control.controller import PAPER_GAINS, Gains
+from momsafe_cli.criteria import get_region
 from momsafe_cli.errors import ParameterError
 from momsafe_cli.robot.arm import ARM_FIELDS, TABLE_II, ArmParams
+from momsafe_cli.sim.contact import GEOMETRIES
+from momsafe_cli.sim.environment import (
+    LINEAR,
+    MAX_CONTACT_STEP_RATE,
+    REFERENCE_MASS,
+    RIGID_DAMPING_RATIO,
+    RIGID_STIFFNESS,
+    SPRING_DAMPING_RATIO,
+    TISSUE,
+    linear_damping,
+)
 from momsafe_cli.sim.kernel import P_NAMES, STRATEGY_CODES
 from momsafe_cli.sim.scenario import ScenarioConfig, paper_clamp
 from momsafe_cli.tissue.model import (
@@ -36,6 +48,107 @@ DEFAULT_DT = 1e-4
 DEFAULT_RECORD_DT = 1e-3
 #: Stability bound on dt * max(g_c, K_d, K2, sqrt(K_p), sqrt(K1)) [-].
 MAX_STEP_RATE = 0.2
+#: Body region of the environment when none is given (the paper's upper arm).
+DEFAULT_BODY_REGION = "upper_arm_elbow"
+#: A joint faster than this counts as diverged [rad/s] (about 10 m/s at the Table II arm's
+#: end effector: far beyond any commanded motion, well before the numbers overflow).
+MAX_JOINT_SPEED = 50.0
+
+
+@dataclass(frozen=True)
+class NonIdeal:
+    """Sensor, actuator and model non-idealities of a run (all off by default; MODEL.md §7).
+
+    Parameters
+    ----------
+    encoder_resolution : float
+        Quantisation step of the joint angles the controller reads [rad] (0: exact).
+    encoder_noise : float
+        Standard deviation of white noise on those angles [rad].
+    torque_noise : float
+        Standard deviation of white noise on the applied joint torques [N*m].
+    friction : (float, float)
+        Joint friction of the plant: Coulomb [N*m] (smoothed, τ_c tanh(θ'/0.01 rad/s)) and
+        viscous [N*m*s/rad].
+    model_error : float
+        The controller's link masses and inertias are (1 + model_error) times the plant's
+        (a payload or identification error) [-], > −1.
+    delay : int
+        The torque reaches the joints this many control steps late [-].
+    seed : int
+        Seed of the noise [-]: the same seed gives the same run.
+    """
+
+    encoder_resolution: float = 0.0
+    encoder_noise: float = 0.0
+    torque_noise: float = 0.0
+    friction: tuple = (0.0, 0.0)
+    model_error: float = 0.0
+    delay: int = 0
+    seed: int = 0
+
+    def __post_init__(self):
+        fr = tuple(float(v) for v in self.friction)
+        object.__setattr__(self, "friction", fr)
+        for name, v in (("encoder_resolution [rad]", self.encoder_resolution),
+                        ("encoder_noise [rad]", self.encoder_noise),
+                        ("torque_noise [N*m]", self.torque_noise),
+                        ("Coulomb friction [N*m]", fr[0] if fr else 0.0),
+                        ("viscous friction [N*m*s/rad]", fr[1] if len(fr) > 1 else 0.0)):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ParameterError(f"{name} must be a finite number >= 0, got {v!r}")
+        if len(fr) != 2:
+            raise ParameterError(f"friction is (Coulomb [N*m], viscous [N*m*s/rad]), got {fr}")
+        if not (math.isfinite(self.model_error) and self.model_error > -1):
+            raise ParameterError(f"model_error must be > -1, got {self.model_error!r}")
+        if isinstance(self.delay, bool) or not isinstance(self.delay, int) or self.delay < 0:
+            raise ParameterError(f"delay must be a whole number of steps >= 0, got "
+                                 f"{self.delay!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ParameterError(f"seed must be a whole number >= 0, got {self.seed!r}")
+
+    @property
+    def active(self) -> bool:
+        return self != NonIdeal(seed=self.seed)
+
+    def controller_arm(self, arm: ArmParams) -> ArmParams:
+        """The controller's model of ``arm``: masses and inertias scaled by 1 + model_error."""
+        if self.model_error == 0.0:
+            return arm
+        f = 1.0 + self.model_error
+        return dataclasses.replace(arm, m1=arm.m1 * f, m2=arm.m2 * f, I1=arm.I1 * f,
+                                   I2=arm.I2 * f)
+
+    def noise(self, n_steps: int) -> tuple[np.ndarray, np.ndarray]:
+        """Per-step encoder noise [rad] and torque noise [N*m], shape (n_steps + 1, 2) each
+        (shape (0, 2) when off): independent streams of :attr:`seed`."""
+        def draw(stream: int, sigma: float) -> np.ndarray:
+            if sigma == 0.0:
+                return np.zeros((0, 2))
+            return sigma * np.random.default_rng([self.seed, stream]).standard_normal(
+                (n_steps + 1, 2))
+        return draw(1, self.encoder_noise), draw(2, self.torque_noise)
+
+    def to_dict(self) -> dict:
+        return {"encoder_resolution_rad": self.encoder_resolution,
+                "encoder_noise_rad": self.encoder_noise, "torque_noise_Nm": self.torque_noise,
+                "friction": {"coulomb_Nm": self.friction[0],
+                             "viscous_Nms_rad": self.friction[1]},
+                "model_error": self.model_error, "delay_steps": self.delay, "seed": self.seed}
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> NonIdeal:
+        if not d:
+            return cls()
+        fr = d.get("friction", {})
+        return cls(encoder_resolution=d.get("encoder_resolution_rad", 0.0),
+                   encoder_noise=d.get("encoder_noise_rad", 0.0),
+                   torque_noise=d.get("torque_noise_Nm", 0.0),
+                   friction=(fr.get("coulomb_Nm", 0.0), fr.get("viscous_Nms_rad", 0.0)),
+                   model_error=d.get("model_error", 0.0), delay=int(d.get("delay_steps", 0)),
+                   seed=int(d.get("seed", 0)))
+
+
 #: Largest run: control steps (~5 s of compute) and recorded samples (~0.4 GB of signals).
 MAX_STEPS = 50_000_000
 MAX_RECORDED_SAMPLES = 2_000_000
@@ -71,6 +184,14 @@ class SimConfig:
         Spacing of recorded samples [s] (rounded to a multiple of dt).
     criteria : dict or None
         Provenance of L_index (the ``criteria`` record), stored with the run.
+    tissue_scale : float
+        Multiplies the environment's stiffness: γ1, γ2, γ3 of the tissue (never c2, c3), k of
+        the spring and of the rigid obstacle [-], > 0.
+    body_region : str or None
+        ISO/TS 15066 body region of the environment: the spring's k, a free human's mass m_H
+        and the force limit F_max (default: the upper arm; the stages pass the criterion's).
+    nonideal : NonIdeal
+        Sensor, actuator and model non-idealities (default: none).
     """
 
     scenario: ScenarioConfig = field(default_factory=paper_clamp)
@@ -85,8 +206,25 @@ class SimConfig:
     dt: float = DEFAULT_DT
     record_dt: float = DEFAULT_RECORD_DT
     criteria: dict | None = None
+    tissue_scale: float = 1.0
+    body_region: str | None = None
+    nonideal: NonIdeal = NonIdeal()
 
     def __post_init__(self):
+        if not (isinstance(self.tissue_scale, (int, float)) and math.isfinite(self.tissue_scale)
+                and self.tissue_scale > 0):
+            raise ParameterError(f"tissue_scale must be a finite number > 0, got "
+                                 f"{self.tissue_scale!r}")
+        get_region(self.region)  # an unknown region lists the valid ones
+        if self.scenario.environment != "tissue":
+            k, _c = self.linear_law()
+            rate = self.dt * math.sqrt(k / REFERENCE_MASS)
+            if rate > MAX_CONTACT_STEP_RATE:
+                raise ParameterError(
+                    f"the {self.scenario.environment} contact (k = {k:.4g} N/m) needs "
+                    f"dt <= {MAX_CONTACT_STEP_RATE / math.sqrt(k / REFERENCE_MASS):.3g} s to be "
+                    f"resolved (dt * sqrt(k / {REFERENCE_MASS:g} kg) <= "
+                    f"{MAX_CONTACT_STEP_RATE:g}); got dt = {self.dt:g} s")
         if self.strategy not in STRATEGIES:
             raise ParameterError(f"unknown strategy {self.strategy!r}; valid: "
                                  f"{', '.join(STRATEGIES)}")
@@ -122,6 +260,24 @@ class SimConfig:
             raise ParameterError("tissue exponents must be three finite numbers >= 0")
 
     @property
+    def region(self) -> str:
+        """The environment's body region: the one given, else the upper arm."""
+        return self.body_region or DEFAULT_BODY_REGION
+
+    def linear_law(self) -> tuple[float, float]:
+        """(k [N/m], c [N*s/m]) of a ``spring`` or ``rigid`` environment (docs/model.md §5.2)."""
+        if self.scenario.environment == "rigid":
+            k = RIGID_STIFFNESS * self.tissue_scale
+            return k, linear_damping(k, RIGID_DAMPING_RATIO)
+        k = get_region(self.region).k * 1000.0 * self.tissue_scale
+        return k, linear_damping(k, SPRING_DAMPING_RATIO)
+
+    @property
+    def human_mass(self) -> float:
+        """Effective mass m_H of the body region [kg] (a free human's inertia)."""
+        return get_region(self.region).m_h
+
+    @property
     def n_steps(self) -> int:
         return int(round(self.scenario.duration / self.dt))  # noqa: RUF046 (NumPy 1 floats)
 
@@ -140,7 +296,9 @@ class SimConfig:
                 "tissue_source": self.tissue_source, "exponents": list(self.exponents),
                 "strategy": self.strategy, "compensator": self.compensator,
                 "L_index_Ns": list(self.l_index), "dt_s": self.dt,
-                "record_dt_s": self.record_dt, "criteria": self.criteria}
+                "record_dt_s": self.record_dt, "criteria": self.criteria,
+                "tissue_scale": self.tissue_scale, "body_region": self.region,
+                "nonideal": self.nonideal.to_dict()}
 
     @classmethod
     def from_dict(cls, d: dict) -> SimConfig:
@@ -151,7 +309,9 @@ class SimConfig:
                    tissue=TissueParams(**d["tissue"]), tissue_source=d["tissue_source"],
                    exponents=tuple(d["exponents"]), strategy=d["strategy"],
                    compensator=d["compensator"], l_index=tuple(d["L_index_Ns"]),
-                   dt=d["dt_s"], record_dt=d["record_dt_s"], criteria=d.get("criteria"))
+                   dt=d["dt_s"], record_dt=d["record_dt_s"], criteria=d.get("criteria"),
+                   tissue_scale=d.get("tissue_scale", 1.0), body_region=d.get("body_region"),
+                   nonideal=NonIdeal.from_dict(d.get("nonideal")))
 
     def packed(self) -> np.ndarray:
         """The packed parameter vector of the compiled core, in ``kernel.P_NAMES`` order."""
@@ -160,7 +320,9 @@ class SimConfig:
         values = dict(zip(ARM_FIELDS, self.arm.as_array()))
         for gain in ("kp", "kd", "k1", "k2"):
             values[f"{gain}_x"], values[f"{gain}_y"] = getattr(g, gain)
-        values.update(zip((f"tissue_{n}" for n in PARAM_NAMES), self.tissue.as_array()))
+        tissue = self.tissue.as_array().copy()
+        tissue[:3] *= self.tissue_scale          # γ1, γ2, γ3; never the dampers
+        values.update(zip((f"tissue_{n}" for n in PARAM_NAMES), tissue))
         values.update(zip(("n1", "n2", "n3"), self.exponents))
         values.update(
             gc=g.gc, alpha=g.alpha, L_index_x=self.l_index[0], L_index_y=self.l_index[1],
@@ -168,4 +330,19 @@ class SimConfig:
             compensator=1.0 if self.compensator else 0.0, safe_stop_force=g.safe_stop_force,
             safe_stop_armed_from=sc.safe_stop_armed_from, free_motion_end=sc.free_motion_end,
             theta1_0=sc.theta0[0], theta2_0=sc.theta0[1])
+        ni = self.nonideal
+        ctrl = ni.controller_arm(self.arm)
+        values.update(zip((f"ctrl_{n}" for n in ARM_FIELDS), ctrl.as_array()))
+        k, c = self.linear_law() if sc.environment != "tissue" else (0.0, 0.0)
+        values.update(
+            ctrl_exact=1.0 if (ctrl == self.arm and ni.encoder_noise == 0.0
+                               and ni.encoder_resolution == 0.0) else 0.0,
+            geometry=GEOMETRIES[sc.geometry], surface_y=sc.surface_y, normal_x=sc.normal[0],
+            normal_y=sc.normal[1], limb_cx=sc.limb_center[0], limb_cy=sc.limb_center[1],
+            limb_r=sc.limb_radius, environment=TISSUE if sc.environment == "tissue" else LINEAR,
+            env_k=k, env_c=c, human_free=1.0 if sc.human == "free" else 0.0,
+            human_mass=self.human_mass, encoder_resolution=ni.encoder_resolution,
+            friction_coulomb=ni.friction[0], friction_viscous=ni.friction[1],
+            delay=float(ni.delay), max_joint_speed=MAX_JOINT_SPEED,
+            reach=self.arm.l1 + self.arm.l2)
         return np.array([values[n] for n in P_NAMES], dtype=float)

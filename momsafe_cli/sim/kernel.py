@@ -40,6 +40,7 @@ from momsafe_cli.robot.arm import (
     ARM_FIELDS,
     N_ARM,
     arm_constants,
+    point_jacobian_sc,
     dkinetic_dtheta_sc,
     heun_step_sc,
     inverse_sym2,
@@ -50,18 +51,26 @@ from momsafe_cli.robot.arm import (
     project_inverse_inertia,
     regularise,
 )
-from momsafe_cli.sim.scenario import compression_mm, desired_from
+from momsafe_cli.sim.contact import PLANE, arm_circle_contact, plane_penetration
+from momsafe_cli.sim.environment import environment_force
+from momsafe_cli.sim.scenario import desired_from
 from momsafe_cli.tissue.model import PARAM_NAMES as TISSUE_FIELDS
-from momsafe_cli.tissue.model import tissue_step
 
 #: Layout of the packed parameter vector: the arm (:data:`ARM_FIELDS`, first, so the arm's
-#: functions get a slice), the gains, the limits, the tissue, the scenario and the strategy.
+#: functions get a slice), the gains, the limits, the tissue, the scenario and the strategy,
+#: then the controller's model of the arm (``ctrl_*``: the plant's unless ``--model-error``),
+#: the contact geometry, the environment, the human side, the non-idealities and the bounds
+#: of divergence.
 P_NAMES = ARM_FIELDS + (
     "kp_x", "kp_y", "kd_x", "kd_y", "k1_x", "k1_y", "k2_x", "k2_y", "gc", "alpha",
     "L_index_x", "L_index_y") + tuple(f"tissue_{n}" for n in TISSUE_FIELDS) + (
     "n1", "n2", "n3",
     "surface_x", "strategy", "compensator", "safe_stop_force", "safe_stop_armed_from",
-    "free_motion_end", "theta1_0", "theta2_0")
+    "free_motion_end", "theta1_0", "theta2_0") + tuple(f"ctrl_{n}" for n in ARM_FIELDS) + (
+    "ctrl_exact", "geometry", "surface_y", "normal_x", "normal_y", "limb_cx", "limb_cy",
+    "limb_r", "environment", "env_k", "env_c", "human_free", "human_mass",
+    "encoder_resolution", "friction_coulomb", "friction_viscous", "delay", "max_joint_speed",
+    "reach")
 P_INDEX = {n: i for i, n in enumerate(P_NAMES)}
 N_P = len(P_NAMES)
 P_ARM = P_INDEX[ARM_FIELDS[0]]
@@ -93,6 +102,26 @@ P_SAFE_STOP_ARMED_FROM = P_INDEX["safe_stop_armed_from"]
 P_FREE_MOTION_END = P_INDEX["free_motion_end"]
 P_THETA1_0 = P_INDEX["theta1_0"]
 P_THETA2_0 = P_INDEX["theta2_0"]
+P_CTRL = P_INDEX["ctrl_" + ARM_FIELDS[0]]
+P_CTRL_EXACT = P_INDEX["ctrl_exact"]
+P_GEOMETRY = P_INDEX["geometry"]
+P_SURFACE_Y = P_INDEX["surface_y"]
+P_NORMAL_X = P_INDEX["normal_x"]
+P_NORMAL_Y = P_INDEX["normal_y"]
+P_LIMB_CX = P_INDEX["limb_cx"]
+P_LIMB_CY = P_INDEX["limb_cy"]
+P_LIMB_R = P_INDEX["limb_r"]
+P_ENVIRONMENT = P_INDEX["environment"]
+P_ENV_K = P_INDEX["env_k"]
+P_ENV_C = P_INDEX["env_c"]
+P_HUMAN_FREE = P_INDEX["human_free"]
+P_HUMAN_MASS = P_INDEX["human_mass"]
+P_ENCODER_RESOLUTION = P_INDEX["encoder_resolution"]
+P_FRICTION_COULOMB = P_INDEX["friction_coulomb"]
+P_FRICTION_VISCOUS = P_INDEX["friction_viscous"]
+P_DELAY = P_INDEX["delay"]
+P_MAX_JOINT_SPEED = P_INDEX["max_joint_speed"]
+P_REACH = P_INDEX["reach"]
 
 STRATEGY_CODES = {"none": 0, "adjust": 1, "safe-stop": 2}
 _ADJUST = STRATEGY_CODES["adjust"]
@@ -106,13 +135,20 @@ SIGNALS = (
     ("x", 2, "m", "end-effector position"),
     ("x_d", 2, "m", "desired position (the frozen setpoint after a safe stop)"),
     ("x_adj", 2, "m", "adjustment offset"),
-    ("F_ext", 2, "N", "force of the environment on the end effector"),
+    ("F_ext", 2, "N", "force of the environment on the end effector (for a contact on a "
+                      "link its end-effector equivalent J⁻ᵀ τ_ext, what the observer estimates)"),
     ("L_ext", 2, "N*s", "true external momentum ∫F_ext dt"),
     ("L_hat", 2, "N*s", "observer estimate L̂_ext"),
     ("F_hat", 2, "N", "observer force estimate M̄ K1 x̃"),
     ("tau", 2, "N*m", "joint torque"),
     ("dx", 2, "m/s", "end-effector velocity"),
-    ("delta", 1, "mm", "tissue compression"),
+    ("delta", 1, "mm", "penetration into the environment"),
+    ("contact_point", 2, "m", "contact point (the end effector for a plane; on a link for a "
+                              "limb)"),
+    ("F_contact", 2, "N", "force of the environment on the arm at the contact point"),
+    ("tau_ext", 2, "N*m", "joint torque of the contact force, J_cᵀ F_contact"),
+    ("L_contact", 2, "N*s", "∫F_contact dt: minus the momentum delivered to the human"),
+    ("human_shift", 1, "m", "displacement of a free human along the contact normal"),
 )
 #: name -> (first row, width) of ``rec``.
 SIGNAL_COLS = {}
@@ -136,12 +172,19 @@ R_F_HAT = SIGNAL_COLS["F_hat"][0]
 R_TAU = SIGNAL_COLS["tau"][0]
 R_DX = SIGNAL_COLS["dx"][0]
 R_DELTA = SIGNAL_COLS["delta"][0]
+R_CONTACT_POINT = SIGNAL_COLS["contact_point"][0]
+R_F_CONTACT = SIGNAL_COLS["F_contact"][0]
+R_TAU_EXT = SIGNAL_COLS["tau_ext"][0]
+R_L_CONTACT = SIGNAL_COLS["L_contact"][0]
+R_HUMAN_SHIFT = SIGNAL_COLS["human_shift"][0]
 
 #: Summary slots written by the kernel (read by name in ``closed_loop._summaries``).
 S_NAMES = ("free_rms_mm", "free_max_mm", "peak_L", "peak_Lhat_contact", "adjust_t",
            "peak_F", "final_F", "final_x_mm", "final_y_mm", "obs_rms", "free_peak_Lhat",
            "steady_err_mm", "first_contact_t", "safe_stop_t", "obs_peak", "peak_ratio",
-           "final_speed", "peak_Lhat", "free_peak_Fhat")
+           "final_speed", "peak_Lhat", "free_peak_Fhat", "peak_L_ext", "peak_Lc_x",
+           "peak_Lc_y", "max_retreat_mm", "final_joint_speed", "diverge_reason", "end_t",
+           "human_velocity")
 S_INDEX = {n: i for i, n in enumerate(S_NAMES)}
 N_S = len(S_NAMES)
 S_FREE_RMS_MM = S_INDEX["free_rms_mm"]
@@ -163,14 +206,39 @@ S_PEAK_RATIO = S_INDEX["peak_ratio"]
 S_FINAL_SPEED = S_INDEX["final_speed"]
 S_PEAK_LHAT = S_INDEX["peak_Lhat"]
 S_FREE_PEAK_FHAT = S_INDEX["free_peak_Fhat"]
+S_PEAK_L_EXT = S_INDEX["peak_L_ext"]
+S_PEAK_LC_X = S_INDEX["peak_Lc_x"]
+S_PEAK_LC_Y = S_INDEX["peak_Lc_y"]
+S_MAX_RETREAT_MM = S_INDEX["max_retreat_mm"]
+S_FINAL_JOINT_SPEED = S_INDEX["final_joint_speed"]
+S_DIVERGE_REASON = S_INDEX["diverge_reason"]
+S_END_T = S_INDEX["end_t"]
+S_HUMAN_VELOCITY = S_INDEX["human_velocity"]
 
 OK = 0
 DIVERGED = 1
 #: J M⁻¹ Jᵀ singular even after eq. 27 (which only lifts its (2,2) entry): a pose singular
 #: along x, e.g. the arm stretched horizontally.
 SINGULAR = 2
-#: |θ'| beyond which a run counts as diverged [rad/s].
-MAX_JOINT_SPEED = 1e3
+#: Why a run diverged (summary slot ``diverge_reason``; MODEL.md §7).
+REASON_NON_FINITE = 1
+REASON_JOINT_SPEED = 2
+REASON_WORKSPACE = 3
+REASON_ELBOW_FLIP = 4
+REASON_SINGULAR = 5
+DIVERGE_REASONS = {
+    REASON_NON_FINITE: "the state became non-finite",
+    REASON_JOINT_SPEED: "a joint speed passed the bound",
+    REASON_WORKSPACE: "the setpoint x_d - x_adj left the arm's workspace",
+    REASON_ELBOW_FLIP: "the elbow flipped (sin θ2 changed sign after leaving the start)",
+    REASON_SINGULAR: "J M^-1 J^T is singular even after eq. 27 (which only lifts its (2,2) "
+                     "entry): a pose singular along x",
+}
+#: |sin θ2| that arms the elbow-flip test (the arm has left the singular start) and that the
+#: opposite sign must pass to count as a flip [-] (about 5.7°).
+ELBOW_FLIP_SIN = 0.1
+#: Smoothing speed of the Coulomb friction, τ_c tanh(θ'/ω_ε) [rad/s].
+FRICTION_SMOOTHING = 0.01
 
 
 @njit(cache=True, inline="always")
@@ -180,8 +248,20 @@ def _accumulate_error(sum_sq, peak_sq, dx, dy):
     return sum_sq + e2, max(peak_sq, e2)
 
 
+@njit(cache=True, inline="always")
+def _contact(geometry, x, y, s1, c1, s2, c2, C, sx, sy, ux, uy, lcx, lcy, lr, shift):
+    """Penetration [m], link, distance along it [m], contact point [m] and inward normal [-]
+    at the plant's pose; a free human's ``shift`` [m] along (ux, uy) moves the surface."""
+    if geometry == PLANE:
+        pen = plane_penetration(x, y, sx, sy, ux, uy) - shift
+        return pen, 2, C[1], x, y, ux, uy
+    s12 = s1 * c2 + c1 * s2
+    c12 = c1 * c2 - s1 * s2
+    return arm_circle_contact(s1, c1, s12, c12, C, lcx + shift * ux, lcy + shift * uy, lr)
+
+
 @njit(cache=True, nogil=True)
-def run_closed_loop(P, seg, n, dt, stride, rec, summ):
+def run_closed_loop(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_noise):
     """Run n steps of dt [s]; write every ``stride``-th sample into ``rec``, figures into ``summ``.
 
     Parameters
@@ -202,27 +282,44 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ):
         row per signal component (so each signal is a contiguous block).
     summ : numpy.ndarray
         Output, shape (:data:`N_S`,): the figures of :data:`S_NAMES` (MODEL.md §6).
+    encoder_noise, torque_noise : numpy.ndarray
+        Shape (n + 1, 2): white noise added per step to the joint angles the controller reads
+        [rad] and to the applied torque [N*m]; shape (0, 2) for none.
 
     Returns
     -------
     status, step : int
-        status :data:`OK`, :data:`DIVERGED` at ``step`` or :data:`SINGULAR` (M̄ singular at
-        ``step``: a pose eq. 27 cannot regularise).
+        status :data:`OK`, :data:`DIVERGED` at ``step`` (why: summary slot
+        ``diverge_reason``) or :data:`SINGULAR` at ``step``.
     """
-    C = arm_constants(P[P_ARM:P_ARM + N_ARM])
+    C = arm_constants(P[P_ARM:P_ARM + N_ARM])          # the plant
+    Cc = arm_constants(P[P_CTRL:P_CTRL + N_ARM])       # the controller's model of it
     kpx, kpy, kdx, kdy = P[P_KP_X], P[P_KP_Y], P[P_KD_X], P[P_KD_Y]
     k1x, k1y, k2x, k2y = P[P_K1_X], P[P_K1_Y], P[P_K2_X], P[P_K2_Y]
     gc, alpha = P[P_GC], P[P_ALPHA]
     lix, liy = P[P_L_INDEX_X], P[P_L_INDEX_Y]
     ilix, iliy = 1.0 / lix, 1.0 / liy
-    gam1, gam2, gam3 = P[P_TISSUE_GAMMA1], P[P_TISSUE_GAMMA2], P[P_TISSUE_GAMMA3]
-    damp2, damp3 = P[P_TISSUE_C2], P[P_TISSUE_C3]
-    n1, n2, n3 = P[P_N1], P[P_N2], P[P_N3]
-    xs = P[P_SURFACE_X]
+    E = (P[P_TISSUE_GAMMA1], P[P_TISSUE_GAMMA2], P[P_TISSUE_GAMMA3], P[P_TISSUE_C2],
+         P[P_TISSUE_C3], P[P_N1], P[P_N2], P[P_N3], P[P_ENV_K], P[P_ENV_C])
+    env = int(P[P_ENVIRONMENT])
+    geometry = int(P[P_GEOMETRY])
+    sx, sy = P[P_SURFACE_X], P[P_SURFACE_Y]
+    ux, uy = P[P_NORMAL_X], P[P_NORMAL_Y]
+    lcx, lcy, lr = P[P_LIMB_CX], P[P_LIMB_CY], P[P_LIMB_R]
+    human_free = P[P_HUMAN_FREE] != 0.0
+    inv_mh = 1.0 / P[P_HUMAN_MASS] if human_free else 0.0
     strategy = int(P[P_STRATEGY])
     compensate = P[P_COMPENSATOR] != 0.0
     stop_force2 = P[P_SAFE_STOP_FORCE] * P[P_SAFE_STOP_FORCE]   # compare |F̂|², no sqrt
     stop_from, free_end = P[P_SAFE_STOP_ARMED_FROM], P[P_FREE_MOTION_END]
+    exact_view = P[P_CTRL_EXACT] != 0.0
+    resolution = P[P_ENCODER_RESOLUTION]
+    noisy_angles = encoder_noise.shape[0] > 0
+    noisy_torque = torque_noise.shape[0] > 0
+    fric_c, fric_v = P[P_FRICTION_COULOMB], P[P_FRICTION_VISCOUS]
+    delay = int(P[P_DELAY])
+    wmax, reach2 = P[P_MAX_JOINT_SPEED], P[P_REACH] * P[P_REACH]
+    tau_buf = np.zeros((delay + 1, 2))
     th1, th2 = P[P_THETA1_0], P[P_THETA2_0]
     w1 = 0.0
     w2 = 0.0
@@ -240,20 +337,30 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ):
     z2 = 0.0
     f2 = 0.0                        # tissue Maxwell branches
     f3 = 0.0
-    dmm = compression_mm(x, xs)
-    # the tissue at rest at the start compression: relaxed branches, only F1
-    F = tissue_step(0.0, 0.0, dmm, dmm, dt, gam1, gam2, gam3, damp2, damp3, n1, n2, n3)[0]
-    Lx = 0.0
+    shift = 0.0                     # free human: displacement and velocity along (ux, uy)
+    vh = 0.0
+    pen, link, s_on, qx, qy, nx, ny = _contact(geometry, x, y, s1, c1, s2, c2, C, sx, sy, ux,
+                                               uy, lcx, lcy, lr, shift)
+    # the environment at rest at the start penetration: relaxed branches
+    F = environment_force(env, 0.0, 0.0, pen, pen, dt, E)[0] if pen > 0.0 else 0.0
+    Lx = 0.0                        # ∫F_ext dt (end-effector equivalent)
     Ly = 0.0
+    Lcx = 0.0                       # ∫F_contact dt
+    Lcy = 0.0
     frozen = False
     fzx = 0.0
     fzy = 0.0
     iseg = 0
+    flip_armed = False
+    flip_sign = 0.0
     # figures of merit (squared norms; roots taken at the end)
     free_ss = 0.0
     free_max = 0.0
     n_free = 0
     peak_L = 0.0
+    peak_Lext = 0.0
+    peak_lcx = 0.0
+    peak_lcy = 0.0
     peak_Lh_c = 0.0
     free_peak_Lh = 0.0
     free_peak_Fh = 0.0
@@ -263,10 +370,16 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ):
     obs_ss = 0.0
     obs_peak = 0.0
     first_contact = np.nan
+    fcx = 0.0                        # end effector at the first contact, normal there
+    fcy = 0.0
+    fnx = ux
+    fny = uy
+    retreat = 0.0
     stop_t = np.nan
     peak_ratio = 0.0
     in_contact_seen = False
     status = OK
+    reason = 0
     last = n
     next_rec = 0
     row = -1
@@ -284,24 +397,40 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ):
         ps2, pc2 = math.sin(pth2), math.cos(pth2)
         x, y, j11, j12, j21, j22, m11, m12, m22, h, gr1, gr2 = pose_sc(s1, c1, s2, c2, C)
         if k > 0:
-            # tissue: compression at the start and the end of the step just taken
-            d1 = compression_mm(x, xs)
-            if d1 > 0.0 or dmm > 0.0:
-                F, f2, f3 = tissue_step(f2, f3, dmm, d1, dt, gam1, gam2, gam3, damp2, damp3,
-                                        n1, n2, n3)
-            dmm = d1
+            # contact: penetration at the start and the end of the step just taken
+            pen1, link, s_on, qx, qy, nx, ny = _contact(geometry, x, y, s1, c1, s2, c2, C, sx,
+                                                        sy, ux, uy, lcx, lcy, lr, shift)
+            if pen1 > 0.0 or pen > 0.0:
+                F, f2, f3 = environment_force(env, f2, f3, pen, pen1, dt, E)
+            pen = pen1
+        n11, n12, n22 = inverse_sym2(m11, m12, m22)                   # M⁻¹ of the plant
         vx, vy = jacobian_apply(j11, j12, j21, j22, w1, w2)
-        n11, n12, n22 = inverse_sym2(m11, m12, m22)                   # M⁻¹
-        a11, a12, a22 = project_inverse_inertia(n11, n12, n22, j11, j12, j21, j22)
+        # what the controller sees: measured angles through its model of the arm
+        if exact_view:
+            xm, ym, jm11, jm12, jm21, jm22 = x, y, j11, j12, j21, j22
+            mn11, mn12, mn22, hm, gm1, gm2 = n11, n12, n22, h, gr1, gr2
+        else:
+            t1m, t2m = th1, th2
+            if noisy_angles:
+                t1m += encoder_noise[k, 0]
+                t2m += encoder_noise[k, 1]
+            if resolution > 0.0:
+                t1m = resolution * round(t1m / resolution)
+                t2m = resolution * round(t2m / resolution)
+            (xm, ym, jm11, jm12, jm21, jm22, mm11, mm12, mm22, hm, gm1,
+             gm2) = pose_sc(math.sin(t1m), math.cos(t1m), math.sin(t2m), math.cos(t2m), Cc)
+            mn11, mn12, mn22 = inverse_sym2(mm11, mm12, mm22)
+        a11, a12, a22 = project_inverse_inertia(mn11, mn12, mn22, jm11, jm12, jm21, jm22)
         a11, a12, a22 = regularise(a11, a12, a22, alpha)             # eq. 27
         deta = a11 * a22 - a12 * a12
         if not deta > 1e-12 * (a11 * a11 + a22 * a22 + 1e-300):
             status = SINGULAR
+            reason = REASON_SINGULAR
             last = k
             break
         l11, l12, l22 = inverse_sym2(a11, a12, a22)                  # M̄
         # observer outputs (eq. 15) and the adjustment loop (eq. 18)
-        lhx, lhy, fhx, fhy = observer_outputs(l11, l12, l22, x, y, xh, yh, ix, iy, k1x, k1y)
+        lhx, lhy, fhx, fhy = observer_outputs(l11, l12, l22, xm, ym, xh, yh, ix, iy, k1x, k1y)
         rax = 0.0
         ray = 0.0
         engaged = False
@@ -311,23 +440,53 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ):
             xd, yd, vxd, vyd = fzx, fzy, 0.0, 0.0
         else:
             xd, yd, vxd, vyd, iseg = desired_from(t, seg, iseg)
-        ex, ey = tracking_error(xd, yd, xadj, yadj, x, y)
+        ex, ey = tracking_error(xd, yd, xadj, yadj, xm, ym)
         vrx, vry = reference_velocity(vxd, vyd, rax, ray, ex, ey, iex, iey, kdx, kdy, kpx, kpy)
         px, py = momentum_reference(l11, l12, l22, vrx, vry, lhx, lhy, compensate)
-        u1, u2 = jacobian_transpose_apply(j11, j12, j21, j22, px, py)   # Jᵀ p_ref
+        u1, u2 = jacobian_transpose_apply(jm11, jm12, jm21, jm22, px, py)   # Jᵀ p_ref
         if k == 0:
             z1 = u1                               # τ_ref(0) = 0
             z2 = u2
         tr1, tr2 = pseudo_derivative(u1, u2, z1, z2, gc)
-        dk1, dk2 = dkinetic_dtheta_sc(h, w1, w2)
-        tau1, tau2 = compensator_torque(tr1, tr2, dk1, dk2, gr1, gr2)
-        fx = -F                                   # F_ext = (−F, 0) (MODEL.md §5)
-        fy = 0.0
+        dk1, dk2 = dkinetic_dtheta_sc(hm, w1, w2)
+        tau1, tau2 = compensator_torque(tr1, tr2, dk1, dk2, gm1, gm2)
+        # the torque that reaches the joints: `delay` steps late, with actuator noise
+        if delay > 0:
+            tau_buf[k % (delay + 1), 0] = tau1
+            tau_buf[k % (delay + 1), 1] = tau2
+            back = k - delay if k >= delay else 0
+            tau1 = tau_buf[back % (delay + 1), 0]
+            tau2 = tau_buf[back % (delay + 1), 1]
+        if noisy_torque:
+            tau1 += torque_noise[k, 0]
+            tau2 += torque_noise[k, 1]
+        # contact force on the arm (−F along the inward normal) and its joint torque
+        fcon_x = -F * nx
+        fcon_y = -F * ny
+        if geometry == PLANE:                     # at the end effector (MODEL.md §5)
+            fx, fy = fcon_x, fcon_y
+            te1, te2 = jacobian_transpose_apply(j11, j12, j21, j22, fx, fy)
+        else:                                     # on a link: τ_ext = J_cᵀ F
+            s12 = s1 * c2 + c1 * s2
+            c12 = c1 * c2 - s1 * s2
+            jc11, jc12, jc21, jc22 = point_jacobian_sc(link, s_on, s1, c1, s12, c12, C)
+            te1, te2 = jacobian_transpose_apply(jc11, jc12, jc21, jc22, fcon_x, fcon_y)
+            detj = j11 * j22 - j12 * j21          # end-effector equivalent J⁻ᵀ τ_ext
+            if detj != 0.0:
+                fx = (j22 * te1 - j21 * te2) / detj
+                fy = (j11 * te2 - j12 * te1) / detj
+            else:
+                fx = 0.0
+                fy = 0.0
         # ---- figures of merit (state at t_k)
         if F > 0.0:
             if not in_contact_seen:
                 in_contact_seen = True
                 first_contact = t
+                fcx = x
+                fcy = y
+                fnx = nx
+                fny = ny
             peak_F = max(peak_F, F)
         if t < free_end:
             err2 = ex * ex + ey * ey
@@ -336,12 +495,15 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ):
             free_max = max(free_max, err2)
         lh2 = lhx * lhx + lhy * lhy
         if in_contact_seen:
-            # L_ext = 0 until the first contact: its peak needs no look before
-            lsq = Lx * Lx + Ly * Ly
-            peak_L = max(peak_L, lsq)
+            # the momenta are 0 until the first contact: their peaks need no look before
+            peak_L = max(peak_L, Lcx * Lcx + Lcy * Lcy)
+            peak_Lext = max(peak_Lext, Lx * Lx + Ly * Ly)
+            peak_lcx = max(peak_lcx, abs(Lcx))
+            peak_lcy = max(peak_lcy, abs(Lcy))
             peak_Lh_c = max(peak_Lh_c, lh2)
             r = max(abs(lhx) * ilix, abs(lhy) * iliy)
             peak_ratio = max(peak_ratio, r)
+            retreat = max(retreat, (fcx - x) * fnx + (fcy - y) * fny)
         else:
             free_peak_Lh = max(free_peak_Lh, lh2)
             fh2 = fhx * fhx + fhy * fhy
@@ -376,29 +538,59 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ):
             rec[R_TAU + 1, row] = tau2
             rec[R_DX, row] = vx
             rec[R_DX + 1, row] = vy
-            rec[R_DELTA, row] = compression_mm(x, xs)
+            rec[R_DELTA, row] = max(pen, 0.0) * 1000.0
+            rec[R_CONTACT_POINT, row] = qx
+            rec[R_CONTACT_POINT + 1, row] = qy
+            rec[R_F_CONTACT, row] = fcon_x
+            rec[R_F_CONTACT + 1, row] = fcon_y
+            rec[R_TAU_EXT, row] = te1
+            rec[R_TAU_EXT + 1, row] = te2
+            rec[R_L_CONTACT, row] = Lcx
+            rec[R_L_CONTACT + 1, row] = Lcy
+            rec[R_HUMAN_SHIFT, row] = shift
         if k == n:
             break
         # safe-stop baseline: freeze the setpoint where the robot is (MODEL.md §4)
         if (strategy == _SAFE_STOP and not frozen and t >= stop_from
                 and fhx * fhx + fhy * fhy > stop_force2):
             frozen = True
-            fzx = x
-            fzy = y
+            fzx = xm
+            fzy = ym
             stop_t = t
         # ---- advance one step: the arm (Heun), then the controller's and observer's states
+        ta1 = tau1
+        ta2 = tau2
+        if geometry != PLANE:                     # the link contact's torque, held
+            ta1 += te1
+            ta2 += te2
+        if fric_c != 0.0 or fric_v != 0.0:        # joint friction of the plant, held
+            ta1 -= fric_c * math.tanh(w1 / FRICTION_SMOOTHING) + fric_v * w1
+            ta2 -= fric_c * math.tanh(w2 / FRICTION_SMOOTHING) + fric_v * w2
+        pfx = fx if geometry == PLANE else 0.0
+        pfy = fy if geometry == PLANE else 0.0
         acc1, acc2 = joint_acceleration_pose(n11, n12, n22, j11, j12, j21, j22, h, gr1, gr2,
-                                             w1, w2, tau1, tau2, fx, fy)
+                                             w1, w2, ta1, ta2, pfx, pfy)
         th1, th2, w1, w2 = heun_step_sc(th1, th2, w1, w2, acc1, acc2, ps1, pc1, ps2, pc2,
-                                        tau1, tau2, fx, fy, dt, C)
+                                        ta1, ta2, pfx, pfy, dt, C)
         # NaN fails both comparisons; a non-finite θ implies a non-finite θ' here
-        if not (abs(w1) <= MAX_JOINT_SPEED and abs(w2) <= MAX_JOINT_SPEED):
+        if not (abs(w1) <= wmax and abs(w2) <= wmax):
             status = DIVERGED
+            reason = (REASON_JOINT_SPEED if math.isfinite(w1) and math.isfinite(w2)
+                      else REASON_NON_FINITE)
             last = k + 1
             break
         s1, c1 = math.sin(th1), math.cos(th1)
         s2, c2 = math.sin(th2), math.cos(th2)
-        xhd, yhd, exo, eyo = observer_rates(a11, a12, a22, px, py, x, y, xh, yh, ix, iy,
+        if flip_armed:
+            if s2 * flip_sign < -ELBOW_FLIP_SIN:
+                status = DIVERGED
+                reason = REASON_ELBOW_FLIP
+                last = k + 1
+                break
+        elif abs(s2) > ELBOW_FLIP_SIN:
+            flip_armed = True
+            flip_sign = 1.0 if s2 > 0.0 else -1.0
+        xhd, yhd, exo, eyo = observer_rates(a11, a12, a22, px, py, xm, ym, xh, yh, ix, iy,
                                             k1x, k1y, k2x, k2y)
         xh += dt * xhd
         yh += dt * yhd
@@ -412,6 +604,19 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ):
         yadj += dt * ray
         Lx += dt * fx
         Ly += dt * fy
+        Lcx += dt * fcon_x
+        Lcy += dt * fcon_y
+        if human_free:                            # m_H s_H'' = F along the normal
+            vnew = vh + dt * F * (nx * ux + ny * uy) * inv_mh
+            shift += 0.5 * dt * (vh + vnew)
+            vh = vnew
+        sdx = xd - xadj
+        sdy = yd - yadj
+        if sdx * sdx + sdy * sdy > reach2:
+            status = DIVERGED
+            reason = REASON_WORKSPACE
+            last = k + 1
+            break
     steps = last + 1
     summ[S_FREE_RMS_MM] = math.sqrt(free_ss / n_free) * 1000.0 if n_free > 0 else np.nan
     summ[S_FREE_MAX_MM] = math.sqrt(free_max) * 1000.0 if n_free > 0 else np.nan
@@ -432,6 +637,14 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ):
     summ[S_FINAL_SPEED] = math.sqrt(vx * vx + vy * vy)
     summ[S_PEAK_LHAT] = math.sqrt(max(free_peak_Lh, peak_Lh_c))
     summ[S_FREE_PEAK_FHAT] = math.sqrt(free_peak_Fh)
+    summ[S_PEAK_L_EXT] = math.sqrt(peak_Lext)
+    summ[S_PEAK_LC_X] = peak_lcx
+    summ[S_PEAK_LC_Y] = peak_lcy
+    summ[S_MAX_RETREAT_MM] = retreat * 1000.0 if in_contact_seen else np.nan
+    summ[S_FINAL_JOINT_SPEED] = max(abs(w1), abs(w2))
+    summ[S_DIVERGE_REASON] = reason
+    summ[S_END_T] = last * dt
+    summ[S_HUMAN_VELOCITY] = vh
     return status, last
 
 

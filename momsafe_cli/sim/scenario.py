@@ -25,6 +25,11 @@ import numpy as np
 from numba import njit
 
 from momsafe_cli.errors import ParameterError
+from momsafe_cli.sim.contact import GEOMETRIES
+from momsafe_cli.sim.environment import ENVIRONMENTS
+
+#: The human side: the environment's base fixed, or a free body part behind it.
+HUMANS = ("clamped", "free")
 
 QUINTIC = 0
 LINEAR = 1
@@ -87,6 +92,26 @@ class ScenarioConfig:
         Time from which the safe-stop baseline may trigger [s].
     approach_speed : float
         Speed of the approach motion M-III [m/s] (the contact velocity v_c).
+    geometry : {"plane", "circle"}
+        The end effector against a plane through (surface_x, surface_y) with inward unit normal
+        ``normal``, or a limb cross-section (``limb_center``, ``limb_radius``) that either link
+        can strike (:mod:`momsafe_cli.sim.contact`).
+    surface_y : float
+        Second coordinate of the plane's point [m].
+    normal : (float, float)
+        Inward unit normal of the plane (into the human) [-]; also the direction a free human
+        moves along.
+    limb_center : (float, float)
+        Centre of the limb cross-section [m] (``circle``).
+    limb_radius : float
+        Its radius [m] (``circle``).
+    environment : {"tissue", "spring", "rigid"}
+        What the arm touches (:mod:`momsafe_cli.sim.environment`).
+    human : {"clamped", "free"}
+        The environment's base fixed (the paper's worst case) or a free body part of the body
+        region's effective mass m_H behind it.
+    description : str
+        One line for ``--list-scenarios``.
     """
 
     name: str
@@ -97,6 +122,14 @@ class ScenarioConfig:
     free_motion_end: float = 0.0
     safe_stop_armed_from: float = 0.0
     approach_speed: float = 0.25
+    geometry: str = "plane"
+    surface_y: float = 0.0
+    normal: tuple = (1.0, 0.0)
+    limb_center: tuple = (0.0, 0.0)
+    limb_radius: float = 0.0
+    environment: str = "tissue"
+    human: str = "clamped"
+    description: str = ""
 
     def __post_init__(self):
         if not self.segments:
@@ -108,6 +141,19 @@ class ScenarioConfig:
             last = s.t1
         if not math.isfinite(self.surface_x):
             raise ParameterError("surface_x must be finite [m]")
+        for name, value, valid in (("geometry", self.geometry, GEOMETRIES),
+                                   ("environment", self.environment, ENVIRONMENTS),
+                                   ("human", self.human, HUMANS)):
+            if value not in valid:
+                raise ParameterError(f"scenario {name} must be one of {', '.join(valid)}, "
+                                     f"got {value!r}")
+        norm = math.hypot(*self.normal)
+        if not (math.isfinite(norm) and abs(norm - 1.0) < 1e-9):
+            raise ParameterError(f"the contact normal must be a unit vector, got {self.normal}")
+        if self.geometry == "circle" and not (math.isfinite(self.limb_radius)
+                                              and self.limb_radius > 0):
+            raise ParameterError(f"a limb cross-section needs a radius > 0 [m], got "
+                                 f"{self.limb_radius!r}")
         if not (math.isfinite(self.duration) and self.duration > 0):
             raise ParameterError(f"duration must be > 0 [s], got {self.duration!r}")
         if self.duration < self.motion_end - 1e-9:
@@ -131,7 +177,11 @@ class ScenarioConfig:
         return {"name": self.name, "surface_x_m": self.surface_x, "duration_s": self.duration,
                 "theta0_rad": list(self.theta0), "free_motion_end_s": self.free_motion_end,
                 "safe_stop_armed_from_s": self.safe_stop_armed_from,
-                "approach_speed_m_s": self.approach_speed,
+                "approach_speed_m_s": self.approach_speed, "geometry": self.geometry,
+                "surface_y_m": self.surface_y, "normal": list(self.normal),
+                "limb_center_m": list(self.limb_center), "limb_radius_m": self.limb_radius,
+                "environment": self.environment, "human": self.human,
+                "description": self.description,
                 "segments": [{"name": s.name, "t0_s": s.t0, "t1_s": s.t1,
                               "start_m": list(s.start), "end_m": list(s.end),
                               "profile": s.profile} for s in self.segments]}
@@ -144,7 +194,14 @@ class ScenarioConfig:
                    duration=d["duration_s"], theta0=tuple(d["theta0_rad"]),
                    free_motion_end=d["free_motion_end_s"],
                    safe_stop_armed_from=d["safe_stop_armed_from_s"],
-                   approach_speed=d["approach_speed_m_s"])
+                   approach_speed=d["approach_speed_m_s"],
+                   # run files written before the scenarios beyond the paper's clamp
+                   geometry=d.get("geometry", "plane"), surface_y=d.get("surface_y_m", 0.0),
+                   normal=tuple(d.get("normal", (1.0, 0.0))),
+                   limb_center=tuple(d.get("limb_center_m", (0.0, 0.0))),
+                   limb_radius=d.get("limb_radius_m", 0.0),
+                   environment=d.get("environment", "tissue"),
+                   human=d.get("human", "clamped"), description=d.get("description", ""))
 
 
 def _replace(obj, **kw):
@@ -190,15 +247,129 @@ def paper_clamp(approach_speed: float = 0.25, surface_x: float = 0.250,
     t_contact = approach_start + (surface_x - p2[0]) / approach_speed
     return ScenarioConfig("paper-clamp", segs, surface_x, float(duration),
                           free_motion_end=t_contact, safe_stop_armed_from=approach_start,
-                          approach_speed=float(approach_speed))
+                          approach_speed=float(approach_speed),
+                          description="the paper's clamp (Table III): the end effector into "
+                                      "tissue at x = 250 mm, base fixed")
+
+
+def _paper_variant(name: str, description: str, **fields):
+    """A scenario on the paper's path (Table III) with another environment or human side."""
+    def build(approach_speed: float = 0.25, duration: float = 20.0) -> ScenarioConfig:
+        return dataclasses.replace(paper_clamp(approach_speed=approach_speed, duration=duration),
+                                   name=name, description=description, **fields)
+    build.__doc__ = f"``{name}``: {description} (the paper's path at ``approach_speed`` [m/s])."
+    return build
+
+
+rigid_clamp = _paper_variant(
+    "rigid-clamp", "the paper's path against a rigid obstacle at x = 250 mm (penalty contact)",
+    environment="rigid")
+iso_clamp = _paper_variant(
+    "iso-clamp", "the paper's path against the ISO/TS 15066 spring of the body region at "
+    "x = 250 mm", environment="spring")
+free_bump = _paper_variant(
+    "free-bump", "the paper's approach into a free limb of the region's mass m_H (no backing: "
+    "a transient contact)", human="free")
+
+#: ``oblique-clamp``: the approach point and direction (45° to both axes).
+OBLIQUE_START = (0.100, -0.100)
+OBLIQUE_NORMAL = (math.sqrt(0.5), math.sqrt(0.5))
+#: Distance of the surface from the approach point along the normal [m] (contact 0.4 s into
+#: the approach at 250 mm/s, as in the paper).
+OBLIQUE_GAP = 0.100
+
+
+def oblique_clamp(approach_speed: float = 0.25, duration: float = 20.0,
+                  compression: float = 0.0324) -> ScenarioConfig:
+    """``oblique-clamp``: M-I as the paper's, M-II to (100, −100) mm, then the approach at 45°
+    to both axes, u = (1, 1)/√2, into tissue whose surface is 100 mm ahead, commanded
+    ``compression`` [m] beyond it; clamped.  The per-axis L_index of eq. 18 then lets the norm
+    of the momentum reach √2 L_index before both axes engage.
+
+    Parameters
+    ----------
+    approach_speed : float
+        Approach speed v_c [m/s].
+    duration : float
+        Simulated time [s].
+    compression : float
+        Commanded penetration [m].
+    """
+    if not (math.isfinite(approach_speed) and approach_speed > 0):
+        raise ParameterError(f"approach speed must be > 0 [m/s], got {approach_speed!r}")
+    ux, uy = OBLIQUE_NORMAL
+    a = OBLIQUE_START
+    s = (a[0] + OBLIQUE_GAP * ux, a[1] + OBLIQUE_GAP * uy)
+    end = (s[0] + compression * ux, s[1] + compression * uy)
+    t0 = 10.0
+    t1 = t0 + (OBLIQUE_GAP + compression) / approach_speed
+    segs = (Segment(0.0, 1.0, (0.0, -0.370), (0.030, -0.298), "quintic", "M-I"),
+            Segment(3.0, 7.0, (0.030, -0.298), a, "quintic", "M-II"),
+            Segment(t0, t1, a, end, "linear", "M-III"))
+    return ScenarioConfig("oblique-clamp", segs, s[0], float(duration), surface_y=s[1],
+                          normal=OBLIQUE_NORMAL, free_motion_end=t0 + OBLIQUE_GAP / approach_speed,
+                          safe_stop_armed_from=t0, approach_speed=float(approach_speed),
+                          description="a clamp approached at 45° to both axes (the per-axis "
+                                      "L_index question)")
+
+
+#: ``link-clamp``: the limb cross-section link 2 strikes (centre, radius) [m].
+LINK_CLAMP_LIMB = ((0.170, -0.088), 0.040)
+
+
+def _elbow_up_links(x: float, y: float, l1: float = 0.160, l2: float = 0.210):
+    """Elbow and end effector of the Table II arm with the end effector at (x, y) [m], on the
+    branch θ2 > 0 the paper's path keeps."""
+    c2 = (x * x + y * y - l1 * l1 - l2 * l2) / (2 * l1 * l2)
+    th2 = math.acos(max(-1.0, min(1.0, c2)))
+    th1 = math.atan2(y, x) - math.atan2(l2 * math.sin(th2), l1 + l2 * math.cos(th2))
+    return (l1 * math.cos(th1), l1 * math.sin(th1)), (x, y)
+
+
+def _segment_distance(a, b, c) -> float:
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    f = max(0.0, min(1.0, ((c[0] - a[0]) * dx + (c[1] - a[1]) * dy) / (dx * dx + dy * dy)))
+    return math.hypot(c[0] - a[0] - f * dx, c[1] - a[1] - f * dy)
+
+
+def link_clamp(approach_speed: float = 0.25, duration: float = 20.0) -> ScenarioConfig:
+    """``link-clamp``: the paper's path, but a clamped limb (a circle of radius 40 mm centred at
+    (170, −88) mm, tissue) lies where link 2, not the end effector, strikes it during M-III:
+    the commanded path would push link 2's middle 30 mm into it while the end effector stays
+    more than 48 mm away.  ``free_motion_end`` is when the commanded (perfectly tracked) link
+    first touches it.
+
+    Parameters
+    ----------
+    approach_speed : float
+        M-III speed [m/s].
+    duration : float
+        Simulated time [s].
+    """
+    base = paper_clamp(approach_speed=approach_speed, duration=duration)
+    centre, radius = LINK_CLAMP_LIMB
+    m3 = base.segments[-1]
+    lo, hi = m3.start[0], m3.end[0]
+    for _ in range(60):   # bisection on the approach: the commanded link 2 meets the circle
+        mid = 0.5 * (lo + hi)
+        elbow, tip = _elbow_up_links(mid, 0.0)
+        if _segment_distance(elbow, tip, centre) > radius:
+            lo = mid
+        else:
+            hi = mid
+    t_touch = m3.t0 + (hi - m3.start[0]) / approach_speed
+    return dataclasses.replace(
+        base, name="link-clamp", geometry="circle", limb_center=centre, limb_radius=radius,
+        free_motion_end=t_touch, description="link 2 (not the end effector) strikes a clamped "
+                                             "limb; the end effector never touches")
 
 
 def with_approach_speed(sc: ScenarioConfig, approach_speed: float) -> ScenarioConfig:
-    """A ``paper-clamp`` scenario at another contact velocity, keeping its surface, penetration,
-    M-III start and duration [m/s].  Other scenarios have no approach speed to change."""
+    """The scenario at another contact velocity [m/s]: ``paper-clamp`` keeps its surface,
+    penetration, M-III start and duration; the other named scenarios are rebuilt at that speed
+    with their duration."""
     if sc.name != "paper-clamp":
-        raise ParameterError(f"a contact-velocity sweep needs the paper-clamp scenario, "
-                             f"not {sc.name!r}")
+        return get_scenario(sc.name, approach_speed=approach_speed, duration=sc.duration)
     approach = sc.segments[-1]
     return paper_clamp(approach_speed=approach_speed, surface_x=sc.surface_x,
                        compression=approach.end[0] - sc.surface_x,
@@ -206,7 +377,13 @@ def with_approach_speed(sc: ScenarioConfig, approach_speed: float) -> ScenarioCo
 
 
 #: Named scenarios.
-SCENARIOS = {"paper-clamp": paper_clamp}
+SCENARIOS = {"paper-clamp": paper_clamp, "rigid-clamp": rigid_clamp, "iso-clamp": iso_clamp,
+             "oblique-clamp": oblique_clamp, "link-clamp": link_clamp, "free-bump": free_bump}
+
+
+def scenario_descriptions() -> dict:
+    """Scenario name -> its one-line description (``momsafe simulate --list-scenarios``)."""
+    return {name: build().description for name, build in SCENARIOS.items()}
 
 
 def get_scenario(name: str, **kw) -> ScenarioConfig:

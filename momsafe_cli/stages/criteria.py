@@ -27,9 +27,8 @@ def criteria(inputs: dict, out=None) -> dict:
     return record
 
 
-def read_criteria(path) -> dict:
-    """A criterion record written by :func:`criteria` (its ``inputs`` removed)."""
+def read_criteria(path) -> tuple[dict, dict]:
+    """A criterion record written by :func:`criteria`, and its ``inputs`` (removed from it)."""
     with open(path, encoding="utf-8") as fh:
         record = json.load(fh)
-    record.pop("inputs", None)
-    return record
+    return record, record.pop("inputs", None) or {}
