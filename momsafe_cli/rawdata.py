@@ -1,45 +1,66 @@
-"""Raw compression/force logs: the canonical on-disk format, validation and preprocessing.
+"""Raw compression/force logs: lab exports in, validated trials out (docs/model.md §1.1, docs/data.md).
 
-Canonical layout (MODEL.md §0 units: mm, N, s)::
+Layout of a raw subject (MODEL.md §0 units: mm, N, s once read)::
 
-    <raw>/<subject>/subject.toml    subject_id, body_region, [protocol], optional [columns], [truth]
-    <raw>/<subject>/<trial>.csv     header: time_s,position_mm,force_N
+    <raw>/<subject>/subject.toml    subject_id, body_region, [protocol], optional [columns],
+                                    [trials.<name>], [sensor], [truth]
+    <raw>/<subject>/<trial>.csv     canonical header: time_s,position_mm,force_N
+    <raw>/<subject>/<trial>.xlsx    first sheet, read the same way (needs openpyxl)
 
-``position_mm`` is the impactor position along the compression axis, increasing into the tissue,
-zero at skin contact unless ``[protocol] contact_position_mm`` says otherwise (negative before
-contact: the approach).  ``force_N`` is the load cell's compressive force including its bias.
+``[columns]`` describes a lab's own export instead: header names in any language or 0-based
+indices, units (from ``*_unit``, a units row under the header such as ``(s),(mm),(N)``, or units in
+the header names such as ``Force (N)``), the text encoding, the delimiter, a decimal comma and the
+sign conventions.  ``position`` is the impactor position along the compression axis, increasing
+into the tissue, zero at skin contact unless ``[protocol] contact_position_mm`` says otherwise.
 
 Preprocessing (docs/model.md §1.1): compression δ = position − contact_position [mm]; the sensor
 bias is the mean force over the pre-contact samples (δ <= 0 before first contact) and is
-subtracted.  Every problem raises :class:`~momsafe_cli.errors.IngestError` (a trial) or
+subtracted, unless ``[protocol] tared = true`` (the force channel was zeroed before the test, and
+the trial may start in contact).  Each trial is then checked against what subject.toml declares
+(sampling rate, ramp velocity, depth, compressive force), so that a unit or sign mistake is an
+error naming both values rather than a fit of nonsense.
+
+Every problem raises :class:`~momsafe_cli.errors.IngestError` (a trial) or
 :class:`~momsafe_cli.errors.ConfigError` (a subject.toml) naming the file, and the line and column
 where there is one.  Nothing here writes files.
 """
 
 from __future__ import annotations
 
+import codecs
 import csv
+import difflib
+import hashlib
 import io
 import math
 import re
 import tomllib
-from dataclasses import dataclass, field
+import zipfile
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from momsafe_cli.errors import ConfigError, IngestError, InputError
+from momsafe_cli.criteria import ISO_TS_15066_BODY_MODEL
+from momsafe_cli.errors import ConfigError, IngestError, InputError, MomsafeError
+from momsafe_cli.store import Subject, Trial, is_store, read_store
+from momsafe_cli.tissue.model import PARAM_NAMES
 
 SUBJECT_FILE = "subject.toml"
+#: Trial file suffixes (lower case) and the reader of each.
+TRIAL_SUFFIXES = (".csv", ".xlsx")
 
+QUANTITIES = ("time", "position", "force")
 #: Canonical column names.
 CANONICAL_COLUMNS = {"time": "time_s", "position": "position_mm", "force": "force_N"}
 #: Accepted units -> factor to the canonical unit (s, mm, N).
 UNITS = {
-    "time": {"s": 1.0, "ms": 1e-3, "us": 1e-6},
+    "time": {"s": 1.0, "ms": 1e-3, "us": 1e-6, "min": 60.0},
     "position": {"mm": 1.0, "m": 1e3, "cm": 10.0, "um": 1e-3},
     "force": {"N": 1.0, "kN": 1e3, "mN": 1e-3},
 }
+#: Other spellings of those units met in exports (micro sign, Greek mu, "sec").
+UNIT_ALIASES = {"µs": "us", "μs": "us", "sec": "s", "msec": "ms", "µm": "um", "μm": "um"}
 DEFAULT_UNITS = {"time": "s", "position": "mm", "force": "N"}
 #: Magnitudes no compression log can hold (a wrong unit or a corrupted cell): a day [s],
 #: 10 m [mm], 100 kN [N].
@@ -47,140 +68,245 @@ PLAUSIBLE_LIMITS = {"time": 86_400.0, "position": 10_000.0, "force": 100_000.0}
 
 #: Minimum number of pre-contact samples needed to estimate the sensor bias.
 MIN_PRECONTACT_SAMPLES = 10
-#: A trial whose peak compression exceeds the declared maximum by this factor is rejected.
-MAX_COMPRESSION_TOLERANCE = 1.25
+#: Minimum number of samples in a trial.
+MIN_SAMPLES = 2 * MIN_PRECONTACT_SAMPLES
+#: Relative mismatch between a measured sampling rate, ramp velocity or depth and the declared
+#: one beyond which a trial is rejected (a wrong unit is a factor of 10 or more).
+PLAUSIBILITY_TOLERANCE = 0.2
+#: A sampling interval this many times the median one is a gap (missing data, joined files);
+#: a machine that logs the hold more slowly than the ramp stays well below it.
+MAX_GAP_FACTOR = 100.0
+#: The ramp velocity is measured between these fractions of the peak compression.
+RAMP_LEVELS = (0.2, 0.8)
 #: The hold ends (retraction starts) when δ first drops this fraction below its peak.
 HOLD_DROP_FRACTION = 0.01
 
+#: Keys of [protocol] (and of each [trials.<name>] table): type and whether they must be > 0.
+PROTOCOL_KEYS = {
+    "velocity_mm_s": (float, True),
+    "max_compression_mm": (float, True),
+    "contact_position_mm": (float, False),
+    "hold_s": (float, True),
+    "tared": (bool, False),
+}
+REQUIRED_PROTOCOL_KEYS = ("velocity_mm_s", "max_compression_mm")
+#: Keys of [sensor] (acquisition metadata; rate_hz is checked against the data).
+SENSOR_KEYS = {"rate_hz": True, "noise_N": True, "noise_ar1": False, "bias_N": False}
+TOP_KEYS = ("subject_id", "body_region", "protocol", "columns", "trials", "truth", "synthetic",
+            "sensor", "notes", "description")
+COLUMN_KEYS = ("time", "position", "force", "time_unit", "position_unit", "force_unit",
+               "position_sign", "force_sign", "encoding", "delimiter", "decimal", "units_row")
+#: Delimiters tried by ``delimiter = "auto"``.
+SNIFF_DELIMITERS = (",", ";", "\t")
+
 _SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+_LINE_BREAK = re.compile(r"\r\n|\r|\n")
+# "Force (N)", "Zeit [ms]": a name followed by a bracketed unit
+_NAME_UNIT = re.compile(r"^(.*?)\s*[(\[]\s*([^()\[\]]*?)\s*[)\]]$")
+_UTF8_BOM = b"\xef\xbb\xbf"
+
+
+def _delimiter_name(d: str) -> str:
+    return "tab" if d == "\t" else repr(d)
+
+
+def normalise_unit(token: str) -> str:
+    """A unit as written in an export (``µm``, ``sec``, ...) in :data:`UNITS` spelling."""
+    return UNIT_ALIASES.get(token, token)
 
 
 @dataclass(frozen=True)
 class ColumnMap:
-    """Which CSV column holds each quantity, and its unit.
+    """How to read a subject's trial files: the ``[columns]`` table of subject.toml.
 
     Parameters
     ----------
-    time, position, force : str
-        Header names of the time, position and force columns.
-    time_unit, position_unit, force_unit : str
-        Units of those columns (see :data:`UNITS`).
+    time, position, force : str or int
+        Header name (any language; a unit in brackets after it is allowed) or 0-based index of
+        the time, position and force columns.
+    time_unit, position_unit, force_unit : str or None
+        Units of those columns (see :data:`UNITS`); None: the unit the file states (units row or
+        header), else s, mm, N.  A unit given here that contradicts the file is an error.
     position_sign : float
         +1 if the position increases into the tissue, −1 if it decreases [-].
+    force_sign : float
+        +1 if the load cell reads compression as positive, −1 if as negative [-].
+    encoding : str
+        ``"auto"`` (UTF-8, with or without a byte-order mark) or a Python codec name.
+    delimiter : str
+        ``"auto"`` (sniffed among ``,`` ``;`` and tab) or the delimiter character.
+    decimal : str
+        ``"."`` or ``","`` (a decimal comma; the delimiter cannot then be ``,``).
+    units_row : bool or "auto"
+        Whether a row of units follows the header (``"auto"``: detected).
     """
 
-    time: str = "time_s"
-    position: str = "position_mm"
-    force: str = "force_N"
-    time_unit: str = "s"
-    position_unit: str = "mm"
-    force_unit: str = "N"
+    time: str | int = CANONICAL_COLUMNS["time"]
+    position: str | int = CANONICAL_COLUMNS["position"]
+    force: str | int = CANONICAL_COLUMNS["force"]
+    time_unit: str | None = None
+    position_unit: str | None = None
+    force_unit: str | None = None
     position_sign: float = 1.0
+    force_sign: float = 1.0
+    encoding: str = "auto"
+    delimiter: str = "auto"
+    decimal: str = "."
+    units_row: bool | str = "auto"
 
-    def factor(self, quantity: str) -> float:
-        """Factor converting column ``quantity`` to the canonical unit (s, mm, N)."""
-        return UNITS[quantity][getattr(self, f"{quantity}_unit")]
+    def factor(self, quantity: str, unit: str | None = None) -> float:
+        """Factor converting column ``quantity`` in ``unit`` (default: the declared unit, else
+        the canonical one) to the canonical unit (s, mm, N)."""
+        return UNITS[quantity][unit or self.declared_unit(quantity) or DEFAULT_UNITS[quantity]]
+
+    def declared_unit(self, quantity: str) -> str | None:
+        """The unit given in ``[columns]`` for ``quantity``, or None."""
+        return getattr(self, f"{quantity}_unit")
 
 
 @dataclass
-class Trial:
-    """One compression trial after validation and bias removal.
+class ParsedTrial:
+    """A trial file read into canonical units, before preprocessing.
 
     Attributes
     ----------
-    name : str
-        Trial name (CSV file stem).
     t : numpy.ndarray
-        Sample times [s].
-    delta : numpy.ndarray
-        Compression δ = position − contact position [mm] (<= 0 out of contact).
+        Time [s], strictly increasing.
+    position : numpy.ndarray
+        Impactor position, sign applied (increasing into the tissue) [mm].
     force : numpy.ndarray
-        Compressive force with the sensor bias removed [N].
-    sha256 : str
-        sha256 of the source CSV's bytes.
-    source : str
-        Source file path as given.
-    bias_N : float
-        Removed sensor bias [N].
-    noise_N : float
-        Standard deviation of the pre-contact force (sensor noise estimate) [N].
-    fit_start, fit_stop : int
-        Slice of samples from the last pre-contact sample through the end of the hold.
+        Raw force, sign applied (compression positive), bias included [N].
+    lines : numpy.ndarray of int
+        1-based file line (spreadsheet row) of each sample.
+    detected : dict
+        ``encoding``, ``delimiter``, ``decimal``, ``units_row`` (line or None), ``columns``
+        (header name per quantity) and ``units`` (unit and where it came from, per quantity).
     """
 
-    name: str
     t: np.ndarray
-    delta: np.ndarray
+    position: np.ndarray
     force: np.ndarray
-    sha256: str = ""
-    source: str = ""
-    bias_N: float = 0.0
-    noise_N: float = float("nan")
-    fit_start: int = 0
-    fit_stop: int = 0
-
-    @property
-    def fit_window(self) -> slice:
-        """Samples used by the fit: contact through the hold (retraction excluded)."""
-        return slice(self.fit_start, self.fit_stop)
-
-    @property
-    def sample_rate_hz(self) -> float:
-        """Median sampling rate [Hz]."""
-        return float(1.0 / np.median(np.diff(self.t)))
-
-    @property
-    def max_compression_mm(self) -> float:
-        """Peak compression [mm]."""
-        return float(np.max(self.delta))
-
-
-@dataclass
-class Subject:
-    """A subject: metadata from subject.toml and its validated trials.
-
-    Attributes
-    ----------
-    subject_id : str
-    body_region : str
-    protocol : dict
-        ``velocity_mm_s`` [mm/s], ``max_compression_mm`` [mm], ``contact_position_mm`` [mm], ...
-    trials : list of Trial
-    truth : dict or None
-        True parameters (synthetic data only), ``{name: value}`` in PARAM_UNITS.
-    synthetic : bool
-    source : str
-        Subject folder (raw) or store path.
-    toml_sha256 : str
-        sha256 of subject.toml (raw sources).
-    """
-
-    subject_id: str
-    body_region: str
-    protocol: dict
-    trials: list = field(default_factory=list)
-    truth: dict | None = None
-    synthetic: bool = False
-    source: str = ""
-    toml_sha256: str = ""
-    columns: ColumnMap = field(default_factory=ColumnMap)
+    lines: np.ndarray
+    detected: dict = field(default_factory=dict)
 
 
 # --------------------------------------------------------------------------- subject.toml
 
-def _require(table: dict, key: str, kind, path, where: str = ""):
-    if key not in table:
-        raise ConfigError(f"missing key '{where}{key}'", path=path)
-    value = table[key]
+def _typed(value, kind, path, name: str, positive: bool = False):
+    """``value`` checked as a ``kind`` (float: finite number; > 0 if ``positive``)."""
     if kind is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"'{where}{key}' must be a number, got {value!r}", path=path)
+            raise ConfigError(f"'{name}' must be a number, got {value!r}", path=path)
         value = float(value)
         if not math.isfinite(value):
-            raise ConfigError(f"'{where}{key}' must be finite, got {value!r}", path=path)
-    elif not isinstance(value, kind):
-        raise ConfigError(f"'{where}{key}' must be a {kind.__name__}, got {value!r}", path=path)
+            raise ConfigError(f"'{name}' must be finite, got {value!r}", path=path)
+        if positive and value <= 0:
+            raise ConfigError(f"'{name}' must be > 0, got {value:g}", path=path)
+        return value
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"'{name}' must be true or false, got {value!r}", path=path)
+        return value
+    if not isinstance(value, kind):
+        raise ConfigError(f"'{name}' must be a {kind.__name__}, got {value!r}", path=path)
     return value
+
+
+def _require(table: dict, key: str, kind, path, where: str = "", positive: bool = False):
+    if key not in table:
+        raise ConfigError(f"missing key '{where}{key}'", path=path)
+    return _typed(table[key], kind, path, where + key, positive)
+
+
+def _reject_unknown(table: dict, known, path, where: str = "") -> None:
+    """ConfigError for the first key of ``table`` not in ``known`` (with a close match)."""
+    for key in table:
+        if key not in known:
+            close = difflib.get_close_matches(str(key), list(known), n=1)
+            hint = f"did you mean '{close[0]}'? " if close else ""
+            raise ConfigError(f"unknown key '{where}{key}' ({hint}known: "
+                              f"{', '.join(sorted(known))})", path=path)
+
+
+def _protocol_table(table, path, where: str, required) -> dict:
+    """Validated protocol keys of ``table`` (``[protocol]`` or a ``[trials.<name>]``)."""
+    if not isinstance(table, dict):
+        raise ConfigError(f"'{where.rstrip('.')}' must be a table", path=path)
+    unknown = [k for k in table if k not in PROTOCOL_KEYS]
+    missing = [k for k in required if k not in table]
+    if missing:
+        also = f" (and unknown key '{where}{unknown[0]}': misspelt?)" if unknown else ""
+        raise ConfigError(f"missing key '{where}{missing[0]}'{also}", path=path)
+    _reject_unknown(table, PROTOCOL_KEYS, path, where)
+    out = {}
+    for key in required:
+        kind, positive = PROTOCOL_KEYS[key]
+        out[key] = _require(table, key, kind, path, where, positive)
+    for key, value in table.items():
+        if key not in out:
+            kind, positive = PROTOCOL_KEYS[key]
+            out[key] = _typed(value, kind, path, where + key, positive)
+    return out
+
+
+def _column_map(cols_in, path) -> ColumnMap:
+    if not isinstance(cols_in, dict):
+        raise ConfigError("'columns' must be a table", path=path)
+    _reject_unknown(cols_in, COLUMN_KEYS, path, "columns.")
+    kwargs: dict = {}
+    for key, value in cols_in.items():
+        name = f"columns.{key}"
+        if key in QUANTITIES:
+            if isinstance(value, bool) or not isinstance(value, (str, int)) or value == "" \
+                    or (isinstance(value, int) and value < 0):
+                raise ConfigError(f"'{name}' must be a header name or a 0-based column index, "
+                                  f"got {value!r}", path=path)
+            kwargs[key] = value.strip() if isinstance(value, str) else value
+        elif key.endswith("_unit"):
+            quantity = key[:-5]
+            unit = normalise_unit(value) if isinstance(value, str) else value
+            if unit not in UNITS[quantity]:
+                raise ConfigError(f"unknown {quantity} unit {value!r} in '{name}' "
+                                  f"(known: {', '.join(UNITS[quantity])})", path=path)
+            kwargs[key] = unit
+        elif key.endswith("_sign"):
+            if isinstance(value, bool) or value not in (1, -1):
+                raise ConfigError(f"'{name}' must be 1 or -1", path=path)
+            kwargs[key] = float(value)
+        elif key == "encoding":
+            if not isinstance(value, str) or not value:
+                raise ConfigError(f"'{name}' must be \"auto\" or a text encoding", path=path)
+            if value != "auto":
+                try:
+                    codecs.lookup(value)
+                except LookupError:
+                    raise ConfigError(f"unknown encoding {value!r} in '{name}' (e.g. \"gbk\", "
+                                      "\"latin-1\", \"cp1252\", \"utf-16\")", path=path) from None
+            kwargs[key] = value
+        elif key == "delimiter":
+            value = "\t" if value == "tab" else value
+            if not isinstance(value, str) or not (value == "auto" or (
+                    len(value) == 1 and not value.isalnum() and value not in "\"\r\n. ")):
+                raise ConfigError(f"'{name}' must be \"auto\" or one character such as \",\", "
+                                  f"\";\" or \"\\t\", got {value!r}", path=path)
+            kwargs[key] = value
+        elif key == "decimal":
+            if value not in (".", ","):
+                raise ConfigError(f"'{name}' must be \".\" or \",\", got {value!r}", path=path)
+            kwargs[key] = value
+        else:  # units_row
+            if value not in (True, False, "auto"):
+                raise ConfigError(f"'{name}' must be true, false or \"auto\", got {value!r}",
+                                  path=path)
+            kwargs[key] = value
+    columns = ColumnMap(**kwargs)
+    if columns.decimal == "," and columns.delimiter == ",":
+        raise ConfigError("'columns.decimal' is \",\": the delimiter cannot be \",\" too",
+                          path=path)
+    picked = [getattr(columns, q) for q in QUANTITIES]
+    if len(set(picked)) < 3:
+        raise ConfigError("time, position and force must be different columns", path=path)
+    return columns
 
 
 def parse_subject_toml(text: str, path="subject.toml") -> dict:
@@ -189,209 +315,553 @@ def parse_subject_toml(text: str, path="subject.toml") -> dict:
     Parameters
     ----------
     text : str
-        File contents.
+        File contents (a leading byte-order mark is ignored).
     path : path-like
         Used in error messages only.
 
     Returns
     -------
     dict
-        ``subject_id``, ``body_region``, ``protocol`` (dict), ``columns`` (:class:`ColumnMap`),
-        ``truth`` (dict or None), ``synthetic`` (bool).
+        ``subject_id``, ``body_region``, ``protocol`` (dict: ``velocity_mm_s`` [mm/s],
+        ``max_compression_mm`` [mm], ``contact_position_mm`` [mm], optional ``hold_s`` [s] and
+        ``tared``), ``columns`` (:class:`ColumnMap`), ``trials`` (trial name -> protocol
+        overrides), ``sensor`` (dict, ``rate_hz`` [Hz] ...), ``truth`` (dict or None),
+        ``synthetic`` (bool).
 
     Raises
     ------
     ConfigError
-        Malformed TOML, missing or ill-typed keys, unknown units.
+        Malformed TOML, missing, unknown or ill-typed keys, unknown units or body region.
     """
     try:
-        doc = tomllib.loads(text)
+        doc = tomllib.loads(text.removeprefix("\ufeff"))
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"malformed TOML: {exc}", path=path) from None
-    # [sensor]: acquisition metadata (rate, noise, bias), recorded but not used by the fit
-    top = {"subject_id", "body_region", "protocol", "columns", "truth", "synthetic", "sensor",
-           "notes", "description"}
-    unknown = sorted(set(doc) - top)
-    if unknown:
-        raise ConfigError(f"unknown key '{unknown[0]}' (known: {', '.join(sorted(top))})",
-                          path=path)
+    _reject_unknown(doc, TOP_KEYS, path)
     subject_id = _require(doc, "subject_id", str, path)
     if not _SAFE_NAME.match(subject_id):
         raise ConfigError(f"subject_id {subject_id!r} must be letters, digits, '_', '-', '.'",
                           path=path)
     body_region = _require(doc, "body_region", str, path)
-    proto_in = _require(doc, "protocol", dict, path)
-    protocol = {
-        "velocity_mm_s": _require(proto_in, "velocity_mm_s", float, path, "protocol."),
-        "max_compression_mm": _require(proto_in, "max_compression_mm", float, path, "protocol."),
-        "contact_position_mm": 0.0,
-    }
-    if "contact_position_mm" in proto_in:
-        protocol["contact_position_mm"] = _require(proto_in, "contact_position_mm", float, path,
-                                                   "protocol.")
-    for key in ("velocity_mm_s", "max_compression_mm"):
-        if protocol[key] <= 0:
-            raise ConfigError(f"'protocol.{key}' must be > 0, got {protocol[key]}", path=path)
-    for key, value in proto_in.items():  # keep extra documented fields (hold_s, ...)
-        if key not in protocol and isinstance(value, (int, float, str)) \
-                and not isinstance(value, bool):
-            protocol[key] = value
+    if body_region not in ISO_TS_15066_BODY_MODEL:
+        raise ConfigError(f"unknown body_region {body_region!r} (known: "
+                          f"{', '.join(ISO_TS_15066_BODY_MODEL)})", path=path)
+    protocol = {"velocity_mm_s": None, "max_compression_mm": None, "contact_position_mm": 0.0}
+    protocol.update(_protocol_table(_require(doc, "protocol", dict, path), path, "protocol.",
+                                    REQUIRED_PROTOCOL_KEYS))
 
-    cols_in = doc.get("columns", {})
-    if not isinstance(cols_in, dict):
-        raise ConfigError("'columns' must be a table", path=path)
-    kwargs = {}
-    known = {"time", "position", "force", "time_unit", "position_unit", "force_unit",
-             "position_sign"}
-    for key, value in cols_in.items():
-        if key not in known:
-            raise ConfigError(f"unknown key 'columns.{key}' (known: {', '.join(sorted(known))})",
-                              path=path)
-        if key == "position_sign":
-            if value not in (1, -1) or isinstance(value, bool):
-                raise ConfigError("'columns.position_sign' must be 1 or -1", path=path)
-            kwargs[key] = float(value)
-            continue
-        if not isinstance(value, str) or not value:
-            raise ConfigError(f"'columns.{key}' must be a non-empty string", path=path)
-        if key.endswith("_unit"):
-            quantity = key[:-5]
-            if value not in UNITS[quantity]:
-                raise ConfigError(f"unknown {quantity} unit {value!r} in 'columns.{key}' "
-                                  f"(known: {', '.join(UNITS[quantity])})", path=path)
-        kwargs[key] = value
-    columns = ColumnMap(**kwargs)
-    if len({columns.time, columns.position, columns.force}) < 3:
-        raise ConfigError("time, position and force must be different columns", path=path)
+    trials_in = doc.get("trials", {})
+    if not isinstance(trials_in, dict):
+        raise ConfigError("'trials' must be a table of [trials.<name>] tables", path=path)
+    trials = {name: _protocol_table(table, path, f"trials.{name}.", ())
+              for name, table in trials_in.items()}
+
+    sensor_in = doc.get("sensor", {})
+    if not isinstance(sensor_in, dict):
+        raise ConfigError("'sensor' must be a table", path=path)
+    _reject_unknown(sensor_in, SENSOR_KEYS, path, "sensor.")
+    sensor = {key: _typed(value, float, path, f"sensor.{key}", SENSOR_KEYS[key])
+              for key, value in sensor_in.items()}
+
+    columns = _column_map(doc.get("columns", {}), path)
 
     truth = doc.get("truth")
     if truth is not None:
-        from momsafe_cli.tissue.model import PARAM_NAMES
-
         if not isinstance(truth, dict):
             raise ConfigError("'truth' must be a table", path=path)
-        truth = {n: _require(truth, n, float, path, "truth.") for n in PARAM_NAMES}
+        _reject_unknown(truth, PARAM_NAMES, path, "truth.")
+        truth = {n: _require(truth, n, float, path, "truth.", positive=True)
+                 for n in PARAM_NAMES}
     synthetic = doc.get("synthetic", False)
     if not isinstance(synthetic, bool):
         raise ConfigError("'synthetic' must be true or false", path=path)
+    for key in ("notes", "description"):
+        if key in doc and not isinstance(doc[key], str):
+            raise ConfigError(f"'{key}' must be a string", path=path)
     return {"subject_id": subject_id, "body_region": body_region, "protocol": protocol,
-            "columns": columns, "truth": truth, "synthetic": synthetic}
+            "columns": columns, "trials": trials, "sensor": sensor, "truth": truth,
+            "synthetic": synthetic}
 
 
-# --------------------------------------------------------------------------- CSV
+# --------------------------------------------------------------------------- text and cells
 
-def parse_trial_csv(data: bytes, path="trial.csv", columns: ColumnMap | None = None,
-                    with_lines: bool = False):
-    """Parse and validate the bytes of a trial CSV.
+def _line_of(text, index: int) -> int:
+    """1-based line of character (or byte) ``index`` of ``text`` (``\\r``, ``\\n``, ``\\r\\n``)."""
+    head = text[:index]
+    if isinstance(head, bytes):
+        return head.count(b"\n") + head.count(b"\r") - head.count(b"\r\n") + 1
+    return head.count("\n") + head.count("\r") - head.count("\r\n") + 1
+
+
+def guess_encoding(data: bytes) -> str:
+    """The likelier legacy encoding of non-UTF-8 bytes: ``"gbk"`` or ``"latin-1"``.
+
+    GBK text is pairs of high bytes (both in the GB2312 range 0xA1–0xFE for common characters);
+    Latin-1 text has isolated high bytes between ASCII letters.
+    """
+    try:
+        data.decode("gbk")
+    except UnicodeDecodeError:
+        return "latin-1"
+    i, n = 0, len(data)
+    while i < n:
+        if data[i] < 0x80:
+            i += 1
+            continue
+        if not (0xA1 <= data[i] <= 0xFE and i + 1 < n and 0xA1 <= data[i + 1] <= 0xFE):
+            return "latin-1"
+        i += 2
+    return "gbk"
+
+
+def _decode(data: bytes, encoding: str, path) -> tuple[str, str]:
+    """(text, encoding used) of a text trial file."""
+    if encoding == "auto":
+        used = "utf-8-sig" if data.startswith(_UTF8_BOM) else "utf-8"
+    else:
+        used = encoding
+    try:
+        text = data.decode(used)
+    except UnicodeDecodeError as exc:
+        line = _line_of(data, exc.start)
+        if encoding == "auto":
+            guess = guess_encoding(data)
+            raise IngestError(f"not UTF-8 text (byte {exc.start}); if the file is in a legacy "
+                              f"encoding, set it in subject.toml [columns], e.g. encoding = "
+                              f"\"{guess}\"", path=path, line=line) from None
+        raise IngestError(f"not valid {encoding} text (byte {exc.start}); check [columns] "
+                          f"encoding", path=path, line=line) from None
+    except UnicodeError as exc:  # e.g. a UTF-16 file without its byte-order mark
+        raise IngestError(f"cannot decode as {used}: {exc}", path=path) from None
+    text = text.removeprefix("\ufeff")
+    nul = text.find("\x00")
+    if nul >= 0:
+        raise IngestError("contains NUL bytes (not a text CSV, or a UTF-16 file: set [columns] "
+                          "encoding = \"utf-16\")", path=path, line=_line_of(text, nul))
+    return text, "utf-8" if used == "utf-8-sig" else used
+
+
+def _split(line: str, delimiter: str, path=None, lineno: int = 0) -> list[str]:
+    """Fields of one CSV line, stripped; quotes are honoured (a field must end on its line)."""
+    if '"' not in line:
+        return [c.strip() for c in line.split(delimiter)]
+    try:
+        row = next(csv.reader([line], delimiter=delimiter, strict=True))
+    except csv.Error as exc:
+        if line.count('"') % 2:
+            raise IngestError("unterminated quote (a quoted field must end on its line)",
+                              path=path, line=lineno) from None
+        raise IngestError(f"malformed CSV: {exc}", path=path, line=lineno) from None
+    return [c.strip() for c in row]
+
+
+def _sniff_delimiter(lines: list[str], decimal: str) -> str | None:
+    """The delimiter among :data:`SNIFF_DELIMITERS` that splits the header and the first data
+    lines into the same number (>= 2) of fields; the one giving most fields wins."""
+    best, best_n = None, 1
+    for d in SNIFF_DELIMITERS:
+        if d == decimal:
+            continue
+        try:
+            counts = [len(_split(line, d)) for line in lines]
+        except IngestError:
+            continue
+        n = counts[0]
+        if n > best_n and sum(c == n for c in counts) >= 0.8 * len(counts):
+            best, best_n = d, n
+    return best
+
+
+def _number(cell, decimal: str) -> float | None:
+    """``cell`` as a number, or None.  Plain ASCII decimal notation only: ``1_0``, full-width or
+    Arabic-Indic digits, which Python's float() accepts, are not numbers in a lab export."""
+    if isinstance(cell, float):
+        return cell
+    if decimal == ",":
+        if "." in cell or cell.count(",") > 1:
+            return None
+        cell = cell.replace(",", ".")
+    if not cell.isascii() or "_" in cell:
+        return None
+    try:
+        return float(cell)
+    except ValueError:
+        return None
+
+
+def _unit_like(token: str) -> bool:
+    """Whether a bracketed header suffix reads as a unit (short, no digits or spaces), so that
+    ``Force (lbf)`` is refused rather than read as newtons while ``Kraft (Kanal 1)`` is a name."""
+    return 0 < len(token) <= 6 and not any(ch.isdigit() or ch.isspace() for ch in token)
+
+
+def _unit_token(cell) -> str | None:
+    """The unit a units-row cell states (``(s)``, ``[mm]``, ``N``), or None if it is not one."""
+    if not isinstance(cell, str):
+        return None
+    s = cell.strip()
+    bracketed = len(s) >= 2 and s[0] in "([" and s[-1] in ")]"
+    if bracketed:
+        s = s[1:-1].strip()
+    if not s or len(s) > 12 or any(ch.isdigit() for ch in s):
+        return None
+    if bracketed or any(normalise_unit(s) in UNITS[q] for q in QUANTITIES):
+        return s
+    return None
+
+
+# --------------------------------------------------------------------------- trial files
+
+def _read_text_table(data: bytes, path, columns: ColumnMap):
+    """(header line, header cells, data rows [(line, cells)], detected) of a CSV trial file."""
+    text, encoding = _decode(data, columns.encoding, path)
+    lines = _LINE_BREAK.split(text)
+    if lines and lines[-1] == "":
+        lines.pop()
+    body = [i for i, line in enumerate(lines) if line.strip()]
+    if not body:
+        raise IngestError("empty file", path=path)
+    delimiter = columns.delimiter
+    first = lines[body[0]].strip()
+    if first.lower().startswith("sep=") and len(first) == 5:  # Excel's delimiter line
+        delimiter = first[4] if delimiter == "auto" else delimiter
+        body = body[1:]
+        if not body:
+            raise IngestError("header only, no data rows", path=path)
+    if delimiter == "auto":
+        delimiter = _sniff_delimiter([lines[i] for i in body[:21]], columns.decimal) or ","
+    h = body[0]
+    header = _split(lines[h], delimiter, path, h + 1)
+    rows = ((i + 1, _split(lines[i], delimiter, path, i + 1)) for i in body[1:])
+    return h + 1, header, rows, {"encoding": encoding, "delimiter": delimiter}
+
+
+def _read_xlsx_table(data: bytes, path):
+    """(header line, header cells, data rows [(row, cells)], detected) of a workbook's first
+    sheet; numeric cells stay numbers."""
+    try:  # optional dependency: only .xlsx trials need it
+        import openpyxl
+        from openpyxl.utils.exceptions import InvalidFileException
+    except ImportError:
+        raise IngestError("reading .xlsx files needs the optional package openpyxl "
+                          "(pip install openpyxl), or export the sheet as CSV",
+                          path=path) from None
+    try:
+        book = openpyxl.load_workbook(io.BytesIO(data), read_only=True, data_only=True)
+    except (InvalidFileException, zipfile.BadZipFile, KeyError, ValueError, TypeError, OSError,
+            SyntaxError) as exc:  # SyntaxError: the XML parser's
+        raise IngestError(f"not a readable .xlsx workbook ({type(exc).__name__}: {exc})",
+                          path=path) from None
+    try:
+        sheet = book.worksheets[0]
+        table = []
+        for r, values in enumerate(sheet.iter_rows(min_row=1, values_only=True), start=1):
+            cells = [_xlsx_cell(v) for v in values]
+            if any(c != "" for c in cells):
+                table.append((r, cells))
+        title = sheet.title
+    finally:
+        book.close()
+    if not table:
+        raise IngestError("empty file (the first sheet has no cells)", path=path)
+    (h, header), rows = table[0], table[1:]
+    header = [c if isinstance(c, str) else f"{c:g}" for c in header]
+    width = len(header)
+    while width and header[width - 1] == "":  # a sheet's trailing empty columns
+        width -= 1
+    header = header[:width]
+    rows = ((r, cells[:width] + [""] * (width - len(cells))) for r, cells in rows)
+    return h, header, rows, {"encoding": f"xlsx, sheet {title!r}", "delimiter": None}
+
+
+def _xlsx_cell(value):
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return str(value).upper()
+    if isinstance(value, (int, float)):
+        return float(value)
+    return str(value).strip()
+
+
+def _find_column(header, names, want, quantity: str, path, line: int, delimiter) -> int:
+    """Index of the ``[columns]`` entry ``want`` (a header name or a 0-based index)."""
+    if isinstance(want, int):
+        if want >= len(header):
+            raise IngestError(f"[columns] {quantity} = {want}: no such column (the header has "
+                              f"{len(header)}, counted from 0)", path=path, line=line)
+        return want
+    hits = [j for j, h in enumerate(header) if h == want] or \
+        [j for j, n in enumerate(names) if n == want]
+    if not hits:
+        shown = (delimiter or ",").join(header)
+        raise IngestError(f"missing column '{want}' (header: {shown[:120]}); name this file's "
+                          f"columns in subject.toml [columns], e.g. {quantity} = \"...\" or a "
+                          "0-based index", path=path, line=line)
+    if len(hits) > 1:
+        raise IngestError(f"duplicated column '{want}'", path=path, line=line)
+    return hits[0]
+
+
+def _file_unit(token: str, quantity: str, column: str, where: str, declared, path, line):
+    """The unit ``token`` states for ``quantity``, or None if it is not a unit at all and the
+    unit is declared in [columns] (then the bracket is part of the name)."""
+    unit = normalise_unit(token)
+    if unit in UNITS[quantity]:
+        return unit
+    other = any(unit in UNITS[q] for q in QUANTITIES)
+    if declared is not None and not other:
+        return None
+    raise IngestError(f"column '{column}': {where} says '{token}', not a {quantity} unit "
+                      f"(known: {', '.join(UNITS[quantity])}); convert the column, or if "
+                      f"'{token}' is no unit set [columns] {quantity}_unit", path=path, line=line)
+
+
+def read_trial(data: bytes, path="trial.csv", columns: ColumnMap | None = None,
+               kind: str | None = None) -> ParsedTrial:
+    """Read a trial file (CSV text or an .xlsx workbook) into canonical units.
 
     Parameters
     ----------
     data : bytes
-        File contents (UTF-8; a byte-order mark is accepted).
+        File contents.
     path : path-like
-        Used in error messages only.
+        Used in error messages, and for the file type when ``kind`` is not given.
     columns : ColumnMap, optional
-        Column names and units; the canonical ``time_s,position_mm,force_N`` by default.
-    with_lines : bool
-        Also return the file line number of each data row.
+        How to read it; the canonical ``time_s,position_mm,force_N`` in UTF-8 by default.
+    kind : {"csv", "xlsx"}, optional
+        File type (default: from the suffix of ``path``; CSV unless ``.xlsx``).
 
     Returns
     -------
-    t, position, force : numpy.ndarray
-        Time [s], position [mm] (sign applied) and raw force [N].
-    lines : numpy.ndarray of int
-        Only with ``with_lines``: 1-based file line of each sample.
+    ParsedTrial
+        Time [s], position [mm] and raw force [N] with the signs applied, the line of each
+        sample and what was detected.
 
     Raises
     ------
     IngestError
-        Empty file, header only, missing columns, ragged rows, non-numeric or non-finite cells,
-        non-increasing or duplicated time.  The message names line and column.
+        Undecodable or empty file, missing columns, ragged rows, non-numeric or non-finite
+        cells, contradictory units, implausible magnitudes, non-increasing time or a gap in
+        it.  The message names line and column.
     """
     columns = columns or ColumnMap()
-    try:
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise IngestError(f"not UTF-8 text (byte {exc.start})", path=path) from None
-    if not text.strip():
-        raise IngestError("empty file", path=path)
-    if "\x00" in text:
-        raise IngestError("contains NUL bytes (not a text CSV)", path=path)
-    try:
-        rows = csv.reader(io.StringIO(text, newline=""))
-        header = next(rows)
-        header = [h.strip() for h in header]
-        want = {"time": columns.time, "position": columns.position, "force": columns.force}
-        index = {}
-        for quantity, name in want.items():
-            if name not in header:
-                raise IngestError(f"missing column '{name}' (header: {','.join(header)})",
-                                  path=path, line=1)
-            if header.count(name) > 1:
-                raise IngestError(f"duplicated column '{name}'", path=path, line=1)
-            index[quantity] = header.index(name)
-        ncol = len(header)
-        values = {q: [] for q in want}
-        linenos = []
-        lineno = 1
-        for row in rows:
-            lineno = rows.line_num
-            if not row or all(not c.strip() for c in row):
-                continue  # blank lines are tolerated
-            if len(row) != ncol:
-                raise IngestError(f"expected {ncol} fields, got {len(row)}", path=path,
-                                  line=lineno)
-            for quantity, j in index.items():
-                cell = row[j].strip()
-                try:
-                    x = float(cell)
-                except ValueError:
-                    raise IngestError(f"non-numeric value {cell[:40]!r}", path=path,
-                                      line=lineno, column=want[quantity]) from None
-                if not math.isfinite(x):
-                    raise IngestError(f"non-finite value {cell[:40]!r}", path=path,
-                                      line=lineno, column=want[quantity])
-                values[quantity].append(x)
-            linenos.append(lineno)
-    except csv.Error as exc:
-        raise IngestError(f"malformed CSV: {exc}", path=path) from None
-    except StopIteration:
-        raise IngestError("empty file", path=path) from None
-    n = len(values["time"])
+    kind = kind or ("xlsx" if str(path).lower().endswith(".xlsx") else "csv")
+    if kind == "xlsx":
+        hline, header, rows, detected = _read_xlsx_table(data, path)
+    else:
+        hline, header, rows, detected = _read_text_table(data, path, columns)
+    delimiter = detected["delimiter"]
+    split = [_NAME_UNIT.match(h) for h in header]
+    names = [m.group(1) if m else h for m, h in zip(split, header)]
+    index = {q: _find_column(header, names, getattr(columns, q), q, path, hline, delimiter)
+             for q in QUANTITIES}
+    colname = {q: header[j] if header[j] else f"#{j}" for q, j in index.items()}
+    ncol = len(header)
+
+    # a row of units under the header (explicit, or "auto": no number and a unit-like cell)
+    rows = iter(rows)
+    first = next(rows, None)
+    units_line, row_units = None, {}
+    if first is not None and columns.units_row is not False:
+        lineno, cells = first
+        used = [cells[j] if j < len(cells) else "" for j in index.values()]
+        tokens = [_unit_token(c) for c in used]
+        numeric = any(_number(c, columns.decimal) is not None for c in used)
+        if not numeric and any(tokens):
+            units_line = lineno
+            row_units = {q: tok for q, tok in zip(QUANTITIES, tokens) if tok}
+        elif columns.units_row is True:
+            raise IngestError("[columns] units_row = true but this line holds no units such as "
+                              "(s),(mm),(N)", path=path, line=lineno)
+    units, where_from = {}, {}
+    for q in QUANTITIES:
+        declared = columns.declared_unit(q)
+        found = []
+        m = split[index[q]]
+        if m and _unit_like(m.group(2)):
+            u = _file_unit(m.group(2), q, colname[q], "its header", declared, path, hline)
+            if u:
+                found.append((u, "header"))
+        if q in row_units:
+            u = _file_unit(row_units[q], q, colname[q], "the units row", declared, path,
+                           units_line)
+            if u:
+                found.append((u, "units row"))
+        for u, where in found:
+            if u != found[0][0]:
+                raise IngestError(f"column '{colname[q]}': the header says {found[0][0]}, the "
+                                  f"units row {u}", path=path, line=units_line)
+            if declared is not None and u != declared:
+                raise IngestError(f"column '{colname[q]}' is in {u} ({where}) but [columns] "
+                                  f"{q}_unit = \"{declared}\"", path=path,
+                                  line=hline if where == "header" else units_line)
+        units[q] = declared or (found[0][0] if found else DEFAULT_UNITS[q])
+        where_from[q] = "[columns]" if declared else (found[0][1] if found else "default")
+
+    values = {q: [] for q in QUANTITIES}
+    linenos = []
+    data_rows = rows if units_line is not None or first is None else _chain(first, rows)
+    for lineno, cells in data_rows:
+        if all(c == "" for c in cells):
+            continue  # blank lines (or rows of empty cells) are tolerated
+        if len(cells) != ncol:
+            raise IngestError(f"expected {ncol} fields, got {len(cells)}", path=path,
+                              line=lineno)
+        for q, j in index.items():
+            cell = cells[j]
+            x = _number(cell, columns.decimal)
+            if x is None:
+                raise IngestError(f"non-numeric value {str(cell)[:40]!r}"
+                                  f"{_number_hint(cell, columns.decimal)}", path=path,
+                                  line=lineno, column=colname[q])
+            if not math.isfinite(x):
+                raise IngestError(f"non-finite value {str(cell)[:40]!r}", path=path,
+                                  line=lineno, column=colname[q])
+            values[q].append(x)
+        linenos.append(lineno)
+    n = len(linenos)
     if n == 0:
         raise IngestError("header only, no data rows", path=path)
-    if n < 2 * MIN_PRECONTACT_SAMPLES:
-        raise IngestError(f"only {n} data rows (need at least {2 * MIN_PRECONTACT_SAMPLES})",
-                          path=path)
-    t = np.asarray(values["time"]) * columns.factor("time")
-    pos = np.asarray(values["position"]) * columns.factor("position") * columns.position_sign
-    force = np.asarray(values["force"]) * columns.factor("force")
-    for quantity, arr in (("time", t), ("position", pos), ("force", force)):
+    if n < MIN_SAMPLES:
+        raise IngestError(f"only {n} data rows (need at least {MIN_SAMPLES})", path=path)
+    signs = {"time": 1.0, "position": columns.position_sign, "force": columns.force_sign}
+    arrays = {}
+    for q in QUANTITIES:
+        arr = np.asarray(values[q]) * UNITS[q][units[q]] * signs[q]
         if not np.all(np.isfinite(arr)):
             i = int(np.flatnonzero(~np.isfinite(arr))[0])
-            raise IngestError(f"value overflows after conversion to {DEFAULT_UNITS[quantity]}",
-                              path=path, line=linenos[i], column=want[quantity])
-        limit = PLAUSIBLE_LIMITS[quantity]
+            raise IngestError(f"value overflows after conversion to {DEFAULT_UNITS[q]}",
+                              path=path, line=linenos[i], column=colname[q])
+        limit = PLAUSIBLE_LIMITS[q]
         if np.any(np.abs(arr) > limit):
             i = int(np.flatnonzero(np.abs(arr) > limit)[0])
-            raise IngestError(f"implausible value {arr[i]:.6g} {DEFAULT_UNITS[quantity]} "
+            raise IngestError(f"implausible value {arr[i]:.6g} {DEFAULT_UNITS[q]} "
                               f"(|value| > {limit:g}; check the units in [columns])",
-                              path=path, line=linenos[i], column=want[quantity])
+                              path=path, line=linenos[i], column=colname[q])
+        arrays[q] = arr
+    t = arrays["time"]
     dt = np.diff(t)
     bad = np.flatnonzero(dt <= 0)
     if bad.size:
         i = int(bad[0]) + 1
         what = "duplicated time" if dt[bad[0]] == 0 else "time goes backwards"
         raise IngestError(f"{what} ({values['time'][i]!r} after {values['time'][i - 1]!r})",
-                          path=path, line=linenos[i], column=columns.time)
+                          path=path, line=linenos[i], column=colname["time"])
+    typical = float(np.median(dt))
+    gaps = np.flatnonzero(dt > MAX_GAP_FACTOR * typical)
+    if gaps.size:
+        i = int(gaps[0]) + 1
+        raise IngestError(f"gap of {dt[i - 1]:.6g} s between samples (the median interval is "
+                          f"{typical:.6g} s): missing data or files joined together", path=path,
+                          line=linenos[i], column=colname["time"])
+    detected.update({
+        "decimal": columns.decimal, "units_row": units_line, "columns": colname,
+        "units": {q: f"{units[q]} ({where_from[q]})" for q in QUANTITIES},
+        "unit": dict(units)})
+    return ParsedTrial(t, arrays["position"], arrays["force"],
+                       np.asarray(linenos, dtype=np.int64), detected)
+
+
+def _chain(first, rest):
+    yield first
+    yield from rest
+
+
+def _number_hint(cell, decimal: str) -> str:
+    if not isinstance(cell, str):
+        return ""
+    if decimal == "." and re.fullmatch(r"[+-]?\d*,\d+", cell):
+        return " (a decimal comma? set [columns] decimal = \",\")"
+    if decimal == "," and re.fullmatch(r"[+-]?\d*\.\d+", cell):
+        return " ([columns] decimal is \",\")"
+    if _unit_token(cell):
+        return " (a units row? it must come right after the header)"
+    return ""
+
+
+def parse_trial_csv(data: bytes, path="trial.csv", columns: ColumnMap | None = None,
+                    with_lines: bool = False):
+    """Parse and validate the bytes of a trial CSV (see :func:`read_trial`).
+
+    Parameters
+    ----------
+    data : bytes
+        File contents.
+    path : path-like
+        Used in error messages only.
+    columns : ColumnMap, optional
+        How to read it; the canonical ``time_s,position_mm,force_N`` by default.
+    with_lines : bool
+        Also return the file line number of each data row.
+
+    Returns
+    -------
+    t, position, force : numpy.ndarray
+        Time [s], position [mm] (sign applied) and raw force [N] (sign applied).
+    lines : numpy.ndarray of int
+        Only with ``with_lines``: 1-based file line of each sample.
+
+    Raises
+    ------
+    IngestError
+        As :func:`read_trial`.
+    """
+    p = read_trial(data, path, columns, kind="csv")
     if with_lines:
-        return t, pos, force, np.asarray(linenos, dtype=np.int64)
-    return t, pos, force
+        return p.t, p.position, p.force, p.lines
+    return p.t, p.position, p.force
+
+
+# --------------------------------------------------------------------------- preprocessing
+
+def _crossing(t, delta, level: float) -> float:
+    """Time [s] at which ``delta`` [mm] first reaches ``level`` (linear interpolation)."""
+    i = int(np.argmax(delta >= level))
+    if i == 0 or delta[i - 1] == delta[i]:
+        return float(t[i])
+    return float(t[i - 1] + (level - delta[i - 1]) / (delta[i] - delta[i - 1])
+                 * (t[i] - t[i - 1]))
+
+
+def ramp_velocity(t, delta) -> float:
+    """Measured ramp velocity [mm/s]: the slope of the compression δ [mm] between
+    :data:`RAMP_LEVELS` of its peak, t [s]; NaN if the ramp is a single sample."""
+    ipk = int(np.argmax(delta))
+    dmax = float(delta[ipk])
+    lo, hi = (f * dmax for f in RAMP_LEVELS)
+    t_lo = _crossing(t[:ipk + 1], delta[:ipk + 1], lo)
+    t_hi = _crossing(t[:ipk + 1], delta[:ipk + 1], hi)
+    return (hi - lo) / (t_hi - t_lo) if t_hi > t_lo else float("nan")
+
+
+def _unit_hints(ratio: float, quantities, units: dict) -> str:
+    """Which unit mistakes explain a measured/declared ``ratio`` (within the tolerance).
+
+    A time column in unit w declared as u scales measured rates and velocities by f(w)/f(u);
+    a position column scales depths and velocities by f(u)/f(w).
+    """
+    hints = []
+    for q in quantities:
+        u = units[q]
+        for w, fw in UNITS[q].items():
+            if w == u:
+                continue
+            predicted = fw / UNITS[q][u] if q == "time" else UNITS[q][u] / fw
+            if abs(math.log(ratio / predicted)) < math.log(1.0 + PLAUSIBILITY_TOLERANCE):
+                hints.append(f"the {q} column looks like {w}, read as {u} (set [columns] "
+                             f"{q}_unit = \"{w}\")")
+    return ("; " + " or ".join(hints)) if hints else ""
+
+
+def _mismatch(measured: float, declared: float) -> bool:
+    return not (abs(measured / declared - 1.0) <= PLAUSIBILITY_TOLERANCE)
 
 
 def preprocess_trial(name, t, position, force, protocol: dict, path="trial.csv",
-                     sha256: str = "", lines=None) -> Trial:
-    """Compression, bias removal and fit window of a parsed trial.
+                     sha256: str = "", lines=None, *, rate_hz: float | None = None,
+                     detected: dict | None = None) -> Trial:
+    """Compression, bias removal, plausibility checks and fit window of a parsed trial.
 
     Parameters
     ----------
@@ -404,13 +874,19 @@ def preprocess_trial(name, t, position, force, protocol: dict, path="trial.csv",
     force : numpy.ndarray
         Raw compressive force including the sensor bias [N].
     protocol : dict
-        ``contact_position_mm`` [mm] and ``max_compression_mm`` [mm].
+        ``velocity_mm_s`` [mm/s], ``max_compression_mm`` [mm], optional ``contact_position_mm``
+        [mm] and ``tared`` (no bias estimation; the trial may start in contact).
     path : path-like
         Used in error messages only.
     sha256 : str
         Source file hash, stored on the trial.
     lines : array_like of int, optional
         File line of each sample (for error messages).
+    rate_hz : float, optional
+        Declared sampling rate ``[sensor] rate_hz`` [Hz], checked against the data.
+    detected : dict, optional
+        What the reader detected (:attr:`ParsedTrial.detected`); completed and stored on the
+        trial.
 
     Returns
     -------
@@ -419,34 +895,103 @@ def preprocess_trial(name, t, position, force, protocol: dict, path="trial.csv",
     Raises
     ------
     IngestError
-        Never in contact, too few pre-contact samples, compression far beyond the declared maximum.
+        Never in contact, too few pre-contact samples, a sampling rate, ramp velocity or depth
+        more than 20 % off the declared one, no compressive force during compression.
     """
-    delta = position - float(protocol.get("contact_position_mm", 0.0))
+    detected = dict(detected or {})
+    units = detected.get("unit", DEFAULT_UNITS)
+    tared = bool(protocol.get("tared", False))
+    contact = float(protocol.get("contact_position_mm", 0.0))
+    delta = position - contact
     in_contact = np.flatnonzero(delta > 0)
     if in_contact.size == 0:
         raise IngestError(f"never makes contact (peak position {position.max():.3f} mm <= "
-                          f"contact position {protocol.get('contact_position_mm', 0.0):g} mm)",
-                          path=path)
+                          f"contact position {contact:g} mm; if the position decreases into the "
+                          "tissue set [columns] position_sign = -1)", path=path)
     first = int(in_contact[0])
-    if first < MIN_PRECONTACT_SAMPLES:
+    if first < MIN_PRECONTACT_SAMPLES and not tared:
         raise IngestError(f"only {first} pre-contact samples before contact (need "
-                          f"{MIN_PRECONTACT_SAMPLES} to estimate the sensor bias)", path=path)
-    dmax = float(delta.max())
-    limit = float(protocol["max_compression_mm"])
-    if dmax > MAX_COMPRESSION_TOLERANCE * limit:
-        i = int(np.argmax(delta))
-        raise IngestError(f"compression {dmax:.2f} mm far beyond the declared maximum "
-                          f"{limit:g} mm (t = {t[i]:.4f} s)", path=path,
-                          line=None if lines is None else int(lines[i]))
-    pre = force[:first]
-    bias = float(np.mean(pre))
-    noise = float(np.std(pre, ddof=1))
+                          f"{MIN_PRECONTACT_SAMPLES} to estimate the sensor bias; if the force "
+                          "was tared before the test set [protocol] tared = true)", path=path)
+
+    def line_at(i):
+        return None if lines is None else int(lines[i])
+
+    measured_rate = float(1.0 / np.median(np.diff(t)))
+    if rate_hz is not None and _mismatch(measured_rate, rate_hz):
+        raise IngestError(f"sampling rate {measured_rate:.6g} Hz in the file but [sensor] "
+                          f"rate_hz = {rate_hz:g}"
+                          f"{_unit_hints(measured_rate / rate_hz, ('time',), units)}", path=path)
     ipk = int(np.argmax(delta))
+    dmax = float(delta[ipk])
+    limit = float(protocol["max_compression_mm"])
+    depth_ok = not _mismatch(dmax, limit)
+    if not depth_ok:
+        hint = _unit_hints(dmax / limit, ("position",), units)
+        if dmax > limit:
+            raise IngestError(f"compression {dmax:.2f} mm far beyond the declared maximum "
+                              f"(max_compression_mm = {limit:g}) at t = {t[ipk]:.4f} s{hint}",
+                              path=path, line=line_at(ipk))
+        raise IngestError(f"peak compression {dmax:.4g} mm well short of the declared "
+                          f"max_compression_mm = {limit:g}{hint}", path=path,
+                          line=line_at(ipk))
+    velocity = ramp_velocity(t, delta)
+    declared_v = float(protocol["velocity_mm_s"])
+    if math.isfinite(velocity) and _mismatch(velocity, declared_v):
+        hint = _unit_hints(velocity / declared_v, ("time",), units)
+        raise IngestError(f"ramp velocity {velocity:.4g} mm/s in the file but velocity_mm_s = "
+                          f"{declared_v:g}{hint}", path=path)
+
+    if first >= MIN_PRECONTACT_SAMPLES or (first >= 2 and tared):
+        pre = force[:first]
+        noise = float(np.std(pre, ddof=1))
+    else:
+        noise = float("nan")
+    bias = 0.0 if tared else float(np.mean(force[:first]))
+    fit_start = max(first - 1, 0)
     drop = np.flatnonzero(delta[ipk:] < dmax * (1.0 - HOLD_DROP_FRACTION))
     stop = ipk + int(drop[0]) if drop.size else delta.size
+    clean = np.asarray(force - bias, float)
+    deep = slice(fit_start, stop)
+    loaded = clean[deep][delta[deep] >= 0.5 * dmax]
+    mean_load = float(np.mean(loaded))
+    if not mean_load > 0:
+        what = ("negative" if mean_load < 0 else "zero")
+        raise IngestError(f"compressive force is {what} during compression (mean "
+                          f"{mean_load:.4g} N where δ >= {0.5 * dmax:.3g} mm): "
+                          + ("if the load cell reads compression as negative set [columns] "
+                             "force_sign = -1" if mean_load < 0 else
+                             "is [columns] force the load channel?"), path=path)
+    tc = (t[0] if delta[fit_start] > 0 else
+          _crossing(t[fit_start:fit_start + 2], delta[fit_start:fit_start + 2], 0.0))
+    detected.pop("unit", None)
+    detected.update({"rate_hz": measured_rate, "contact_s": float(tc),
+                     "velocity_mm_s": float(velocity), "depth_mm": dmax,
+                     "n_samples": int(t.size), "bias_N": bias, "tared": tared})
     return Trial(name=name, t=np.asarray(t, float), delta=np.asarray(delta, float),
-                 force=np.asarray(force - bias, float), sha256=sha256, source=str(path),
-                 bias_N=bias, noise_N=noise, fit_start=first - 1, fit_stop=stop)
+                 force=clean, sha256=sha256, source=str(path), bias_N=bias, noise_N=noise,
+                 fit_start=fit_start, fit_stop=stop, detected=detected)
+
+
+def describe_trial(trial: Trial) -> str:
+    """One line saying what was detected in a trial's file (``momsafe ingest --check``)."""
+    d = trial.detected
+    parts = [d.get("encoding", "?")]
+    if d.get("delimiter"):
+        parts.append(f"delimiter {_delimiter_name(d['delimiter'])}")
+    if d.get("decimal", ".") != ".":
+        parts.append(f"decimal {d['decimal']!r}")
+    if d.get("units_row"):
+        parts.append(f"units row on line {d['units_row']}")
+    units = d.get("units", {})
+    if units:
+        parts.append("units " + ", ".join(f"{d['columns'][q]} {units[q]}" for q in QUANTITIES))
+    head = ", ".join(parts)
+    bias = "tared" if d.get("tared") else f"bias {trial.bias_N:+.4g} N"
+    return (f"{trial.source}: {head}; {d.get('rate_hz', trial.sample_rate_hz):.6g} Hz, "
+            f"{trial.t.size} samples; contact at {d.get('contact_s', float('nan')):.4g} s, "
+            f"ramp {d.get('velocity_mm_s', float('nan')):.4g} mm/s, depth "
+            f"{trial.max_compression_mm:.4g} mm, {bias}")
 
 
 # --------------------------------------------------------------------------- folders
@@ -457,53 +1002,82 @@ def is_subject_dir(path) -> bool:
     return p.is_dir() and (p / SUBJECT_FILE).is_file()
 
 
+def trial_files(folder) -> list[Path]:
+    """The trial files of a subject folder (``*.csv``, ``*.xlsx``), sorted.
+
+    Hidden files (``.name``, such as macOS ``._T1.csv``) and Office lock files (``~$T1.xlsx``)
+    are skipped.
+    """
+    return sorted(p for p in Path(folder).iterdir()
+                  if p.suffix.lower() in TRIAL_SUFFIXES and not p.name.startswith((".", "~$"))
+                  and p.is_file())
+
+
+def _read_toml(folder: Path):
+    toml_path = folder / SUBJECT_FILE
+    if not toml_path.is_file():
+        raise IngestError(f"no {SUBJECT_FILE} in subject folder", path=folder)
+    raw = toml_path.read_bytes()
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"not UTF-8 text (byte {exc.start}); save subject.toml as UTF-8",
+                          path=toml_path, line=_line_of(raw, exc.start)) from None
+    return raw, parse_subject_toml(text, toml_path)
+
+
 def read_subject_dir(path) -> Subject:
     """Read and validate one raw subject folder.
 
     Parameters
     ----------
     path : path-like
-        Folder with subject.toml and one or more ``<trial>.csv``.
+        Folder with subject.toml and one or more ``<trial>.csv`` / ``<trial>.xlsx``.
 
     Returns
     -------
     Subject
+        Each trial carries what its reader detected (:attr:`Trial.detected`) and, when
+        ``[trials.<name>]`` overrides the protocol, its own protocol.
 
     Raises
     ------
     ConfigError, IngestError
         The first problem found, naming the file.
     """
-    from momsafe_cli.atomic import sha256_file
-
     folder = Path(path)
-    toml_path = folder / SUBJECT_FILE
-    if not toml_path.is_file():
-        raise IngestError(f"no {SUBJECT_FILE} in subject folder", path=folder)
-    raw = toml_path.read_bytes()
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError:
-        raise ConfigError("not UTF-8 text", path=toml_path) from None
-    meta = parse_subject_toml(text, toml_path)
-    csvs = sorted(p for p in folder.iterdir() if p.suffix.lower() == ".csv" and p.is_file())
-    if not csvs:
-        raise IngestError("subject has no trials (no .csv files)", path=folder)
-    trials = []
-    for p in csvs:
+    raw, meta = _read_toml(folder)
+    files = trial_files(folder)
+    if not files:
+        raise IngestError("subject has no trials (no .csv or .xlsx files)", path=folder)
+    stems = {}
+    for p in files:
         if not _SAFE_NAME.match(p.stem):
             raise IngestError("trial file name must be letters, digits, '_', '-', '.'", path=p)
+        if p.stem in stems:
+            raise IngestError(f"two files for trial {p.stem!r} ({stems[p.stem].name})", path=p)
+        stems[p.stem] = p
+    unknown = sorted(set(meta["trials"]) - set(stems))
+    if unknown:
+        raise ConfigError(f"[trials.{unknown[0]}] names no trial file (trials: "
+                          f"{', '.join(stems)})", path=folder / SUBJECT_FILE)
+    trials = []
+    for stem, p in stems.items():
+        override = meta["trials"].get(stem)
+        protocol = {**meta["protocol"], **override} if override else meta["protocol"]
         data = p.read_bytes()
-        t, pos, force, lines = parse_trial_csv(data, p, meta["columns"], with_lines=True)
-        trial = preprocess_trial(p.stem, t, pos, force, meta["protocol"], p, sha256_file(p),
-                                 lines)
+        parsed = read_trial(data, p, meta["columns"])
+        trial = preprocess_trial(stem, parsed.t, parsed.position, parsed.force, protocol, p,
+                                 hashlib.sha256(data).hexdigest(), parsed.lines,
+                                 rate_hz=meta["sensor"].get("rate_hz"),
+                                 detected=parsed.detected)
+        if override:
+            trial.protocol = protocol
         trials.append(trial)
-    import hashlib
-
     return Subject(subject_id=meta["subject_id"], body_region=meta["body_region"],
                    protocol=meta["protocol"], trials=trials, truth=meta["truth"],
                    synthetic=meta["synthetic"], source=str(folder),
-                   toml_sha256=hashlib.sha256(raw).hexdigest(), columns=meta["columns"])
+                   toml_sha256=hashlib.sha256(raw).hexdigest())
 
 
 def subject_dirs(path) -> list[Path]:
@@ -527,15 +1101,6 @@ def subject_dirs(path) -> list[Path]:
     return dirs
 
 
-def is_store(path) -> bool:
-    """True if ``path`` is an HDF5 file."""
-    p = Path(path)
-    if not p.is_file():
-        return False
-    with open(p, "rb") as fh:
-        return fh.read(8) == b"\x89HDF\r\n\x1a\n"
-
-
 def scan_subjects(path):
     """Load every subject under ``path``, collecting per-subject failures.
 
@@ -551,8 +1116,6 @@ def scan_subjects(path):
         Subject folder (or name) and the error that rejected it.
     """
     if is_store(path):
-        from momsafe_cli.store import read_store
-
         return read_store(path), []
     return read_subject_dirs(subject_dirs(path))
 
@@ -571,8 +1134,6 @@ def read_subject_dirs(dirs):
     failures : list of (str, MomsafeError)
         Subject folder and the error that rejected it.
     """
-    from momsafe_cli.errors import MomsafeError
-
     subjects, failures = [], []
     for d in dirs:
         try:
@@ -613,3 +1174,115 @@ def load_subjects(path) -> list[Subject]:
     if failures:
         raise failures[0][1]
     return subjects
+
+
+# --------------------------------------------------------------------------- suggestions
+
+#: Words that name each quantity in export headers (lower case; single letters match whole).
+COLUMN_WORDS = {
+    "time": ("time", "zeit", "temps", "tiempo", "tempo", "czas", "时间", "時間", "t"),
+    "position": ("position", "displacement", "extension", "deformation", "stroke", "travel",
+                 "crosshead", "indentation", "compression", "depth", "weg", "verformung",
+                 "traverse", "déplacement", "deplacement", "desplazamiento", "posición",
+                 "位移", "变形", "變形", "行程", "x", "s", "d"),
+    "force": ("force", "load", "kraft", "last", "charge", "fuerza", "carga", "forza", "力",
+              "载荷", "荷重", "负荷", "負荷", "f", "n"),
+}
+
+
+def _guess_column(names: list[str], quantity: str, taken: set) -> int | None:
+    for word in COLUMN_WORDS[quantity]:
+        for j, name in enumerate(names):
+            low = name.lower()
+            if j not in taken and (low == word or (len(word) > 1 and word in low)):
+                return j
+    return None
+
+
+def _probe(data: bytes, path, columns: ColumnMap):
+    """(header, reading settings) of a trial file: ``columns``' own encoding, delimiter and
+    decimal where they work, else the detected ones; None if it cannot be decoded at all."""
+    if path.suffix.lower() == ".xlsx":
+        try:
+            return _read_xlsx_table(data, path)[1], columns
+        except IngestError:
+            return None
+    cols = columns
+    if columns.encoding == "auto":
+        try:
+            _decode(data, "auto", path)
+        except IngestError:
+            cols = replace(cols, encoding=guess_encoding(data))
+    try:
+        text, _ = _decode(data, cols.encoding, path)
+        lines = [x for x in _LINE_BREAK.split(text) if x.strip()][:21]
+        if not lines:
+            return None
+        if columns.delimiter == "auto":
+            d = _sniff_delimiter(lines, cols.decimal) or _sniff_delimiter(lines, ".") or ","
+            decimal = cols.decimal
+            if d != "," and decimal == "." and any(
+                    re.fullmatch(r"[+-]?\d+,\d+", c) for c in _split(lines[-1], d)):
+                decimal = ","
+            cols = replace(cols, delimiter=d, decimal=decimal)
+        return _split(lines[0], cols.delimiter), cols
+    except IngestError:
+        return None
+
+
+def _column_found(header, want) -> bool:
+    if isinstance(want, int):
+        return want < len(header)
+    names = [m.group(1) if m else h for h, m in ((h, _NAME_UNIT.match(h)) for h in header)]
+    return want in header or want in names
+
+
+def suggest_columns(folder) -> str | None:
+    """A ``[columns]`` block that would read the subject's first trial file whose columns (or
+    encoding, delimiter, decimal) do not match subject.toml; None if they all match or the
+    folder cannot be read at all.
+
+    Columns are recognised by header words in several languages (:data:`COLUMN_WORDS`); one no
+    word names is guessed by position and marked so.  Other keys of the subject's
+    ``[columns]`` are kept.
+    """
+    folder = Path(folder)
+    try:
+        _, meta = _read_toml(folder)
+        files = trial_files(folder)
+    except (MomsafeError, OSError):
+        return None
+    columns: ColumnMap = meta["columns"]
+    for p in files:
+        probe = _probe(p.read_bytes(), p, columns)
+        if probe is None:
+            continue
+        header, cols = probe
+        if cols == columns and all(_column_found(header, getattr(columns, q))
+                                   for q in QUANTITIES):
+            continue
+        names = [m.group(1) if m else h for h, m in ((h, _NAME_UNIT.match(h)) for h in header)]
+        picked, notes, taken = {}, {}, set()
+        for q in QUANTITIES:
+            j = _guess_column(names, q, taken)
+            if j is None:
+                j = next((k for k in range(len(header)) if k not in taken), None)
+                notes[q] = "  # guessed by position: check"
+            if j is None:
+                return None
+            taken.add(j)
+            picked[q] = f'"{header[j]}"' if header[j] and header.count(header[j]) == 1 else j
+        block = ["[columns]"] + [f"{q} = {picked[q]}{notes.get(q, '')}" for q in QUANTITIES]
+        for key in COLUMN_KEYS[3:]:
+            value = getattr(cols, key)
+            if value == getattr(ColumnMap, key):
+                continue
+            if isinstance(value, bool):
+                shown = str(value).lower()
+            elif isinstance(value, float):
+                shown = f"{value:g}"
+            else:
+                shown = '"' + value.replace("\t", "\\t") + '"'
+            block.append(f"{key} = {shown}")
+        return "\n".join(block)
+    return None

@@ -4,13 +4,17 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 
 import numpy as np
 import pytest
+from tissue_helpers import make_tree
 
-from momsafe_cli.errors import ConfigError, FitError
+from momsafe_cli.errors import ConfigError, FitError, InputError
 from momsafe_cli.rawdata import load_subjects
 from momsafe_cli.tissue.fit import (
+    _ci_from_log,
+    _identification_problem,
     _warnings,
     fit_subject,
     load_fit_json,
@@ -18,7 +22,6 @@ from momsafe_cli.tissue.fit import (
     validate_fit_dict,
 )
 from momsafe_cli.tissue.model import PARAM_NAMES, PARAM_UNITS, TABLE_I, TissueParams
-from tissue_helpers import make_tree
 
 
 @pytest.fixture(scope="module")
@@ -114,22 +117,88 @@ def test_not_converged_raises(subject):
         fit_subject(subject, max_nfev=1)
 
 
+def _cut(subject, n):
+    """``subject`` with every fit window cut to ``n`` samples (a hold of n/1000 − 0.13 s)."""
+    return dataclasses.replace(subject, trials=[
+        dataclasses.replace(t, fit_stop=t.fit_start + n) for t in subject.trials])
+
+
 def test_short_hold_warns(subject):
-    short = dataclasses.replace(subject, trials=[
-        dataclasses.replace(t, fit_stop=t.fit_start + 500) for t in subject.trials])
-    doc = fit_subject(short, per_trial=False).to_dict()
+    doc = fit_subject(_cut(subject, 2000), per_trial=False).to_dict()
     text = " ".join(doc["warnings"])
     assert "short for the slow branch" in text
     assert "wider than ±50 %" in text
 
 
-def test_bound_warning():
+def test_too_short_a_hold_is_a_fit_error(subject):
+    """0.4 s of hold cannot determine c2 (tau2 ~ 3.7 s): no estimate rather than a wild one."""
+    with pytest.raises(FitError, match="CI of c2 is wider than the whole search range"):
+        fit_subject(_cut(subject, 500), per_trial=False)
+
+
+def test_wide_ci_warning_and_no_bound_warning():
     x = np.log(TABLE_I.as_array())
-    x[0] = np.log(TABLE_I.gamma1 / 1e3)
     p = TissueParams.from_array(np.exp(x))
     ci = {n: (getattr(p, n) * 0.99, getattr(p, n) * 1.01) for n in PARAM_NAMES}
-    w = _warnings(p, ci, x, 6.0)
-    assert len(w) == 1 and "gamma1: at the search bound" in w[0]
+    ci["c3"] = (p.c3 * 0.4, p.c3 * 1.7)
+    w = _warnings(p, ci, 6.0)
+    assert len(w) == 1 and w[0].startswith("c3: 95 % CI") and "poorly identified" in w[0]
+
+
+def _bad_forces(subject, how):
+    return dataclasses.replace(subject, trials=[
+        dataclasses.replace(t, force=how(t.force)) for t in subject.trials])
+
+
+@pytest.mark.parametrize("how, needle", [
+    (lambda f: -f, "worse than a constant force"),         # negated force: was OverflowError
+    (lambda f: 0.0 * f, "does not vary over the fit windows"),  # all-zero: was every param at
+                                                            # its bound, R^2 NaN (TypeError)
+    (lambda f: 1e-3 * f, "at the search bound"),            # force in kN read as N
+])
+def test_unidentifiable_fit_is_a_fit_error(subject, how, needle):
+    with pytest.raises(FitError, match=needle) as info:
+        fit_subject(_bad_forces(subject, how), per_trial=False)
+    assert info.value.exit_code == 3 and "subject S01" in str(info.value)
+
+
+def test_bound_is_an_identification_problem():
+    x = np.log(TABLE_I.as_array())
+    x[0] = np.log(TABLE_I.gamma1 / 1e3)
+    jac = np.eye(5)
+    problem = _identification_problem(x, np.full(5, 0.01), jac, 0.99)
+    assert problem.startswith("gamma1 at the search bound")
+    x = np.log(TABLE_I.as_array())
+    assert _identification_problem(x, np.full(5, 0.01), jac, 0.99) is None
+    assert "rank-deficient" in _identification_problem(x, np.full(5, 0.01),
+                                                      np.diag([1, 1, 1, 1, 0.0]), 0.99)
+    assert "wider than the whole search range" in _identification_problem(
+        x, np.array([0.01, 0.01, 0.01, np.inf, 0.01]), jac, 0.99)
+
+
+@pytest.mark.parametrize("decimate", [100_000, 1000])
+def test_decimation_leaving_too_few_samples_is_refused(subject, decimate):
+    """--decimate 100000 gave R^2 = -2.28 and zero-width CIs."""
+    with pytest.raises(InputError, match=r"residual samples to fit 5 parameters \(need 50\)"):
+        fit_subject(subject, per_trial=False, decimate=decimate)
+
+
+def test_ci_never_overflows():
+    ci = _ci_from_log(np.zeros(5), np.array([1e6, 1.0, 1.0, 1.0, 1.0]))
+    assert ci["gamma1"] == (0.0, math.inf)
+
+
+def test_trial_protocol_overrides_subject_velocity(subject):
+    """The closed form uses each trial's own velocity ([trials.<name>] in subject.toml)."""
+    base = fit_subject(subject, model="closed-form", per_trial=False).to_dict()
+    wrong = dataclasses.replace(subject, protocol={**subject.protocol, "velocity_mm_s": 25.0})
+    fixed = dataclasses.replace(wrong, trials=[
+        dataclasses.replace(t, protocol=dict(subject.protocol)) for t in subject.trials])
+    doc = fit_subject(fixed, model="closed-form", per_trial=False).to_dict()
+    for n in PARAM_NAMES:
+        assert doc["params"][n]["value"] == pytest.approx(base["params"][n]["value"], rel=1e-9)
+    assert doc["sources"][0]["protocol"]["velocity_mm_s"] == 250.0
+    assert "protocol" not in base["sources"][0]
 
 
 # ------------------------------------------------------------------ fit.json loading

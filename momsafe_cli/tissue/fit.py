@@ -23,6 +23,7 @@ keeps them positive.  Uncertainty:
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import time
@@ -30,6 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from scipy.optimize import least_squares
 
 from momsafe_cli.errors import ConfigError, FitError, InputError
 from momsafe_cli.tissue.model import (
@@ -54,6 +56,11 @@ Z95 = 1.959963984540054
 WIDE_CI = 0.5
 #: A log-parameter this close to a bound counts as "at the bound".
 AT_BOUND_LOG = 1e-3
+#: Fewest residual samples per parameter a fit accepts (with fewer, s² and the CIs mean nothing).
+MIN_RESIDUALS_PER_PARAM = 10
+#: Smallest singular value of the log-parameter Jacobian, relative to its largest, for the
+#: parameters to count as separately identifiable.
+JACOBIAN_RTOL = 1e-9
 
 CI_NOTE_JACOBIAN = (
     "95 % CI from the Jacobian, cov = s^2 (J^T J)^-1 in log-parameters, inflated by the residual "
@@ -79,9 +86,12 @@ class _Series:
     tau: np.ndarray | None = None  # time since contact (closed form) [s]
     xmax: float = 0.0
     keep: np.ndarray | None = None  # residual samples kept after decimation
+    velocity: float = 0.0  # protocol ramp velocity (closed form) [mm/s]
 
 
 def _series(trial, model: str, protocol: dict, decimate: int = 1) -> _Series:
+    # a trial recorded with its own protocol ([trials.<name>] in subject.toml) uses it
+    protocol = getattr(trial, "protocol", None) or protocol
     w = trial.fit_window
     t = np.asarray(trial.t[w], float)
     d = np.asarray(trial.delta[w], float)
@@ -97,7 +107,8 @@ def _series(trial, model: str, protocol: dict, decimate: int = 1) -> _Series:
         t = t.copy()
         d = d.copy()
         t[0], d[0] = tc, 0.0
-    s = _Series(trial.name, t, d, f, xmax=float(d.max()))
+    s = _Series(trial.name, t, d, f, xmax=float(d.max()),
+                velocity=float(protocol["velocity_mm_s"]))
     if model == "closed-form":
         s.tau = t - tc
     if decimate > 1:
@@ -106,11 +117,11 @@ def _series(trial, model: str, protocol: dict, decimate: int = 1) -> _Series:
     return s
 
 
-def _model_force(s: _Series, p: np.ndarray, model: str, protocol: dict,
+def _model_force(s: _Series, p: np.ndarray, model: str,
                  exponents=DEFAULT_EXPONENTS) -> np.ndarray:
     if model == "ode":
         return rate_form_force(s.t, s.delta, p, exponents)
-    return closed_form_force(s.tau, p, float(protocol["velocity_mm_s"]), s.xmax, exponents)
+    return closed_form_force(s.tau, p, s.velocity, s.xmax, exponents)
 
 
 def _autocorr(r: np.ndarray, max_lag: int) -> np.ndarray:
@@ -118,7 +129,7 @@ def _autocorr(r: np.ndarray, max_lag: int) -> np.ndarray:
     r = r - r.mean()
     n = r.size
     max_lag = min(max_lag, n - 1)
-    nfft = 1 << int(math.ceil(math.log2(2 * n)))
+    nfft = 1 << math.ceil(math.log2(2 * n))
     spec = np.fft.rfft(r, nfft)
     acov = np.fft.irfft(spec * np.conj(spec), nfft)[: max_lag + 1]
     if acov[0] <= 0:
@@ -205,8 +216,17 @@ def _finite_or_none(obj):
 
 
 def _ci_from_log(x: np.ndarray, se: np.ndarray) -> dict:
-    return {n: (math.exp(x[i] - Z95 * se[i]), math.exp(x[i] + Z95 * se[i]))
+    """95 % intervals exp(x ± 1.96 se); an end beyond the float range is 0 or inf (a
+    parameter the data do not identify, see :func:`_identification_problem`)."""
+    return {n: (_exp(x[i] - Z95 * se[i]), _exp(x[i] + Z95 * se[i]))
             for i, n in enumerate(PARAM_NAMES)}
+
+
+def _exp(v: float) -> float:
+    try:
+        return math.exp(v)
+    except OverflowError:
+        return math.inf
 
 
 def _log_bounds():
@@ -231,9 +251,7 @@ def _initial_guess(series) -> np.ndarray:
     return np.clip(x0, lo + 1e-6, hi - 1e-6)
 
 
-def _least_squares(series, model, protocol, x0, max_nfev, exponents):
-    from scipy.optimize import least_squares
-
+def _least_squares(series, model, x0, max_nfev, exponents):
     lo, hi = _log_bounds()
     forces = [s.force if s.keep is None else s.force[s.keep] for s in series]
 
@@ -241,7 +259,7 @@ def _least_squares(series, model, protocol, x0, max_nfev, exponents):
         p = np.exp(x)
         parts = []
         for s, f in zip(series, forces):
-            m = _model_force(s, p, model, protocol, exponents)
+            m = _model_force(s, p, model, exponents)
             if s.keep is not None:
                 m = m[s.keep]
             parts.append(m - f)
@@ -274,7 +292,8 @@ def fit_trials(trials, protocol: dict, model: str = "ode", *, max_nfev: int | No
     trials : sequence of Trial
         Validated trials (t [s], delta [mm], bias-free force [N], fit window).
     protocol : dict
-        ``velocity_mm_s`` [mm/s] (used by the closed form).
+        ``velocity_mm_s`` [mm/s] (used by the closed form); a trial's own ``protocol`` (set by
+        ``[trials.<name>]`` in subject.toml) takes precedence.
     model : {"ode", "closed-form"}
         Rate form (any compression history) or the paper's closed form (ideal ramp-hold).
     max_nfev : int, optional
@@ -297,16 +316,24 @@ def fit_trials(trials, protocol: dict, model: str = "ode", *, max_nfev: int | No
     ------
     FitError
         The optimiser did not converge (its message is included).
+    InputError
+        Unknown model, no trials, or so few residual samples left after ``decimate`` that the
+        fit is not determined (fewer than :data:`MIN_RESIDUALS_PER_PARAM` per parameter).
     """
     if model not in MODELS:
         raise InputError(f"unknown model {model!r} (known: {', '.join(MODELS)})")
     if not trials:
         raise InputError("no trials to fit")
     series = [_series(tr, model, protocol, decimate) for tr in trials]
+    n_res = sum(s.t.size if s.keep is None else s.keep.size for s in series)
+    need = MIN_RESIDUALS_PER_PARAM * len(PARAM_NAMES)
+    if n_res < need:
+        raise InputError(f"only {n_res} residual samples to fit {len(PARAM_NAMES)} parameters "
+                         f"(need {need})" + (f"; use a smaller --decimate than {decimate}"
+                                             if decimate > 1 else ""))
     if x0 is None:
         x0 = _initial_guess(series)
-    res, forces = _least_squares(series, model, protocol, np.asarray(x0, float),
-                                 max_nfev, exponents)
+    res, forces = _least_squares(series, model, np.asarray(x0, float), max_nfev, exponents)
     return {"x": res.x, "params": TissueParams.from_array(np.exp(res.x)),
             "residuals": _split(res.fun, forces), "forces": forces, "jac": res.jac,
             "nfev": int(res.nfev), "message": str(res.message), "series": series,
@@ -380,13 +407,13 @@ def _bootstrap(fit, trials, protocol, model, n_boot, method, seed, exponents, de
         new_series = []
         for s, fh, r, vb in zip(series, fitted, fit["residuals"], bias_var):
             n = r.size
-            nb = int(math.ceil(n / block))
+            nb = math.ceil(n / block)
             starts = rng.integers(0, n, nb)
             idx = (starts[:, None] + np.arange(block)[None, :]).ravel()[:n] % n
             # plus a random error of the removed sensor bias, as in the Jacobian covariance
             # residual r = model - data, so a resampled data set is fitted - r*
             data = fh - r[idx] + rng.normal(0.0, math.sqrt(vb))
-            ns = _Series(s.name, s.t, s.delta, data, s.tau, s.xmax, s.keep)
+            ns = dataclasses.replace(s, force=data)
             if s.keep is not None:
                 # forces are compared at kept samples only; rebuild a full-length array
                 full = np.zeros_like(s.t)
@@ -394,7 +421,7 @@ def _bootstrap(fit, trials, protocol, model, n_boot, method, seed, exponents, de
                 ns.force = full
             new_series.append(ns)
         try:
-            res, _ = _least_squares(new_series, model, protocol, fit["x"], 200, exponents)
+            res, _ = _least_squares(new_series, model, fit["x"], 200, exponents)
             xs.append(res.x)
         except FitError:
             failed += 1
@@ -426,22 +453,70 @@ def ci_extent(value: float, lo: float, hi: float) -> float:
     return max(hi / value - 1.0, 1.0 - lo / value)
 
 
-def _warnings(params: TissueParams, ci: dict, x, hold_s: float) -> list:
-    out = []
+def _identification_problem(x, se, jac, r2: float) -> str | None:
+    """Why a fit does not identify the parameters, or None.
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        Fitted log-parameters [log of PARAM_UNITS].
+    se : numpy.ndarray
+        Their standard errors (Jacobian or bootstrap) [-].
+    jac : numpy.ndarray
+        Residual Jacobian in log-parameters at the optimum [N].
+    r2 : float
+        Coefficient of determination of the fit [-].
+
+    Returns
+    -------
+    str or None
+        The reason: no force variation, a model worse than the mean (R² < 0), a parameter at a
+        search bound, a rank-deficient Jacobian, or a 95 % CI wider than the search range.
+    """
+    if not math.isfinite(r2):
+        return ("the force does not vary over the fit windows (no load measured? check "
+                "[columns] force)")
+    if r2 < 0:
+        return (f"the model fits worse than a constant force (R^2 = {r2:.3g}): check the "
+                "force sign and the units (momsafe ingest --check)")
     lo, hi = _log_bounds()
-    for i, n in enumerate(PARAM_NAMES):
+    at = [n for i, n in enumerate(PARAM_NAMES)
+          if x[i] - lo[i] < AT_BOUND_LOG or hi[i] - x[i] < AT_BOUND_LOG]
+    if at:
+        return (f"{', '.join(at)} at the search bound (Table I x/÷ {BOUND_FACTOR:g}): check the "
+                "units and the force sign, and that the hold is long enough")
+    sv = np.linalg.svd(np.asarray(jac, float), compute_uv=False)
+    if not np.all(np.isfinite(sv)) or sv[-1] <= JACOBIAN_RTOL * sv[0]:
+        return "the parameters are not separately identifiable (rank-deficient Jacobian)"
+    span = math.log(BOUND_FACTOR)
+    wide = [n for i, n in enumerate(PARAM_NAMES)
+            if not math.isfinite(se[i]) or Z95 * se[i] > span]
+    if wide:
+        return (f"the 95 % CI of {', '.join(wide)} is wider than the whole search range "
+                f"(x/÷ {BOUND_FACTOR:g}): the trials do not constrain them (too short a hold, "
+                "too coarse a --decimate?)")
+    return None
+
+
+def _warnings(params: TissueParams, ci: dict, hold_s: float) -> list:
+    out = []
+    for n in PARAM_NAMES:
         v = getattr(params, n)
         a, b = ci[n]
         if ci_extent(v, a, b) > WIDE_CI:
             out.append(f"{n}: 95 % CI [{a:.4g}, {b:.4g}] {PARAM_UNITS[n]} is wider than "
                        f"±{WIDE_CI * 100:.0f} % of the value {v:.4g} (poorly identified)")
-        if x[i] - lo[i] < AT_BOUND_LOG or hi[i] - x[i] < AT_BOUND_LOG:
-            out.append(f"{n}: at the search bound ({v:.4g} {PARAM_UNITS[n]}); the estimate and "
-                       f"its CI are not reliable")
     if hold_s < 5.0:
         out.append(f"hold of {hold_s:.2f} s is short for the slow branch (tau2 ~ 3.7 s at 32 mm): "
                    f"gamma2 and c2 are poorly identified")
     return out
+
+
+def _raise_if_unidentified(subject, x, se, jac, r2: float) -> None:
+    problem = _identification_problem(x, np.asarray(se, float), jac, r2)
+    if problem:
+        raise FitError(f"subject {subject.subject_id}: the fit does not identify the tissue "
+                       f"parameters: {problem}", path=subject.source or None)
 
 
 def fit_subject(subject, model: str = "ode", *, n_bootstrap: int = 0,
@@ -478,7 +553,11 @@ def fit_subject(subject, model: str = "ode", *, n_bootstrap: int = 0,
     Raises
     ------
     FitError
-        The global fit did not converge.
+        The global fit did not converge, or does not identify the parameters (no force
+        variation, R² < 0, a parameter at a search bound, a rank-deficient Jacobian, a CI wider
+        than the search range): such a fit is never returned, so it never feeds a simulation.
+    InputError
+        Bad options (bootstrap method, too large a ``decimate``).
     """
     if bootstrap_method not in ("blocks", "trials"):
         raise InputError(f"unknown bootstrap method {bootstrap_method!r} (blocks, trials)")
@@ -492,14 +571,15 @@ def fit_subject(subject, model: str = "ode", *, n_bootstrap: int = 0,
     try:
         fit = fit_trials(trials, subject.protocol, model, max_nfev=max_nfev,
                          exponents=exponents, decimate=decimate)
-    except FitError as exc:
-        raise FitError(f"subject {subject.subject_id}: {exc.message}",
-                       path=subject.source or None) from None
+    except (FitError, InputError) as exc:
+        raise type(exc)(f"subject {subject.subject_id}: {exc.message}",
+                        path=subject.source or None) from None
     rmse, r2, ssr, n = _stats(fit["residuals"], fit["forces"])
     rho1, tau_int = residual_autocorrelation(fit["residuals"])
     sizes = [f.size for f in fit["forces"]]
     se_iid, se_ess, corr = _jacobian_se(fit["jac"], ssr, n, tau_int,
                                         _bias_variance(trials, tau_int), sizes)
+    _raise_if_unidentified(subject, fit["x"], se_ess, fit["jac"], r2)
     ci_iid = _ci_from_log(fit["x"], se_iid)
     ci_ess = _ci_from_log(fit["x"], se_ess)
     extras = {}
@@ -507,13 +587,15 @@ def fit_subject(subject, model: str = "ode", *, n_bootstrap: int = 0,
     if n_bootstrap > 0:
         ci, boot = _bootstrap(fit, trials, subject.protocol, model, n_bootstrap,
                               bootstrap_method, seed, exponents, decimate, tau_int)
+        _raise_if_unidentified(subject, fit["x"], [boot["se_log"][n] for n in PARAM_NAMES],
+                               fit["jac"], r2)
         ci_method, ci_note = "bootstrap", CI_NOTE_BOOTSTRAP.format(n=n_bootstrap,
                                                                    method=boot["method"])
     else:
         ci, ci_method, ci_note = ci_ess, "jacobian-ess", CI_NOTE_JACOBIAN
     # hold: from the end of the ramp (peak compression) to the end of the fit window
     hold = min(float(s.t[-1] - s.t[int(np.argmax(s.delta))]) for s in fit["series"])
-    warns = _warnings(fit["params"], ci, fit["x"], hold)
+    warns = _warnings(fit["params"], ci, hold)
 
     trial_rows = []
     if per_trial and len(trials) > 1:
@@ -529,6 +611,13 @@ def fit_subject(subject, model: str = "ode", *, n_bootstrap: int = 0,
             _, tau_ = residual_autocorrelation(f1["residuals"])
             _, se_, _ = _jacobian_se(f1["jac"], ssr_, n_, tau_, _bias_variance([tr], tau_),
                                      [f1["forces"][0].size])
+            problem = _identification_problem(f1["x"], se_, f1["jac"], r2_)
+            if problem:
+                warns.append(f"per-trial fit of {tr.name} does not identify the parameters: "
+                             f"{problem}")
+                trial_rows.append({"trial": tr.name, "converged": True, "identified": False,
+                                   "problem": problem})
+                continue
             ci_ = _ci_from_log(f1["x"], se_)
             trial_rows.append({
                 "trial": tr.name, "converged": True,
@@ -536,7 +625,7 @@ def fit_subject(subject, model: str = "ode", *, n_bootstrap: int = 0,
                 "ci95": {k: [float(a), float(b)] for k, (a, b) in ci_.items()},
                 "rmse_N": float(r_), "r2": float(r2_)})
     spread = {}
-    ok_rows = [row for row in trial_rows if row.get("converged")]
+    ok_rows = [row for row in trial_rows if "params" in row]
     if len(ok_rows) > 1:
         for name in PARAM_NAMES:
             vals = np.array([row["params"][name] for row in ok_rows])
@@ -562,10 +651,12 @@ def fit_subject(subject, model: str = "ode", *, n_bootstrap: int = 0,
         "per_trial": trial_rows,
         "trial_spread_cv": spread,
         "bootstrap": boot,
-        "optimizer": {"method": "trf, log-parameters, bounds Table I x/÷ %g" % BOUND_FACTOR,
+        "optimizer": {"method": f"trf, log-parameters, bounds Table I x/÷ {BOUND_FACTOR:g}",
                       "nfev": fit["nfev"], "message": fit["message"]},
         "sources": [{"trial": tr.name, "source": tr.source, "sha256": tr.sha256,
-                     "bias_N": float(tr.bias_N)} for tr in trials],
+                     "bias_N": float(tr.bias_N), **({"protocol": dict(tr.protocol)}
+                                                    if tr.protocol else {})}
+                    for tr in trials],
         "elapsed_s": round(time.perf_counter() - t0, 4),
     })
     return FitResult(subject=subject.subject_id, model=model, params=fit["params"], ci95=ci,
