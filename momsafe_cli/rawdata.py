@@ -985,7 +985,8 @@ def describe_trial(trial: Trial) -> str:
         parts.append(f"units row on line {d['units_row']}")
     units = d.get("units", {})
     if units:
-        parts.append("units " + ", ".join(f"{d['columns'][q]} {units[q]}" for q in QUANTITIES))
+        parts.append("columns " + ", ".join(f"{q} '{d['columns'][q]}' {units[q]}"
+                                            for q in QUANTITIES))
     head = ", ".join(parts)
     bias = "tared" if d.get("tared") else f"bias {trial.bias_N:+.4g} N"
     return (f"{trial.source}: {head}; {d.get('rate_hz', trial.sample_rate_hz):.6g} Hz, "
@@ -1181,9 +1182,10 @@ def load_subjects(path) -> list[Subject]:
 #: Words that name each quantity in export headers (lower case; single letters match whole).
 COLUMN_WORDS = {
     "time": ("time", "zeit", "temps", "tiempo", "tempo", "czas", "时间", "時間", "t"),
-    "position": ("position", "displacement", "extension", "deformation", "stroke", "travel",
-                 "crosshead", "indentation", "compression", "depth", "weg", "verformung",
-                 "traverse", "déplacement", "deplacement", "desplazamiento", "posición",
+    "position": ("position", "displacement", "extension", "elongation", "deformation",
+                 "stroke", "travel", "crosshead", "indentation", "compression", "depth", "weg",
+                 "verlängerung", "dehnung", "stauchung", "verformung", "traverse",
+                 "déplacement", "deplacement", "desplazamiento", "posición",
                  "位移", "变形", "變形", "行程", "x", "s", "d"),
     "force": ("force", "load", "kraft", "last", "charge", "fuerza", "carga", "forza", "力",
               "载荷", "荷重", "负荷", "負荷", "f", "n"),
@@ -1218,14 +1220,13 @@ def _probe(data: bytes, path, columns: ColumnMap):
         lines = [x for x in _LINE_BREAK.split(text) if x.strip()][:21]
         if not lines:
             return None
-        if columns.delimiter == "auto":
+        d = columns.delimiter
+        if d == "auto":  # sniffed again when read: only a decimal comma needs saying
             d = _sniff_delimiter(lines, cols.decimal) or _sniff_delimiter(lines, ".") or ","
-            decimal = cols.decimal
-            if d != "," and decimal == "." and any(
+            if d != "," and cols.decimal == "." and any(
                     re.fullmatch(r"[+-]?\d+,\d+", c) for c in _split(lines[-1], d)):
-                decimal = ","
-            cols = replace(cols, delimiter=d, decimal=decimal)
-        return _split(lines[0], cols.delimiter), cols
+                cols = replace(cols, decimal=",")
+        return _split(lines[0], d), cols
     except IngestError:
         return None
 

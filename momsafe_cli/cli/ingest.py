@@ -16,7 +16,9 @@ def ingest(raw, out, check, as_json):
 
     Removes each trial's sensor bias (mean of the pre-contact force), computes the
     compression and records every source file's sha256.  Re-ingesting unchanged files
-    leaves the store untouched.
+    leaves the store untouched.  --check prints what was detected in each file (encoding,
+    delimiter, units, sampling rate, contact, ramp velocity, depth) and, for files whose
+    columns do not match subject.toml, a [columns] table that reads them (docs/data.md).
 
     \b
     Examples:
@@ -32,13 +34,36 @@ def ingest(raw, out, check, as_json):
         click.echo(line, err=True)
     n_trials = sum(len(s.trials) for s in report.subjects)
     target = str(report.written[0]) if report.written else None
+    suggestions = {}
+    if check:
+        from momsafe_cli.rawdata import suggest_columns
+
+        suggestions = {name: block for name, _ in report.failures
+                       if (block := suggest_columns(name))}
     if as_json:
-        click.echo(json.dumps({
+        doc = {
             "status": report.status, "store": target,
             "subjects": [{"subject": s.subject_id, "trials": [t.name for t in s.trials]}
                          for s in report.subjects],
-            "failures": [{"source": name, "error": str(exc)} for name, exc in report.failures]}))
-    elif check and not report.failures:
+            "failures": [{"source": name, "error": str(exc)} for name, exc in report.failures]}
+        if check:  # what was detected in each file, and the [columns] that would read it
+            for entry, s in zip(doc["subjects"], report.subjects):
+                entry["detected"] = {t.name: t.detected for t in s.trials}
+            for entry in doc["failures"]:
+                entry["suggested_columns"] = suggestions.get(entry["source"])
+        click.echo(json.dumps(doc))
+        report.raise_for_failures("ingest")
+        return
+    if check:
+        from momsafe_cli.rawdata import describe_trial
+
+        for s in report.subjects:
+            for t in s.trials:
+                click.echo(describe_trial(t))
+        for name, block in suggestions.items():
+            click.echo(f"{name}: the files do not match its subject.toml; a [columns] table "
+                       f"that reads them:\n\n{block}\n")
+    if check and not report.failures:
         click.echo(f"OK: {_n(len(report.subjects), 'subject')}, {_n(n_trials, 'trial')} valid")
     elif check and report.subjects:
         click.echo(f"{_n(len(report.subjects), 'subject')} valid, "
