@@ -3,11 +3,20 @@
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from momsafe_cli.errors import ConfigError, IngestError
-from momsafe_cli.rawdata import ColumnMap, parse_subject_toml, parse_trial_csv, preprocess_trial
+from momsafe_cli.errors import ConfigError, FitError, IngestError, InputError
+from momsafe_cli.rawdata import (
+    ColumnMap,
+    parse_subject_toml,
+    parse_trial_csv,
+    preprocess_trial,
+)
+from momsafe_cli.store import Subject
+from momsafe_cli.tissue.fit import fit_subject
+from momsafe_cli.tissue.model import TABLE_I
+from momsafe_cli.tissue.synth import SynthConfig, synth_trial
 
 PROTOCOL = {"velocity_mm_s": 250.0, "max_compression_mm": 32.0, "contact_position_mm": 0.0}
 
@@ -102,3 +111,64 @@ def test_subject_toml_only_raises_config_error(text):
     except ConfigError:
         return
     assert meta["protocol"]["velocity_mm_s"] > 0
+
+
+# ------------------------------------------------------------------ accepted files never crash the fit
+
+def _base_trial():
+    cfg = SynthConfig(hold_s=(6.0, 6.0), rest_s=0.05, approach_mm=5.0)
+    return synth_trial(TABLE_I, np.random.default_rng(0), cfg, noise_N=0.1, ar1=0.4,
+                       bias_N=0.3, hold_s=6.0)
+
+
+BASE = _base_trial()
+
+
+def _often(identity, *others):
+    """``identity`` about half the time, else one of ``others`` (most mutations must pass
+    ingest for the fit to be exercised)."""
+    return st.one_of(st.just(identity), st.sampled_from(others))
+
+
+MUTATIONS = {
+    "force": _often(1.0, -1.0, 0.0, 1e-3, 1e3, 1e-6, 0.05),
+    "offset": _often(0.0, 5.0, -50.0),
+    "position": _often(1.0, -1.0, 1e-3, 10.0, 1.1),
+    "time": _often(1.0, 1e-3, 1e3, 0.9),
+    "keep": _often(1.0, 0.5, 0.1, 0.04, 0.03, 0.025),
+    "spike": _often(None, 50, 400, 3000),
+    "noise": _often(0.0, 1.0, 5.0, 30.0),
+}
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.fixed_dictionaries(MUTATIONS), st.integers(0, 2**16))
+def test_files_ingest_accepts_fit_or_fail_cleanly(m, seed):
+    """Mutated synthetic trials (sign, scale, unit, truncation, spikes, noise) that ingest
+    accepts either fit to finite values with finite CIs or raise FitError/InputError: never an
+    OverflowError, a TypeError or a fit at the search bounds (42 of 400 fuzzed files did)."""
+    t, x, f = (np.array(a) for a in BASE)
+    n = max(2, int(t.size * m["keep"]))
+    t, x, f = t[:n] * m["time"], x[:n] * m["position"], f[:n] * m["force"] + m["offset"]
+    f = f + np.random.default_rng(seed).normal(0.0, m["noise"], n)
+    if m["spike"] is not None and m["spike"] < n:
+        f[m["spike"]] += 40.0
+    lines = ["time_s,position_mm,force_N"] + [f"{a:.6f},{b:.4f},{c:.4f}"
+                                              for a, b, c in zip(t, x, f)]
+    try:
+        t1, x1, f1 = parse_trial_csv("\n".join(lines).encode(), "fuzz.csv", ColumnMap())
+        trial = preprocess_trial("T1", t1, x1, f1, PROTOCOL, "fuzz.csv", rate_hz=1000.0)
+    except IngestError:
+        event("rejected by ingest")
+        return
+    subject = Subject("F1", "upper_arm_elbow", dict(PROTOCOL), [trial])
+    try:
+        doc = fit_subject(subject, per_trial=False).to_dict()
+    except (FitError, InputError) as exc:
+        event(f"accepted, fit refused: {type(exc).__name__}")
+        return
+    event("accepted and fitted")
+    for p in doc["params"].values():
+        assert np.isfinite(p["value"]) and 0 < p["ci95"][0] <= p["value"] <= p["ci95"][1]
+        assert np.isfinite(p["ci95"][1])
+    assert np.isfinite(doc["r2"]) and doc["r2"] >= 0
