@@ -108,7 +108,7 @@ def _series(trial, model: str, protocol: dict, decimate: int = 1) -> _Series:
         d = d.copy()
         t[0], d[0] = tc, 0.0
     s = _Series(trial.name, t, d, f, xmax=float(d.max()),
-                velocity=float(protocol["velocity_mm_s"]))
+                velocity=float(protocol.get("velocity_mm_s", math.nan)))
     if model == "closed-form":
         s.tau = t - tc
     if decimate > 1:
@@ -117,8 +117,9 @@ def _series(trial, model: str, protocol: dict, decimate: int = 1) -> _Series:
     return s
 
 
-def _model_force(s: _Series, p: np.ndarray, model: str,
+def _model_force(s: _Series, p: np.ndarray, model: str, protocol: dict | None = None,
                  exponents=DEFAULT_EXPONENTS) -> np.ndarray:
+    # ``protocol`` is kept for callers (the report): the series carries its trial's velocity
     if model == "ode":
         return rate_form_force(s.t, s.delta, p, exponents)
     return closed_form_force(s.tau, p, s.velocity, s.xmax, exponents)
@@ -259,7 +260,7 @@ def _least_squares(series, model, x0, max_nfev, exponents):
         p = np.exp(x)
         parts = []
         for s, f in zip(series, forces):
-            m = _model_force(s, p, model, exponents)
+            m = _model_force(s, p, model, exponents=exponents)
             if s.keep is not None:
                 m = m[s.keep]
             parts.append(m - f)
