@@ -438,3 +438,23 @@ def test_not_a_workbook(tmp_path):
     pytest.importorskip("openpyxl")
     with pytest.raises(IngestError, match="not a readable .xlsx workbook"):
         read_trial(b"time_s,position_mm,force_N\n", "T1.xlsx")
+
+
+# ------------------------------------------------------------------ documentation
+
+def test_every_subject_toml_key_is_documented():
+    from tissue_helpers import RAW, REPO
+
+    from momsafe_cli.rawdata import COLUMN_KEYS, PROTOCOL_KEYS, SENSOR_KEYS, TOP_KEYS
+    from momsafe_cli.tissue.model import PARAM_NAMES
+
+    guide = (REPO / "docs" / "data.md").read_text()
+    readme = (RAW / "README.md").read_text()
+    keys = set(COLUMN_KEYS) | set(PROTOCOL_KEYS) | set(SENSOR_KEYS) | set(PARAM_NAMES) | {
+        k for k in TOP_KEYS if k not in ("protocol", "columns", "trials", "sensor", "truth")}
+    for key in sorted(keys):
+        assert f"`{key}`" in guide, key
+        assert f"`{key}`" in readme, key
+    for table in ("[protocol]", "[trials.<name>]", "[columns]", "[sensor]", "[truth]"):
+        assert f"`{table}`" in guide and f"`{table}`" in readme, table
+    assert "docs/data.md" in readme

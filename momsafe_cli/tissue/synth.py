@@ -173,6 +173,30 @@ def subject_toml_text(subject_id: str, params: TissueParams, cfg: SynthConfig, s
         f'[truth]\n{truth}\n')
 
 
+#: The raw format's summary in the generated README (the full guide is docs/data.md).
+README_FORMAT = """
+## The format, and your own data
+
+Each subject folder holds a `subject.toml` and one file per trial (`T1.csv`, ...; the trial name
+is the file stem) with the header `time_s,position_mm,force_N`: time [s], impactor position [mm]
+(increasing into the tissue, 0 at skin contact) and the load cell's compressive force [N], bias
+included.  `subject.toml`:
+
+| table | keys |
+|---|---|
+| top level | `subject_id`, `body_region` (an ISO/TS 15066 region), `synthetic`, `notes`, `description` |
+| `[protocol]` | `velocity_mm_s`, `max_compression_mm` (required; each trial must agree within 20 %), `contact_position_mm` (default 0), `hold_s`, `tared` (force zeroed before the test: no bias estimated) |
+| `[trials.<name>]` | any `[protocol]` key for one trial, e.g. a second depth |
+| `[columns]` | how a lab's own export is written: `time`, `position`, `force` (header names in any language, or 0-based indices), `time_unit`, `position_unit`, `force_unit`, `position_sign`, `force_sign`, `encoding`, `delimiter`, `decimal`, `units_row` |
+| `[sensor]` | `rate_hz` (checked against the files), `noise_N`, `noise_ar1`, `bias_N` |
+| `[truth]` | synthetic data only: `gamma1`, `gamma2`, `gamma3`, `c2`, `c3` |
+
+Testing-machine exports (legacy encodings, units rows, decimal commas, tared force, `.xlsx`)
+are read as they are: docs/data.md has a worked example, every key and the errors one meets.
+`momsafe ingest FOLDER --check` says what it detects in each file.
+"""
+
+
 def _check_out(out: Path) -> None:
     """Refuse to overwrite real (non-synthetic) subjects."""
     if not out.exists():
@@ -257,6 +281,6 @@ def write_synth(out, n_subjects: int = 6, seed: int = 0, cfg: SynthConfig = Synt
         f"from −{cfg.approach_mm:g} mm, retraction, {cfg.rate_hz:g} Hz.\n\n"
         "| subject | gamma1 [N/mm^3] | gamma2 [N/mm^4] | gamma3 [N/mm^4] | c2 [N*s/mm] | "
         "c3 [N*s/mm] | noise [N] | bias [N] |\n|---|---|---|---|---|---|---|---|\n"
-        + "\n".join(rows) + "\n")
+        + "\n".join(rows) + "\n" + README_FORMAT)
     _write_bytes_atomic(out / "README.md", readme.encode())
     return written
