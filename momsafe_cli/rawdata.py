@@ -569,9 +569,8 @@ def _read_xlsx_table(data: bytes, path):
     width = len(header)
     while width and header[width - 1] == "":  # a sheet's trailing empty columns
         width -= 1
-    header = header[:width]
-    rows = ((r, cells[:width] + [""] * (width - len(cells))) for r, cells in rows)
-    return h, header, rows, {"encoding": f"xlsx, sheet {title!r}", "delimiter": None}
+    padded = ((r, cells[:width] + [""] * (width - len(cells))) for r, cells in rows)
+    return h, header[:width], padded, {"encoding": f"xlsx, sheet {title!r}", "delimiter": None}
 
 
 def _xlsx_cell(value):
@@ -699,8 +698,8 @@ def read_trial(data: bytes, path="trial.csv", columns: ColumnMap | None = None,
         units[q] = declared or (found[0][0] if found else DEFAULT_UNITS[q])
         where_from[q] = "[columns]" if declared else (found[0][1] if found else "default")
 
-    values = {q: [] for q in QUANTITIES}
-    linenos = []
+    values: dict[str, list[float]] = {q: [] for q in QUANTITIES}
+    linenos: list[int] = []
     data_rows = rows if units_line is not None or first is None else _chain(first, rows)
     for lineno, cells in data_rows:
         if all(c == "" for c in cells):
@@ -1051,7 +1050,7 @@ def read_subject_dir(path) -> Subject:
     files = trial_files(folder)
     if not files:
         raise IngestError("subject has no trials (no .csv or .xlsx files)", path=folder)
-    stems = {}
+    stems: dict[str, Path] = {}
     for p in files:
         if not _SAFE_NAME.match(p.stem):
             raise IngestError("trial file name must be letters, digits, '_', '-', '.'", path=p)
@@ -1263,7 +1262,9 @@ def suggest_columns(folder) -> str | None:
                                    for q in QUANTITIES):
             continue
         names = [m.group(1) if m else h for h, m in ((h, _NAME_UNIT.match(h)) for h in header)]
-        picked, notes, taken = {}, {}, set()
+        picked: dict[str, str | int] = {}
+        notes: dict[str, str] = {}
+        taken: set[int] = set()
         for q in QUANTITIES:
             j = _guess_column(names, q, taken)
             if j is None:

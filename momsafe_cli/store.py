@@ -278,6 +278,11 @@ def read_store(path, subject_ids=None):
                     continue
                 trials = []
                 for name, d in g["trials"].items():
+                    for ds, unit in _UNITS.items():
+                        if d[ds].attrs.get("units") != unit:
+                            raise IngestError(f"trial {sid}/{name}: dataset {ds} has units "
+                                              f"{d[ds].attrs.get('units')!r}, expected "
+                                              f"{unit!r}", path=path)
                     trials.append(Trial(
                         name=name, t=d["t"][()], delta=d["delta"][()], force=d["force"][()],
                         sha256=str(d.attrs["sha256"]), source=str(d.attrs["source"]),

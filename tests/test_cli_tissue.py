@@ -7,12 +7,12 @@ import shutil
 
 import pytest
 from click.testing import CliRunner
+from tissue_helpers import RAW, make_tree, rewrite_csv, snapshot
 
 from momsafe_cli.cli import cli
 from momsafe_cli.store import read_fit_from_store
 from momsafe_cli.tissue.fit import load_fit_json
 from momsafe_cli.tissue.model import PARAM_NAMES, PARAM_UNITS
-from tissue_helpers import RAW, make_tree, rewrite_csv, snapshot
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +39,7 @@ def test_quickstart_ingest_then_fit_store(tree, tmp_path):
     assert "gamma1" in r.stdout and "N/mm^3" in r.stdout
     for sid in ("S01", "S02"):
         f = tmp_path / "out" / "fits" / sid / "fit.json"
-        params, doc = load_fit_json(f)
+        _, doc = load_fit_json(f)
         assert doc["subject"] == sid
         stored = json.loads(read_fit_from_store(store, sid))  # also written into the store
         assert stored["params"] == doc["params"]

@@ -8,12 +8,12 @@ import h5py
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from tissue_helpers import RAW, make_tree, rewrite_csv, snapshot
 
 from momsafe_cli.cli import cli
 from momsafe_cli.errors import ConfigError, IngestError
 from momsafe_cli.rawdata import load_subjects, parse_subject_toml, parse_trial_csv
 from momsafe_cli.store import read_store, write_store
-from tissue_helpers import RAW, make_tree, rewrite_csv, snapshot
 
 
 @pytest.fixture(scope="module")
@@ -121,7 +121,7 @@ BAD_CSV = {
                         ["T1.csv:21", "column time_s", "duplicated time"]),
     "non-monotonic time": (lambda ls: ls[:30] + [ls[31], ls[30]] + ls[32:],
                            ["T1.csv:32", "column time_s", "backwards"]),
-    "never contact": (lambda ls: [ls[0]] + [",".join([a, "-20.0000", c]) for a, b, c in
+    "never contact": (lambda ls: [ls[0]] + [f"{a},-20.0000,{c}" for a, b, c in
                                             (x.split(",") for x in ls[1:])],
                       ["T1.csv", "never makes contact"]),
     "far beyond max": (lambda ls: [ls[0]] + [",".join([a, f"{3 * float(b):.4f}", c])
@@ -346,3 +346,12 @@ def test_read_store_can_read_one_subject(tree, tmp_path):
     one = read_store(store, [every[-1].subject_id])
     assert [s.subject_id for s in one] == [every[-1].subject_id]
     assert np.array_equal(one[0].trials[0].force, every[-1].trials[0].force)
+
+
+def test_read_store_checks_the_units_attribute(tree, tmp_path):
+    store = tmp_path / "store.h5"
+    write_store(load_subjects(tree), store)
+    with h5py.File(store, "a") as h5:
+        h5["subjects/S01/trials/T1/t"].attrs["units"] = "ms"
+    with pytest.raises(IngestError, match=r"trial S01/T1: dataset t has units 'ms', expected 's'"):
+        read_store(store)
