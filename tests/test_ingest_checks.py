@@ -279,11 +279,16 @@ def test_unidentifiable_store_fit_exits_3_and_writes_nothing(tree, tmp_path, as_
 
 # ------------------------------------------------------------------ layering
 
-def test_store_does_not_import_rawdata():
-    code = ("import sys, momsafe_cli.store; "
+def test_store_does_not_import_rawdata(tree, tmp_path):
+    """The store module (Subject, Trial, read_store) sits below rawdata: reading a store never
+    imports it (it used to, inside read_store: the hidden rawdata <-> store cycle)."""
+    store = tmp_path / "store.h5"
+    write_store(load_subjects(tree), store)
+    code = ("import json, sys; import momsafe_cli.store as st; "
+            f"st.read_store({str(store)!r}); "
             "print(json.dumps('momsafe_cli.rawdata' in sys.modules))")
-    out = subprocess.run([sys.executable, "-c", "import json; " + code], capture_output=True,
-                         text=True, check=True, cwd=REPO).stdout
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, cwd=REPO).stdout
     assert json.loads(out) is False
 
 
