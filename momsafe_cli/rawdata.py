@@ -1,4 +1,4 @@
-"""Raw compression/force logs: lab exports in, validated trials out (docs/model.md §1.1, docs/data.md).
+"""Raw compression/force logs: lab exports in, validated trials out (docs/data.md).
 
 Layout of a raw subject (MODEL.md §0 units: mm, N, s once read)::
 

@@ -1,4 +1,4 @@
-"""Validated subjects and trials, and the HDF5 store written by ``momsafe ingest`` (docs/model.md §1.1).
+"""Validated subjects and trials, and the HDF5 store of ``momsafe ingest`` (docs/model.md §1.1).
 
 :class:`Trial` and :class:`Subject` are the records every stage after ingest works on (t [s],
 compression δ [mm], bias-free force [N], MODEL.md §0); :mod:`momsafe_cli.rawdata` builds them from

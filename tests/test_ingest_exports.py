@@ -156,7 +156,8 @@ def test_check_prints_what_it_detected(lab):
     assert r.exit_code == 0, r.output
     lines = r.stdout.splitlines()
     gbk = next(x for x in lines if "gbk" in x and "relax_40mm.csv" in x)
-    for needle in ("gbk", "delimiter ','", "units row on line 2", "time '时间' s (units row)", "position '位移' mm ([columns])",
+    for needle in ("gbk", "delimiter ','", "units row on line 2", "time '时间' s (units row)",
+                   "position '位移' mm ([columns])",
                    "force '力' N (units row)", "50 Hz", "contact at 0 s", "ramp 10 mm/s",
                    "depth 40 mm", "tared"):
         assert needle in gbk, (needle, gbk)

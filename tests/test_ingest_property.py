@@ -113,7 +113,7 @@ def test_subject_toml_only_raises_config_error(text):
     assert meta["protocol"]["velocity_mm_s"] > 0
 
 
-# ------------------------------------------------------------------ accepted files never crash the fit
+# ------------------------------------------------------------------ accepted files fit cleanly
 
 def _base_trial():
     cfg = SynthConfig(hold_s=(6.0, 6.0), rest_s=0.05, approach_mm=5.0)
