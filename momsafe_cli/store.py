@@ -303,35 +303,3 @@ def read_store(path, subject_ids=None):
     if not subjects:
         raise IngestError("store holds no subjects", path=path)
     return subjects
-
-
-def write_fits_to_store(path, fits: dict) -> None:
-    """Attach fit documents to their subjects in the store (copy, update, rename: atomic).
-
-    Parameters
-    ----------
-    path : path-like
-        Existing store.
-    fits : dict
-        subject_id -> fit.json text.
-    """
-    if not fits:
-        return
-    with atomic_path(path, suffix=".h5.tmp") as tmp:
-        shutil.copyfile(path, tmp)
-        with h5py.File(tmp, "r+") as h5:
-            for sid, text in fits.items():
-                g = h5["subjects"][sid]
-                if "fit" in g:
-                    del g["fit"]
-                fg = g.create_group("fit")
-                fg.attrs["fit_json"] = text
-
-
-def read_fit_from_store(path, subject_id: str) -> str | None:
-    """The fit.json text stored for ``subject_id``, or None."""
-    with h5py.File(path, "r") as h5:
-        g = h5["subjects"].get(subject_id)
-        if g is None or "fit" not in g:
-            return None
-        return str(g["fit"].attrs["fit_json"])
