@@ -20,6 +20,7 @@ from momsafe_cli.control.controller import PAPER_GAINS, Gains
 from momsafe_cli.criteria import l_index_at
 from momsafe_cli.errors import ConfigError
 from momsafe_cli.sim import SimConfig, SimResult, case_config, get_scenario
+from momsafe_cli.sim.config import NonIdeal
 from momsafe_cli.sim import simulate as run_closed_loop
 from momsafe_cli.stages.criteria import read_criteria
 from momsafe_cli.tissue.fit import load_fit_json
@@ -97,7 +98,9 @@ def sim_config(*, criterion: dict, tissue=None, case: str | None = None,
                strategy: str = "adjust", compensator: bool = True,
                scenario: str = "paper-clamp", velocity: float | None = None,
                duration: float | None = None, dt: float | None = None,
-               record_dt: float | None = None, point: dict | None = None) -> SimConfig:
+               record_dt: float | None = None, point: dict | None = None,
+               tissue_scale: float = 1.0, body_region: str | None = None,
+               nonideal: NonIdeal | None = None) -> SimConfig:
     """The configuration of one run from the stage's plain inputs.
 
     Parameters
@@ -122,8 +125,16 @@ def sim_config(*, criterion: dict, tissue=None, case: str | None = None,
         Simulated time, control step and recording spacing [s] (defaults: the scenario's and
         :class:`SimConfig`'s).
     point : dict, optional
-        A sweep point: ``v_c_m_s`` [m/s], ``l_index_Ns`` [N*s], tissue parameters by name,
-        gains by pipeline name, ``mc``/``mc_seed`` (a Monte Carlo draw from the fit).
+        A sweep point: ``v_c_m_s`` [m/s], ``l_index_Ns`` [N*s], ``tissue_scale`` [-], tissue
+        parameters by name, gains by pipeline name, ``mc``/``mc_seed`` (a Monte Carlo draw
+        from the fit).
+    tissue_scale : float
+        Multiplies the environment's stiffness (γ1..γ3, or k) [-].
+    body_region : str, optional
+        ISO/TS 15066 region of the environment (spring k, free mass m_H, F_max); default the
+        criterion's region, else the upper arm.
+    nonideal : NonIdeal, optional
+        Sensor, actuator and model non-idealities (default none).
     """
     point = point or {}
     params, source, doc = load_tissue(tissue)
@@ -146,7 +157,10 @@ def sim_config(*, criterion: dict, tissue=None, case: str | None = None,
     base = SimConfig(scenario=get_scenario(scenario, **scenario_kw), tissue=params,
                      tissue_source=source, strategy=strategy, compensator=compensator,
                      l_index=tuple(float(x) for x in l_index), gains=gains_with(point),
-                     criteria=criterion, **steps)
+                     criteria=criterion,
+                     tissue_scale=float(point.get("tissue_scale", tissue_scale)),
+                     body_region=body_region,
+                     nonideal=nonideal or NonIdeal(), **steps)
     return case_config(case, base) if case is not None else base
 
 
@@ -175,7 +189,8 @@ def simulate(config: SimConfig, *, check_step: bool = False, out=None,
 def simulate_task(tissue, criteria_file: str, case: str, scenario: str, dt, out_h5: str,
                   out_json: str) -> dict:
     """One pipeline simulate item: a case with step halving, its run file and summary."""
-    config = sim_config(criterion=read_criteria(criteria_file), tissue=tissue, case=case,
-                        scenario=scenario, dt=dt)
+    criterion, inputs = read_criteria(criteria_file)
+    config = sim_config(criterion=criterion, tissue=tissue, case=case, scenario=scenario, dt=dt,
+                        body_region=inputs.get("body_region"))
     res = simulate(config, check_step=True, out=out_h5, summary_out=out_json)
     return {k: res.summary[k] for k in ("peak_force_N", "final_force_N")}

@@ -19,9 +19,10 @@ def sweep_chunk(tissue, criteria_file: str, case: str, scenario: str, dt, points
                 out_json: str) -> dict:
     """Run a chunk of sweep points (:func:`~momsafe_cli.stages.simulate.sim_config`'s
     ``point``) and write their summaries to one JSON file atomically."""
-    criterion = read_criteria(criteria_file)
+    criterion, inputs = read_criteria(criteria_file)
     configs = [sim_config(criterion=criterion, tissue=tissue, case=case, scenario=scenario,
-                          dt=dt, point=p) for p in points]
+                          dt=dt, point=p, body_region=inputs.get("body_region"))
+               for p in points]
     rows = simulate_batch(configs, workers=1)
     out = []
     for p, r in zip(points, rows):
