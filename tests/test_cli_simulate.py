@@ -22,8 +22,8 @@ def _one_line_error(res, code=2):
 
 
 def test_criteria_check_value_json():
-    res = _run("criteria", "--body-region", "upper_arm_elbow", "--transient", "--velocity",
-               "0.25", "--json")
+    res = _run("criteria", "--body-region", "upper_arm_elbow", "--contact", "transient",
+               "--velocity", "0.25", "--json")
     assert res.exit_code == 0
     rec = json.loads(res.output)
     assert rec["L_index_Ns"] == pytest.approx(12.0)
@@ -39,7 +39,7 @@ def test_criteria_writes_file(tmp_path):
 
 @pytest.mark.parametrize("args,needle", [
     (["--body-region", "elbow"], "valid regions"),
-    (["--body-region", "face", "--transient"], "not permissible"),
+    (["--body-region", "face", "--contact", "transient"], "not permissible"),
     (["--energy", "1.0", "--velocity", "0"], "velocity"),
     (["--energy", "-1"], "energy"),
     ([], "exactly one"),

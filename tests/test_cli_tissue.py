@@ -66,7 +66,7 @@ def test_tree_with_bad_subject_fits_the_good_ones(tree, tmp_path):
     shutil.copytree(tree, raw)
     rewrite_csv(raw / "S01" / "T3.csv", lambda ls: ls[:4] + ["0.1,x,1"] + ls[5:])
     out = tmp_path / "fits"
-    r = run("fit", raw, "-o", out)
+    r = run("fit", raw, "--out-dir", out)
     assert r.exit_code == 2
     assert "Traceback" not in r.output
     err = r.stderr.strip().splitlines()
@@ -76,7 +76,7 @@ def test_tree_with_bad_subject_fits_the_good_ones(tree, tmp_path):
 
 
 def test_fit_not_converging_exit_3(tree, tmp_path):
-    r = run("fit", tree / "S01", "--max-evals", "1", "-o", tmp_path / "f")
+    r = run("fit", tree / "S01", "--max-evals", "1", "--out-dir", tmp_path / "f")
     assert r.exit_code == 3
     assert "Traceback" not in r.output
     assert r.stderr.strip().count("\n") == 0 and "did not converge" in r.stderr

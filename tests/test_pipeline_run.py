@@ -74,13 +74,12 @@ def _statuses(report):
 
 @pytest.fixture(scope="module")
 def small(tmp_path_factory):
-    """A two-subject study with its report; the report's summary is kept aside because later
-    runs of the same pipeline file write the same report path."""
+    """A two-subject study with its report (in the run's folder); its summary is kept aside."""
     tmp = tmp_path_factory.mktemp("small")
     root, spec = _project(tmp, report=True)
     out = root / "out"
     first = _run(spec, out)
-    summary = report_summary_paths(root / "reports" / "small.pdf")[0].read_bytes()
+    summary = report_summary_paths(out / "small.pdf")[0].read_bytes()
     return root, spec, out, first, summary
 
 
@@ -157,7 +156,7 @@ def test_bad_subject_is_isolated(tmp_path):
     assert (out / "sims/S01/adjust.json").is_file() and (out / "sims/S02/none.json").is_file()
     assert not (out / "fits/S09").exists()
     # The report covers the good subjects and lists the failed one: never hidden.
-    summary = json.loads(report_summary_paths(root / "reports/small.pdf")[0].read_text())
+    summary = json.loads(report_summary_paths(out / "small.pdf")[0].read_text())
     assert summary["subjects"] == ["S01", "S02"]
     assert summary["verdict"]["all_passed"] is False
     assert summary["verdict"]["pipeline_failures"] >= 1
@@ -165,7 +164,7 @@ def test_bad_subject_is_isolated(tmp_path):
                for f in summary["pipeline_failures"])
     from pypdf import PdfReader
 
-    verdict = PdfReader(root / "reports/small.pdf").pages[1].extract_text()
+    verdict = PdfReader(out / "small.pdf").pages[1].extract_text()
     assert "Pipeline failures: not in this report" in verdict and "fit/S09" in verdict
 
 
@@ -193,7 +192,7 @@ def test_dry_run_and_status_write_nothing(tmp_path):
     assert result.exit_code == 0, result.output
     assert "fit/S01" in result.output and "no previous run" in result.output
     assert not out.exists()
-    result = CliRunner().invoke(cli, ["status", str(spec), "-o", str(out), "--json"])
+    result = CliRunner().invoke(cli, ["status", str(spec), "--out-dir", str(out), "--json"])
     doc = json.loads(result.output)
     assert {i["status"] for i in doc["items"]} == {"would run"}
 

@@ -128,7 +128,7 @@ def test_the_reason_names_the_code(study):
 
 def test_status_json_lists_each_stages_sources(study):
     spec, out = study
-    res = CliRunner().invoke(cli, ["status", str(spec), "-o", str(out), "--json"])
+    res = CliRunner().invoke(cli, ["status", str(spec), "--out-dir", str(out), "--json"])
     assert res.exit_code == 0, res.output
     sources = json.loads(res.output)["sources"]
     assert set(sources) == {"ingest", "fit", "criteria", "simulate", "report"}

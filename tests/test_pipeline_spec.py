@@ -28,7 +28,7 @@ def test_minimal_spec_defaults(tmp_path):
     assert spec.raw == (tmp_path / "data/raw").resolve()
     assert spec.cases == ("adjust", "none", "no-compensator", "safe-stop")
     assert spec.criteria["body_region"] == "upper_arm_elbow"
-    assert spec.report_output == (tmp_path / "reports/x.pdf").resolve()
+    assert spec.report_path(tmp_path / "out") == (tmp_path / "out/x.pdf").resolve()
     assert not spec.has_sweep and spec.sweep_points() == []
 
 

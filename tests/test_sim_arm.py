@@ -8,10 +8,14 @@ import pytest
 from momsafe_cli.errors import ParameterError
 from momsafe_cli.robot.arm import TABLE_II, ArmParams, free_energy_history
 
-pin = pytest.importorskip("pinocchio")
+
+def _pinocchio():
+    return pytest.importorskip(
+        "pinocchio", reason="the Pinocchio cross-check needs the verify extra: "
+                            "pip install '.[test,verify]'")
 
 
-def _pin_model(arm: ArmParams):
+def _pin_model(pin, arm: ArmParams):
     model = pin.Model()
     model.gravity.linear = np.array([0.0, -arm.g, 0.0])
     j1 = model.addJoint(0, pin.JointModelRZ(), pin.SE3.Identity(), "joint1")
@@ -34,7 +38,8 @@ ARMS = [TABLE_II,
 
 @pytest.mark.parametrize("arm", ARMS, ids=["table2", "general"])
 def test_dynamics_match_pinocchio(arm):
-    model, fid = _pin_model(arm)
+    pin = _pinocchio()
+    model, fid = _pin_model(pin, arm)
     data = model.createData()
     rng = np.random.default_rng(1)
     for _ in range(25):

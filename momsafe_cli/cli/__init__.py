@@ -8,11 +8,10 @@ Subcommands live in their own modules and are imported only when used, so that
 from __future__ import annotations
 
 import importlib
-import logging
 
 import click
 
-from momsafe_cli import __version__
+from momsafe_cli.cli.options import common_options
 
 #: name -> "module:attribute" of every subcommand (imported lazily).
 COMMANDS = {
@@ -47,6 +46,18 @@ class LazyGroup(click.Group):
             return getattr(importlib.import_module(module), attr)
         return super().get_command(ctx, name)
 
+    def format_commands(self, ctx, formatter):
+        """The command list with each command's first paragraph whole (click cuts it at 45
+        characters with "...")."""
+        rows = []
+        for name in self.list_commands(ctx):
+            cmd = self.get_command(ctx, name)
+            if cmd is not None and not cmd.hidden:
+                rows.append((name, cmd.get_short_help_str(limit=10_000)))
+        if rows:
+            with formatter.section("Commands"):
+                formatter.write_dl(rows)
+
     def invoke(self, ctx):
         from momsafe_cli.errors import MomsafeError
 
@@ -60,25 +71,25 @@ class LazyGroup(click.Group):
 
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
-@click.version_option(__version__, prog_name="momsafe")
-@click.option("-v", "--verbose", count=True, help="More logging (-v info, -vv debug).")
-def cli(verbose: int) -> None:
+@common_options
+def cli() -> None:
     """momsafe: is a clamped human kept safe by a momentum-bounding robot controller?
 
     \b
-    The whole study on the bundled data (writes reports/upper_arm_validation.pdf):
+    The whole study on the bundled data (writes
+    out/upper_arm_validation/upper_arm_validation.pdf and prints the verdict):
       momsafe run
     Stage by stage:
       momsafe ingest data/raw -o out/run/store.h5
-      momsafe fit out/run/store.h5 -o out/run/fits
-      momsafe criteria --body-region upper_arm_elbow --transient -o out/run/criteria.json
+      momsafe fit out/run/store.h5 --out-dir out/run/fits
+      momsafe criteria --body-region upper_arm_elbow --contact transient \\
+          -o out/run/criteria.json
       momsafe simulate --tissue out/run/fits/S01/fit.json --body-region upper_arm_elbow \\
           -o out/run/sims/S01/adjust.h5          (for every subject; other cases optional)
-      momsafe report out/run -o reports/run.pdf
+      momsafe report out/run                   (writes out/run/run.pdf)
+
+    -v, -q and --version work on every command; `momsafe COMMAND -h` shows its options.
     """
-    # -v raises momsafe's own loggers only; libraries (matplotlib, fontTools, dask) stay quiet.
-    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    logging.getLogger("momsafe_cli").setLevel(max(logging.WARNING - 10 * verbose, logging.DEBUG))
 
 
 def main() -> None:

@@ -4,34 +4,36 @@ from __future__ import annotations
 
 import click
 
+from momsafe_cli.cli.options import common_options, contact_option
+
 
 @click.command()
+@common_options
 @click.option("--energy", type=float, default=None, help="Energy limit E_index [J].")
 @click.option("--body-region", "region", default=None,
               help="ISO/TS 15066 body region (e.g. upper_arm_elbow); E = (f_t F_max)^2 / (2k).")
-@click.option("--transient/--quasi-static", default=True, show_default=True,
-              help="Contact type for --body-region: transient (f_t = 2) or quasi-static (f_t = 1).")
+@contact_option("Contact type for --body-region: transient (f_t = 2) or quasi-static "
+                "(f_t = 1).")
 @click.option("--velocity", type=float, default=0.25, show_default=True,
               help="Contact velocity v_c [m/s].")
 @click.option("--json", "as_json", is_flag=True, help="Print the JSON record.")
 @click.option("-o", "--out", "out", type=click.Path(dir_okay=False), default=None,
               help="Also write the JSON record to this file.")
-def criteria(energy, region, transient, velocity, as_json, out):
+def criteria(energy, region, contact, velocity, as_json, out):
     """Momentum limit L_index = 2 E_index / v_c [N*s] from an energy or a body region.
 
     \b
     Examples:
-      momsafe criteria --body-region upper_arm_elbow --transient --velocity 0.25
+      momsafe criteria --body-region upper_arm_elbow --contact transient --velocity 0.25
       momsafe criteria --energy 1.25 --velocity 0.25 --json
-      momsafe criteria --body-region chest --quasi-static -o out/criteria.json
+      momsafe criteria --body-region chest --contact quasi-static -o out/criteria.json
     """
     import json
 
     from momsafe_cli.criteria import criterion_inputs
     from momsafe_cli.stages.criteria import criteria as criteria_stage
 
-    inputs = criterion_inputs(energy=energy, body_region=region,
-                              contact="transient" if transient else "quasi-static",
+    inputs = criterion_inputs(energy=energy, body_region=region, contact=contact,
                               velocity=velocity)
     rec = criteria_stage(inputs, out)
     if as_json:

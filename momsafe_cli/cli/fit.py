@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import click
 
+from momsafe_cli.cli.options import common_options, out_dir_option, progress_kwargs
+
 
 def _table(doc: dict) -> str:
     lines = [f"subject {doc['subject']}  model {doc['model']}  trials {doc['n_trials']}  "
@@ -28,9 +30,9 @@ def _table(doc: dict) -> str:
 
 
 @click.command()
+@common_options
 @click.argument("path", type=click.Path(exists=True))
-@click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False), default=None,
-              help="Write OUT/<subject>/fit.json [default: fits/ beside a store, else out/fits].")
+@out_dir_option("Write DIR/<subject>/fit.json [default: fits/ beside a store, else out/fits].")
 @click.option("--model", type=click.Choice(["ode", "closed-form"]), default="ode",
               show_default=True, help="Rate form (any history) or the paper's closed form.")
 @click.option("--bootstrap", "n_bootstrap", type=click.IntRange(min=0), default=0,
@@ -42,7 +44,8 @@ def _table(doc: dict) -> str:
               help="Use every N-th sample in the residual (model still integrated at full rate).")
 @click.option("--max-evals", "max_nfev", type=click.IntRange(min=1), default=None,
               help="Cap on model evaluations; a fit that hits it fails (exit 3).")
-@click.option("--json", "as_json", is_flag=True, help="Print fit.json to stdout (a list for a tree).")
+@click.option("--json", "as_json", is_flag=True,
+              help="Print fit.json to stdout (a list for a tree).")
 @click.option("--no-write", is_flag=True, help="Fit and print only; write no files.")
 def fit(path, out_dir, model, n_bootstrap, bootstrap_method, seed, decimate, max_nfev, as_json,
         no_write):
@@ -54,19 +57,18 @@ def fit(path, out_dir, model, n_bootstrap, bootstrap_method, seed, decimate, max
 
     \b
     Examples:
-      momsafe fit out/store.h5 -o out/fits
+      momsafe fit out/store.h5 --out-dir out/fits
       momsafe fit data/raw/S01 --json
-      momsafe fit data/raw --bootstrap 100 -o out/fits
+      momsafe fit data/raw --bootstrap 100 --out-dir out/fits
     """
     import json
-    import sys
 
     from tqdm import tqdm
 
     from momsafe_cli.stages.fit import fit as fit_stage
 
     def bar(items):
-        return tqdm(items, desc="fit", unit="subject", file=sys.stderr, disable=None, leave=False)
+        return tqdm(items, desc="fit", unit="subject", **progress_kwargs())
 
     report = fit_stage(path, out_dir, model=model, n_bootstrap=n_bootstrap,
                      bootstrap_method=bootstrap_method, seed=seed, max_nfev=max_nfev,

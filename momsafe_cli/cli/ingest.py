@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import click
 
+from momsafe_cli.cli.options import common_options
+
 
 @click.command()
+@common_options
 @click.argument("raw", type=click.Path(exists=True))
 @click.option("-o", "--out", "out", type=click.Path(dir_okay=False), default=None,
               help="Store to write [default: out/store.h5].")

@@ -4,12 +4,16 @@ from __future__ import annotations
 
 import click
 
+from momsafe_cli.cli.options import common_options
+
 
 @click.command()
+@common_options
 @click.argument("run_dir", type=click.Path(file_okay=False))
 @click.option("-o", "--out", "out", type=click.Path(dir_okay=False), default=None,
-              help="PDF to write [default: reports/<RUN_DIR name>.pdf]; NAME.summary.json and "
-                   "NAME.summary.csv go beside it.")
+              metavar="FILE",
+              help="PDF to write [default: RUN_DIR/<pipeline name>.pdf, the file `momsafe run` "
+                   "writes]; NAME.summary.json and NAME.summary.csv go beside it.")
 @click.option("--title", default=None, help="Cover title [default: momsafe validation report].")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary (summary.json).")
 @click.option("--strict", is_flag=True,
@@ -20,34 +24,40 @@ def report(run_dir, out, title, as_json, strict):
     One PDF: cover, verdict table, tissue fits against Table I and the truth, the criterion,
     the closed loop (paper Fig. 7 style), observer validation against the true momentum and
     eq. 16, the strategy comparison and the full configuration.  A check that fails is shown
-    as failed; the exit code is 0 unless --strict is given.
+    as failed; the exit code is 0 unless --strict is given.  The PDF goes inside RUN_DIR,
+    named after the pipeline that made it (RUN_DIR/pipeline.json; RUN_DIR's own name when the
+    stages were run one by one), unless -o says otherwise.
 
     \b
     Examples:
-      momsafe run pipelines/upper_arm_validation.toml -o out/upper_arm_validation
-      momsafe report out/upper_arm_validation -o reports/upper_arm_validation.pdf
+      momsafe run pipelines/upper_arm_validation.toml --out-dir out/upper_arm_validation
+      momsafe report out/upper_arm_validation    # out/upper_arm_validation/upper_arm_validation.pdf
       momsafe report out/upper_arm_validation -o reports/uav.pdf --json
       momsafe report out/upper_arm_validation --strict   # exit 1 if a check fails
     """
     import json
-    from pathlib import Path
+    import logging
 
+    from momsafe_cli.cli.verdict import all_passed, verdict_line
+    from momsafe_cli.pipeline.spec import default_report_path
     from momsafe_cli.report import build_report
 
+    log = logging.getLogger(__name__)
     if out is None:
-        out = str(Path("reports") / f"{Path(run_dir).resolve().name}.pdf")
+        out = str(default_report_path(run_dir))
+    log.info("report: reading the run in %s", run_dir)
     summary = build_report(run_dir, out, title=title)
-    v = summary["verdict"]
+    o = summary["outputs"]
+    log.info("report: %d subjects, %d checks; wrote %s, %s and %s in %.1f s",
+             len(summary["subjects"]), len(summary["checks"]), o["pdf"], o["summary_json"],
+             o["summary_csv"], summary["render_s"])
     if as_json:
         doc = {k: x for k, x in summary.items() if k not in ("outputs", "render_s")}
         click.echo(json.dumps(doc, indent=2, ensure_ascii=False))
     else:
-        o = summary["outputs"]
         click.echo(f"report written to {o['pdf']} ({len(summary['pages'])} pages, "
                    f"{summary['render_s']:.1f} s); numbers in {o['summary_json']} and "
                    f"{o['summary_csv']}")
-        status = "all passed" if v["all_passed"] else "FAILED: " + ", ".join(v["failed_checks"])
-        click.echo(f"verdict: {v['passed']} of {v['n_checks']} checks passed, {v['failed']} "
-                   f"failed ({status})")
-    if strict and not v["all_passed"]:
+        click.echo(f"verdict: {verdict_line(summary)}")
+    if strict and not all_passed(summary):
         raise SystemExit(1)

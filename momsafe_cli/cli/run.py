@@ -6,12 +6,23 @@ import contextlib
 
 import click
 
-DEFAULT_PIPELINE = "pipelines/upper_arm_validation.toml"
+from momsafe_cli.cli.options import common_options, out_dir_option, progress_kwargs, verbosity
 
-_pipeline_arg = click.argument("pipeline", required=False, default=DEFAULT_PIPELINE,
+_pipeline_arg = click.argument("pipeline", required=False, default=None,
                                type=click.Path(dir_okay=False))
-_out_opt = click.option("-o", "--out", "out", type=click.Path(file_okay=False), default=None,
-                        help="Output directory [default: out/<pipeline name>].")
+_out_opt = out_dir_option("Output folder of the run [default: out/<pipeline name> in the "
+                          "project root].")
+
+
+def _load(pipeline):
+    """The pipeline spec (the default study of the project around the current folder when none
+    is named), its deprecation notes printed on stderr."""
+    from momsafe_cli.pipeline.spec import find_default_pipeline, load_spec
+
+    spec = load_spec(pipeline if pipeline is not None else find_default_pipeline())
+    for note in spec.deprecations:
+        click.echo(f"warning: {spec.path}: {note}", err=True)
+    return spec
 
 
 def _out_dir(spec, out):
@@ -36,29 +47,40 @@ def _table(report, verbose: bool) -> str:
 
 
 def _status_table(report) -> str:
+    """One row per item; the reason only when it says more than the status (why it would
+    run), not "up to date" twice."""
     lines = [f"{'item':<34} {'status':<11} reason"]
     for it in report.items:
-        lines.append(f"{it.id:<34} {it.status:<11} {it.decision.reason}")
+        reason = it.decision.reason if it.decision.run else ""
+        lines.append(f"{it.id:<34} {it.status:<11} {reason}".rstrip())
     n = sum(1 for it in report.items if it.decision.run)
     lines.append(f"{n} of {len(report.items)} items would run")
+    if report.report_path is not None:
+        lines.append(f"report: {report.report_path}")
     return "\n".join(lines)
 
 
 def _progress_factory():
     from tqdm import tqdm
 
+    options = progress_kwargs()
+
     @contextlib.contextmanager
     def progress(stage, total):
-        with tqdm(total=total, desc=f"{stage:<9}", unit="item", leave=False,
-                  disable=None) as bar:
+        with tqdm(total=total, desc=f"{stage:<9}", unit="item", **options) as bar:
             yield bar
 
     return progress
 
 
 @click.command()
+@common_options
 @_pipeline_arg
 @_out_opt
+@click.option("--report", "report_file", type=click.Path(dir_okay=False), default=None,
+              metavar="FILE",
+              help="Write the report to this PDF [default: [report] output, else "
+                   "<out-dir>/<pipeline name>.pdf].")
 @click.option("--workers", type=int, default=1, show_default=True,
               help="Worker processes (local) or Dask workers (local cluster).")
 @click.option("--executor", type=click.Choice(["local", "dask"]), default="local",
@@ -67,63 +89,87 @@ def _progress_factory():
               help="Dask scheduler address (with --executor dask; default: a local cluster).")
 @click.option("--force", is_flag=True, help="Recompute every stage.")
 @click.option("--dry-run", is_flag=True, help="Say what would run and why; run nothing.")
+@click.option("--strict", is_flag=True,
+              help="Exit 1 when a check of the report fails (default: exit 0 and print the "
+                   "verdict).")
 @click.option("--json", "as_json", is_flag=True, help="Print the run record as JSON.")
-@click.pass_context
-def run(ctx, pipeline, out, workers, executor, scheduler, force, dry_run, as_json):
-    """Run a pipeline: ingest, fit, criteria, simulate (and sweep), report.
+def run(pipeline, out_dir, report_file, workers, executor, scheduler, force, dry_run, strict,
+        as_json):
+    """Run a pipeline: ingest, fit, criteria, simulate (and sweep), report; print the verdict.
 
     Stages whose inputs, options and momsafe version are unchanged are reused; every rerun
     says why.  A failing subject or sweep point does not stop the others: the run ends with
-    the list of failures and exit code 1.  Killed runs resume where they stopped.
+    the list of failures and exit code 1.  Killed runs resume where they stopped.  The report
+    goes into the output folder as <pipeline name>.pdf unless [report] output or --report says
+    otherwise; the last line is what its checks found.  Without PIPELINE, the project's
+    pipelines/upper_arm_validation.toml (found from any folder inside the project).
 
     \b
     Examples:
-      momsafe run                                   # pipelines/upper_arm_validation.toml
+      momsafe run                  # -> out/upper_arm_validation/upper_arm_validation.pdf
       momsafe run pipelines/lindex_velocity_sweep.toml --workers 2
+      momsafe run --out-dir out/other --report reports/other.pdf
       momsafe run --dry-run
+      momsafe run --strict         # exit 1 if a check fails
       momsafe run --executor dask --scheduler tcp://scheduler.example.org:8786
     """
     import json
 
+    from momsafe_cli.cli.verdict import all_passed, read_summary, verdict_line
     from momsafe_cli.errors import PipelineFailed
     from momsafe_cli.pipeline import runner
     from momsafe_cli.pipeline.executor import Executor
-    from momsafe_cli.pipeline.spec import load_spec
 
-    spec = load_spec(pipeline)
-    out_dir = _out_dir(spec, out)
+    spec = _load(pipeline)
+    if report_file is not None:
+        spec = spec.with_report(report_file)
+    out = _out_dir(spec, out_dir)
     if dry_run:
-        report = runner.status(spec, out_dir, force=force)
+        report = runner.status(spec, out, force=force)
         click.echo(json.dumps(report.to_dict(), indent=1) if as_json else _status_table(report))
         return
     with Executor(executor, workers, scheduler) as ex:
-        report = runner.run(spec, out_dir, ex, force=force, progress=_progress_factory())
-    verbose = ctx.find_root().params.get("verbose", 0) > 0
-    click.echo(json.dumps(report.to_dict(), indent=1) if as_json else _table(report, verbose))
-    if report.report_path and report.report_path.exists() and not as_json:
-        click.echo(f"report: {report.report_path}")
+        report = runner.run(spec, out, ex, force=force, progress=_progress_factory())
+    # The summary beside the PDF, whether the report ran now or was reused.
+    summary = read_summary(report.report_path) if report.report_path else None
+    if as_json:
+        doc = report.to_dict()
+        doc["verdict"] = summary["verdict"] if summary else None
+        doc["verdict_line"] = verdict_line(summary) if summary else None
+        click.echo(json.dumps(doc, indent=1))
+    else:
+        click.echo(_table(report, verbosity() > 0))
+        if summary is not None:
+            click.echo(f"report: {report.report_path}")
+            click.echo(f"verdict: {verdict_line(summary)}")
     if report.failures:
         names = ", ".join(it.id for it in report.failures)
         raise PipelineFailed(f"{len(report.failures)} item(s) failed or were skipped: {names}")
+    if strict and summary is not None and not all_passed(summary):
+        raise SystemExit(1)
 
 
 @click.command()
+@common_options
 @_pipeline_arg
 @_out_opt
 @click.option("--json", "as_json", is_flag=True, help="Print as JSON.")
-def status(pipeline, out, as_json):
-    """Say, for each stage item of a pipeline, whether it would run and why.
+def status(pipeline, out_dir, as_json):
+    """Say, for each stage item of a pipeline's run, whether it would run and why.
+
+    The run is the one in --out-dir (default out/<pipeline name>); its report is the one that
+    run builds.
 
     \b
     Examples:
       momsafe status
+      momsafe status --out-dir out/other
       momsafe status pipelines/lindex_velocity_sweep.toml --json
     """
     import json
 
     from momsafe_cli.pipeline import runner
-    from momsafe_cli.pipeline.spec import load_spec
 
-    spec = load_spec(pipeline)
-    report = runner.status(spec, _out_dir(spec, out))
+    spec = _load(pipeline)
+    report = runner.status(spec, _out_dir(spec, out_dir))
     click.echo(json.dumps(report.to_dict(), indent=1) if as_json else _status_table(report))

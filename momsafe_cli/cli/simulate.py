@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import click
 
+from momsafe_cli.cli.options import common_options, contact_option
+
 
 def _parse_l_index(text):
     from momsafe_cli.errors import ConfigError
@@ -29,8 +31,7 @@ def _text(summary, diag):
         f"{f(s['free_motion_peak_estimated_momentum_Ns'])} N*s "
         f"({f(diag['free_motion_false_alarm_fraction'], '{:.0%}')} of L_index)",
         f"  contact: peak |L_c| {f(s['peak_contact_momentum_Ns'])} N*s (estimated "
-        f"{f(s['peak_estimated_momentum_Ns'])} N*s), adjustment engaged at "
-        f"{f(s['adjust_engaged_s'])} s",
+        f"{f(s['peak_estimated_momentum_Ns'])} N*s)" + _engaged(s),
         f"  force: peak {f(s['peak_force_N'])} N, final {f(s['final_force_N'])} N; final "
         f"position ({f(s['final_position_mm'][0], '{:.2f}')}, "
         f"{f(s['final_position_mm'][1], '{:.2f}')}) mm; steady "
@@ -43,12 +44,21 @@ def _text(summary, diag):
         lines.append(f"  safe stop at {diag['safe_stop_s']:.4f} s")
     sh = diag.get("step_halving")
     if sh is not None:
-        lines.append(f"  step halving (dt/2): peak |L_c| changes by {f(sh['relative_change'], '{:.3%}')}"
-                     f" (bound {sh['tolerance']:.0%})")
+        lines.append(f"  step halving (dt/2): peak |L_c| changes by "
+                     f"{f(sh['relative_change'], '{:.3%}')} (bound {sh['tolerance']:.0%})")
     return "\n".join(lines)
 
 
+def _engaged(summary) -> str:
+    """When the adjustment loop (eq. 18) engaged; nothing for strategies without it."""
+    if summary["strategy"] != "adjust":
+        return ""
+    t = summary["adjust_engaged_s"]
+    return ", adjustment never engaged" if t is None else f", adjustment engaged at {t:.4g} s"
+
+
 @click.command()
+@common_options
 @click.option("--scenario", default="paper-clamp", show_default=True, help="Scenario name.")
 @click.option("--tissue", "tissue_spec", default="table1", show_default=True,
               help="Tissue: 'table1' (paper Table I) or a fit.json from `momsafe fit`.")
@@ -62,8 +72,7 @@ def _text(summary, diag):
               help="Derive L_index = 2E/v_c from an energy limit [J] instead.")
 @click.option("--body-region", "region", default=None,
               help="Derive L_index from an ISO/TS 15066 body region instead.")
-@click.option("--transient/--quasi-static", default=True, show_default=True,
-              help="Contact type for --body-region.")
+@contact_option("Contact type for --body-region.")
 @click.option("--velocity", type=float, default=0.25, show_default=True,
               help="Contact velocity v_c [m/s]: the approach (M-III) speed and the v_c of "
                    "L_index = 2E/v_c.")
@@ -83,7 +92,7 @@ def _text(summary, diag):
                    "(numerical convergence, MODEL.md §6; bound 1 %).")
 @click.option("--json", "as_json", is_flag=True, help="Print the JSON summary.")
 def simulate(scenario, tissue_spec, strategy, no_compensator, l_index, energy, region,
-             transient, velocity, duration, dt, record_dt, out, plot, check_step, as_json):
+             contact, velocity, duration, dt, record_dt, out, plot, check_step, as_json):
     """Simulate the 2-DOF arm clamping a human upper arm under the momentum controller.
 
     The defaults reproduce the paper: paper-clamp, Table I tissue, adjust, compensator on,
@@ -94,13 +103,11 @@ def simulate(scenario, tissue_spec, strategy, no_compensator, l_index, energy, r
       momsafe simulate --json
       momsafe simulate --strategy none --no-compensator -o out/none-nocomp.h5
       momsafe simulate --tissue out/fits/S01/fit.json --strategy safe-stop --json
-      momsafe simulate --body-region upper_arm_elbow --transient --velocity 0.2
+      momsafe simulate --body-region upper_arm_elbow --contact transient --velocity 0.2
       momsafe simulate --check-step --json
       momsafe simulate --strategy none --plot out/none.png
     """
     import json
-
-    from momsafe_cli.errors import ConfigError
 
     if plot:
         from momsafe_cli.report.figures import figure_format
@@ -113,8 +120,7 @@ def simulate(scenario, tissue_spec, strategy, no_compensator, l_index, energy, r
     if l_index is None and energy is None and region is None:
         l_index = "10"  # the paper's L_index = [10, 10] N*s
     inputs = criterion_inputs(l_index=_parse_l_index(l_index) if l_index is not None else None,
-                              energy=energy, body_region=region,
-                              contact="transient" if transient else "quasi-static",
+                              energy=energy, body_region=region, contact=contact,
                               velocity=velocity)
     cfg = sim_config(criterion=criterion_record(inputs), tissue=tissue_spec, scenario=scenario,
                      strategy=strategy, compensator=not no_compensator, velocity=velocity,

@@ -18,21 +18,20 @@ import fnmatch
 import functools
 import json
 import logging
-import math
 import signal
 import threading
 import time
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 from momsafe_cli import layout
 from momsafe_cli.atomic import guard_not_raw, sha256_file, write_text_atomic
 from momsafe_cli.errors import ConfigError, InputError
 from momsafe_cli.pipeline.cache import Cache, Decision, canonical_hash
-from momsafe_cli.pipeline.sources import fingerprint, reached_modules
 from momsafe_cli.pipeline.executor import Executor
+from momsafe_cli.pipeline.sources import fingerprint, reached_modules
 from momsafe_cli.pipeline.spec import PipelineSpec
 from momsafe_cli.rawdata import subject_dirs
 from momsafe_cli.report.build import build_report
@@ -223,8 +222,8 @@ def _plan(spec: PipelineSpec, out: Path) -> list[Item]:
                           ([(s, str(it.outputs[0])) for s, it in chunks], str(merged)),
                           deps=[it.id for _, it in chunks], local=True))
 
-    if spec.report_output is not None:
-        pdf = spec.report_output
+    pdf = spec.report_path(out)
+    if pdf is not None:
         items.append(Item("report", spec.name, {}, {"output": str(pdf), "name": spec.name},
                           [pdf, *layout.report_summary_paths(pdf)],
                           functools.partial(build_report, title=spec.name), (str(out), str(pdf)),
@@ -279,7 +278,7 @@ def status(spec: PipelineSpec, out_dir, force: bool = False, read_source=None) -
     out = Path(out_dir)
     items = plan(spec, out, read_source)
     _decide(items, Cache(out), force)
-    return RunReport(out, items, spec.report_output)
+    return RunReport(out, items, spec.report_path(out))
 
 
 def run(spec: PipelineSpec, out_dir, executor, force: bool = False,
@@ -384,7 +383,7 @@ def _run_stages(spec, out, items, cache, executor, force, progress, interrupted)
                     ex.map(_call, [(it.task, it.args) for it in batch],
                            functools.partial(_finished, batch, cache, bar, interrupted))
         seconds[stage] = round(time.perf_counter() - started, 3)
-    return RunReport(out, items, spec.report_output, seconds)
+    return RunReport(out, items, spec.report_path(out), seconds)
 
 
 def _finished(batch: list, cache: Cache, bar, interrupted, index: int, outcome) -> None:
@@ -399,20 +398,36 @@ def _finished(batch: list, cache: Cache, bar, interrupted, index: int, outcome) 
 def _finish(it: Item, outcome, cache: Cache) -> None:
     """Record a finished item at once: its stamp after its outputs, or its failure."""
     if outcome.ok:
-        it.status, it.value = "ran", outcome.value
-        if it.stage == "ingest" and outcome.value.failures:
-            it.message = f"{len(outcome.value.failures)} subject(s) rejected"
+        value, seconds = outcome.value
+        it.status, it.value = "ran", value
+        if it.stage == "ingest" and value.failures:
+            it.message = f"{len(value.failures)} subject(s) rejected"
             # Not stamped: the rejected subjects are re-read and re-reported next run.
         else:
             cache.record(it.stage, it.name.replace("/", "__"), it.inputs, it.options,
                          it.outputs)
+        log.info("%s: ran in %.2f s%s", it.id, seconds, _wrote(it))
     else:
         it.status, it.message = "failed", outcome.error
+        log.info("%s: failed: %s", it.id, outcome.error)
         _remove_stale(it, cache)
 
 
+def _wrote(it: Item) -> str:
+    """What a finished report item wrote (the report module is not the runner's to log from;
+    the other stages log their own outputs)."""
+    if it.stage != "report" or not isinstance(it.value, dict):
+        return ""
+    o = it.value.get("outputs", {})
+    return (f"; wrote {o.get('pdf')} ({len(it.value.get('pages', []))} pages), "
+            f"{o.get('summary_json')} and {o.get('summary_csv')}")
+
+
 def _call(task, args):
-    return task(*args)
+    """Run one item's task where the executor put it; its value and its duration [s]."""
+    started = time.perf_counter()
+    value = task(*args)
+    return value, time.perf_counter() - started
 
 
 def failed_ingest(by_id: dict) -> dict:

@@ -14,9 +14,9 @@ Example (``pipelines/upper_arm_validation.toml``)::
     bootstrap = 0
 
     [criteria]
-    body_region = "upper_arm_elbow"   # or: energy_J = 1.5   or: l_index_Ns = [10, 10]
+    body_region = "upper_arm_elbow"   # or: energy = 1.5 [J]   or: l_index = [10, 10] [N*s]
     contact = "transient"             # transient | quasi-static
-    velocity_m_s = 0.25
+    velocity = 0.25                   # contact velocity v_c [m/s]
 
     [simulate]
     scenario = "paper-clamp"
@@ -24,20 +24,25 @@ Example (``pipelines/upper_arm_validation.toml``)::
     tissue = "fit"            # fit (each subject's fitted tissue) | table1
 
     [sweep]                   # optional: summary-only runs of the adjust case
-    l_index_Ns = [5.0, 10.0, 15.0]
-    v_c_m_s = { start = 0.1, stop = 0.4, num = 4 }
+    l_index = [5.0, 10.0, 15.0]                  # [N*s]
+    velocity = { start = 0.1, stop = 0.4, num = 4 }   # v_c [m/s]
     monte_carlo = { samples = 20, seed = 1 }   # tissue drawn from each fit's 95 % CIs
     gains = { Kp = [1200, 1600] }              # Kp, Kd, K1, K2, gc (both axes)
     tissue = { c2 = [0.3, 0.4] }               # gamma1..c3, replacing the fitted value
 
-    [report]
-    output = "reports/upper_arm_validation.pdf"
+    [report]                  # optional
+    output = "reports/upper_arm_validation.pdf"   # default: <output folder>/<name>.pdf
 
-Every unknown key and every bad value is reported with the file and the expected form.
+Every unknown key and every bad value is reported with the file and the expected form.  Keys
+are unit-less, their units documented (docs/pipelines.md); the old unit-suffixed spellings
+(:data:`RENAMED`) are accepted for one release, each with a note in
+:attr:`PipelineSpec.deprecations`.  The internal form (``criteria``, sweep points) keeps the
+unit-suffixed names, so the records a run writes do not change.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 import tomllib
@@ -57,6 +62,14 @@ _FIT_MODELS = ("ode", "closed-form")
 MAX_SWEEP_POINTS = 1_000_000
 _CONTACTS = ("transient", "quasi-static")
 _TISSUES = ("fit", "table1")
+#: The default study, relative to the project root.
+DEFAULT_PIPELINE = Path("pipelines") / "upper_arm_validation.toml"
+
+#: Old spellings of pipeline keys, accepted for one release: section -> {old key: new key}.
+RENAMED = {
+    "criteria": {"velocity_m_s": "velocity", "energy_J": "energy", "l_index_Ns": "l_index"},
+    "sweep": {"v_c_m_s": "velocity", "l_index_Ns": "l_index"},
+}
 
 
 @dataclass(frozen=True)
@@ -90,12 +103,29 @@ class PipelineSpec:
     monte_carlo_samples: int = 0
     monte_carlo_seed: int = 0
     sweep_chunk: int = 50
-    report_output: Path | None = None
+    report_output: Path | None = None  # [report] output or --report; None: in the run folder
+    report_enabled: bool = True
+    deprecations: tuple[str, ...] = ()  # one note per old key spelling the file used
 
     @property
     def default_out(self) -> Path:
-        """Where a run writes when no ``-o`` is given: ``<root>/out/<name>``."""
+        """Where a run writes when no ``--out-dir`` is given: ``<root>/out/<name>``."""
         return self.root / "out" / self.name
+
+    def report_path(self, out_dir) -> Path | None:
+        """The report a run into ``out_dir`` builds: ``[report] output`` (or ``--report``) if
+        given, else ``<out_dir>/<name>.pdf``; None when ``[report] enabled = false``."""
+        if not self.report_enabled:
+            return None
+        if self.report_output is not None:
+            return self.report_output
+        return Path(out_dir).resolve() / f"{self.name}.pdf"
+
+    def with_report(self, path) -> PipelineSpec:
+        """This spec with its report written to ``path`` (``momsafe run --report``; enables
+        the report even when the file says ``enabled = false``)."""
+        return dataclasses.replace(self, report_output=_report_file(path, str(path), "--report"),
+                                   report_enabled=True)
 
     @property
     def has_sweep(self) -> bool:
@@ -137,6 +167,24 @@ def _take(table: dict, allowed: dict, path, section: str) -> dict:
             forms = ", ".join(f"{k} ({v})" for k, v in allowed.items())
             raise _err(path, f"unknown key '{key}' in [{section}]; expected one of: {forms}")
     return table
+
+
+def _take_renamed(table, allowed: dict, path, section: str, notes: list) -> tuple[dict, dict]:
+    """:func:`_take` after renaming the old spellings of :data:`RENAMED` (a note in ``notes``
+    for each); also returns new key -> the spelling the file used (for error messages)."""
+    if not isinstance(table, dict):
+        raise _err(path, f"[{section}] must be a table")
+    out: dict = {}
+    spelled: dict = {}
+    for key, value in table.items():
+        new = RENAMED.get(section, {}).get(key, key)
+        if new in out:
+            raise _err(path, f"[{section}] gives both {spelled[new]} and {key}: keep {new}")
+        out[new], spelled[new] = value, key
+        if new != key:
+            notes.append(f"[{section}] {key} is deprecated and will be removed in the next "
+                         f"release; use {new}")
+    return _take(out, allowed, path, section), spelled
 
 
 def _number(value, path, where, *, positive=True, integer=False) -> float:
@@ -196,6 +244,55 @@ def _check_step(dt_s, gains: dict, path) -> None:
                          f"fastest loop rate {rate:g} 1/s: use dt_s <= {MAX_STEP_RATE / rate:g}")
 
 
+def _report_file(target, given: str, where: str, spec_path=None) -> Path:
+    """A report PDF path, checked: ends in .pdf and is not under data/raw."""
+    def err(message):
+        return _err(spec_path, message) if spec_path is not None else ConfigError(message)
+
+    if not str(given).endswith(".pdf"):
+        raise err(f"{where} must be a path ending in .pdf, got {given!r}")
+    try:
+        return guard_not_raw(target)
+    except InputError:
+        raise err(f"{where} {given!r} is under data/raw (raw data is read-only)") from None
+
+
+def default_report_path(run_dir) -> Path:
+    """Where the report of a run folder goes when no file is named: ``RUN_DIR/<name>.pdf``,
+    ``<name>`` the pipeline's (``RUN_DIR/pipeline.json``) or else the folder's own name —
+    the same file ``momsafe run`` writes into the folder."""
+    import json
+
+    from momsafe_cli.layout import PIPELINE_RECORD
+
+    run_dir = Path(run_dir)
+    try:
+        name = json.loads((run_dir / PIPELINE_RECORD).read_text(encoding="utf-8"))["name"]
+    except (OSError, ValueError, KeyError, TypeError):
+        name = None
+    if not isinstance(name, str) or not name.strip() or "/" in name:
+        name = run_dir.resolve().name
+    return run_dir / f"{name}.pdf"
+
+
+def find_default_pipeline(start=None) -> Path:
+    """The default study (:data:`DEFAULT_PIPELINE`) of the project holding ``start`` (the
+    current folder by default): looked up in ``start`` and each of its parents.
+
+    Raises
+    ------
+    ConfigError
+        No parent holds it: names where it looked and how to name a pipeline file.
+    """
+    here = Path(start if start is not None else Path.cwd()).resolve()
+    for folder in (here, *here.parents):
+        candidate = folder / DEFAULT_PIPELINE
+        if candidate.is_file():
+            return candidate
+    raise ConfigError(f"no pipeline file given and no {DEFAULT_PIPELINE} in {here} or any "
+                      "folder above it: name one, e.g. momsafe run path/to/study.toml")
+
+
 def find_root(path: Path) -> Path:
     """The project root for a pipeline file: the parent of ``pipelines/``, else its folder."""
     folder = path.parent
@@ -253,25 +350,29 @@ def load_spec(path) -> PipelineSpec:
         raise _err(path, "[fit] bootstrap must be >= 0")
     seed = _number(fit.get("seed", 0), path, "[fit] seed", positive=False, integer=True)
 
-    crit = _take(doc.get("criteria", {}),
-                 {"body_region": "ISO/TS 15066 region", "energy_J": "number > 0",
-                  "l_index_Ns": "number or [x, y]", "contact": "|".join(_CONTACTS),
-                  "velocity_m_s": "number > 0"}, path, "criteria")
-    given = [k for k in ("body_region", "energy_J", "l_index_Ns") if k in crit]
+    notes: list[str] = []
+    crit, said = _take_renamed(doc.get("criteria", {}),
+                               {"body_region": "ISO/TS 15066 region", "energy": "[J] > 0",
+                                "l_index": "[N*s] number or [x, y]",
+                                "contact": "|".join(_CONTACTS), "velocity": "[m/s] > 0"},
+                               path, "criteria", notes)
+    given = [said[k] for k in ("body_region", "energy", "l_index") if k in crit]
     if len(given) > 1:
-        raise _err(path, f"[criteria] takes one of body_region, energy_J, l_index_Ns; got {given}")
-    criteria = {"velocity_m_s": _number(crit.get("velocity_m_s", 0.25), path,
-                                        "[criteria] velocity_m_s"),
+        raise _err(path, f"[criteria] takes one of body_region, energy, l_index; got {given}")
+    # The internal form keeps the unit-suffixed names (criteria.json "inputs" unchanged).
+    criteria = {"velocity_m_s": _number(crit.get("velocity", 0.25), path,
+                                        f"[criteria] {said.get('velocity', 'velocity')}"),
                 "contact": _choice(crit.get("contact", "transient"), _CONTACTS, path,
                                    "[criteria] contact")}
-    if "energy_J" in crit:
-        criteria["energy_J"] = _number(crit["energy_J"], path, "[criteria] energy_J")
-    elif "l_index_Ns" in crit:
-        value = crit["l_index_Ns"]
+    if "energy" in crit:
+        criteria["energy_J"] = _number(crit["energy"], path, f"[criteria] {said['energy']}")
+    elif "l_index" in crit:
+        value = crit["l_index"]
         values = value if isinstance(value, list) else [value, value]
         if len(values) != 2:
-            raise _err(path, "[criteria] l_index_Ns must be a number or [x, y]")
-        criteria["l_index_Ns"] = [_number(v, path, "[criteria] l_index_Ns") for v in values]
+            raise _err(path, f"[criteria] {said['l_index']} must be a number or [x, y]")
+        criteria["l_index_Ns"] = [_number(v, path, f"[criteria] {said['l_index']}")
+                                  for v in values]
     else:
         region = crit.get("body_region", "upper_arm_elbow")
         if not isinstance(region, str):
@@ -297,15 +398,17 @@ def load_spec(path) -> PipelineSpec:
                          "rate-form (ode) tissue parameters: use model = 'ode' or "
                          "[simulate] tissue = 'table1'")
 
-    sweep = _take(doc.get("sweep", {}),
-                  {"l_index_Ns": "list or {start, stop, num}", "v_c_m_s": "list or range",
-                   "gains": "table of gain -> list or range",
-                   "tissue": "table of tissue parameter -> list or range",
-                   "monte_carlo": "{samples, seed}", "chunk": "points per task"},
-                  path, "sweep")
-    l_axis = _sweep_axis(sweep["l_index_Ns"], path, "[sweep] l_index_Ns") \
-        if "l_index_Ns" in sweep else ()
-    v_axis = _sweep_axis(sweep["v_c_m_s"], path, "[sweep] v_c_m_s") if "v_c_m_s" in sweep else ()
+    sweep, said = _take_renamed(doc.get("sweep", {}),
+                                {"l_index": "[N*s] list or {start, stop, num}",
+                                 "velocity": "[m/s] list or range",
+                                 "gains": "table of gain -> list or range",
+                                 "tissue": "table of tissue parameter -> list or range",
+                                 "monte_carlo": "{samples, seed}", "chunk": "points per task"},
+                                path, "sweep", notes)
+    l_axis = _sweep_axis(sweep["l_index"], path, f"[sweep] {said['l_index']}") \
+        if "l_index" in sweep else ()
+    v_axis = _sweep_axis(sweep["velocity"], path, f"[sweep] {said['velocity']}") \
+        if "velocity" in sweep else ()
     gains = {}
     if "gains" in sweep:
         gain_names = {"Kp": "list or range", "Kd": "list or range", "K1": "list or range",
@@ -337,18 +440,15 @@ def load_spec(path) -> PipelineSpec:
 
     rep = _take(doc.get("report", {}), {"output": "path to a .pdf", "enabled": "true|false"},
                 path, "report")
-    output = rep.get("output", f"reports/{name}.pdf")
-    if not isinstance(output, str) or not output.endswith(".pdf"):
-        raise _err(path, f"[report] output must be a path ending in .pdf, got {output!r}")
+    output = rep.get("output")
+    report_output = None
+    if output is not None:
+        if not isinstance(output, str):
+            raise _err(path, f"[report] output must be a path ending in .pdf, got {output!r}")
+        report_output = _report_file(root / output, output, "[report] output", path)
     enabled = rep.get("enabled", True)
     if not isinstance(enabled, bool):
         raise _err(path, f"[report] enabled must be true or false, got {enabled!r}")
-
-    try:
-        guard_not_raw(root / output)
-    except InputError:
-        raise _err(path, f"[report] output {output!r} is under data/raw (raw data is "
-                         "read-only)") from None
 
     return PipelineSpec(
         path=path.resolve(), root=root, name=name, raw=(root / raw).resolve(),
@@ -356,5 +456,5 @@ def load_spec(path) -> PipelineSpec:
         criteria=criteria, scenario=scenario, cases=tuple(cases), tissue=tissue, dt_s=dt_s,
         sweep_l_index=l_axis, sweep_v_c=v_axis, sweep_gains=gains, sweep_tissue=tissue_axes,
         monte_carlo_samples=mc_samples, monte_carlo_seed=mc_seed, sweep_chunk=chunk,
-        report_output=(root / output).resolve() if enabled else None,
+        report_output=report_output, report_enabled=enabled, deprecations=tuple(notes),
     )

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import json
+import logging
 
 from momsafe_cli.atomic import write_text_atomic
 from momsafe_cli.criteria import criterion_record
+
+log = logging.getLogger(__name__)
 
 
 def criteria(inputs: dict, out=None) -> dict:
@@ -22,8 +25,13 @@ def criteria(inputs: dict, out=None) -> dict:
     """
     record = criterion_record(inputs)
     record["inputs"] = dict(inputs)
+    energy = record.get("E_index_J")
+    log.info("%sv_c %.6g m/s -> L_index %s N*s (%s)",
+             "" if energy is None else f"E_index {energy:.6g} J at ", record["v_c_m_s"],
+             record["L_index_Ns"], record["source"])
     if out is not None:
         write_text_atomic(out, json.dumps(record, indent=1, sort_keys=True))
+        log.info("wrote %s", out)
     return record
 
 

@@ -7,6 +7,8 @@ stage's output; the fits are their own files).
 
 from __future__ import annotations
 
+import logging
+import time
 from pathlib import Path
 
 import h5py
@@ -21,6 +23,8 @@ from momsafe_cli.tissue.fit import MODELS, fit_subject
 
 #: Default fits directory for a raw source (a store's fits go next to it: <dir>/fits).
 DEFAULT_FITS = Path("out") / FITS_DIR
+
+log = logging.getLogger(__name__)
 
 
 def default_fits_dir(path) -> Path:
@@ -81,20 +85,30 @@ def fit(source, out_dir=None, *, folder: str | None = None, model: str = "ode",
     else:
         subjects, failures = scan_subjects(source)
     report = StageReport(failures=list(failures))
+    log.info("read %d subject(s) from %s%s; fitting model %s with %s", len(subjects), source,
+             f" ({len(failures)} unreadable)" if failures else "", model,
+             f"{n_bootstrap} bootstrap refits ({bootstrap_method})" if n_bootstrap
+             else "ESS-corrected Jacobian CIs")
     iterable = progress(subjects) if progress is not None else subjects
     for s in iterable:
+        started = time.perf_counter()
         try:
             res = fit_subject(s, model, n_bootstrap=n_bootstrap, bootstrap_method=bootstrap_method,
                               seed=seed, max_nfev=max_nfev, decimate=decimate)
         except MomsafeError as exc:
+            log.info("fit of %s failed after %.2f s: %s", s.subject_id,
+                     time.perf_counter() - started, exc)
             report.failures.append((s.subject_id, exc))
             continue
         report.subjects.append(s)
         report.results.append(res)
+        target = out_dir / (folder or s.subject_id) / FIT_NAME
         if write:
-            target = out_dir / (folder or s.subject_id) / FIT_NAME
             write_text_atomic(target, res.to_json())
             report.written.append(target)
+        log.info("fitted %s (%d trials): R^2 %.5f, RMSE %.4g N, %d warning(s) in %.2f s%s",
+                 s.subject_id, res.n_trials, res.r2, res.rmse_N, len(res.warnings),
+                 time.perf_counter() - started, f"; wrote {target}" if write else "")
     report.status = "written" if write else "fitted"
     return report
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import logging
+import time
 from pathlib import Path
 
 from momsafe_cli.atomic import guard_not_raw
@@ -12,6 +14,8 @@ from momsafe_cli.store import write_store
 
 #: Default store when ``ingest`` gets no output.
 DEFAULT_STORE = Path("out") / "store.h5"
+
+log = logging.getLogger(__name__)
 
 
 def ingest(raw, out=None, *, check: bool = False) -> StageReport:
@@ -43,7 +47,11 @@ def ingest(raw, out=None, *, check: bool = False) -> StageReport:
         if is_store(raw):
             raise InputError("ingest reads raw data (subject folders), not a store", path=raw)
         dirs, root = subject_dirs(raw), Path(raw)
+    started = time.perf_counter()
     subjects, failures = read_subject_dirs(dirs)
+    log.info("read %d subject(s), %d trial(s) from %s%s in %.2f s", len(subjects),
+             sum(len(s.trials) for s in subjects), root,
+             f" ({len(failures)} rejected)" if failures else "", time.perf_counter() - started)
     report = StageReport(subjects=subjects, failures=failures)
     if check:
         report.status = "checked"
@@ -57,6 +65,10 @@ def ingest(raw, out=None, *, check: bool = False) -> StageReport:
     if any(Path(d).resolve() in resolved.parents for d in [root, *dirs]):
         raise InputError("the store would be written inside the raw data it reads; choose an "
                          "output outside it", path=target)
+    started = time.perf_counter()
     report.status = write_store(subjects, target, source=str(root))
     report.written.append(target)
+    log.info("store %s %s in %.2f s", target,
+             "left unchanged (same inputs)" if report.status == "unchanged" else "written",
+             time.perf_counter() - started)
     return report

@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import math
+import time
 
 import numpy as np
 
@@ -24,6 +26,8 @@ from momsafe_cli.sim import simulate as run_closed_loop
 from momsafe_cli.stages.criteria import read_criteria
 from momsafe_cli.tissue.fit import load_fit_json
 from momsafe_cli.tissue.model import PARAM_NAMES, TABLE_I, TissueParams
+
+log = logging.getLogger(__name__)
 
 #: Names that select the paper's Table I tissue instead of a fit file.
 TABLE_I_NAMES = ("table1", "table-i", "paper")
@@ -164,12 +168,29 @@ def simulate(config: SimConfig, *, check_step: bool = False, out=None,
     out, summary_out : path-like, optional
         Run file and summary JSON to write.
     """
+    started = time.perf_counter()
     res = run_closed_loop(config, check_step=check_step)
+    s = res.summary
+    log.info("ran %s, strategy %s, compensator %s, tissue %s, L_index %s N*s, %.4g s at "
+             "dt %.3g s%s: peak |L_c| %s N*s, final force %s N in %.2f s", config.scenario.name,
+             config.strategy, "on" if config.compensator else "off", config.tissue_source,
+             list(config.l_index), config.scenario.duration, config.dt,
+             " (and dt/2)" if check_step else "", _g(s.get("peak_contact_momentum_Ns")),
+             _g(s.get("final_force_N")), time.perf_counter() - started)
+    written = []
     if out is not None:
         res.save_h5(out)
+        written.append(str(out))
     if summary_out is not None:
         write_text_atomic(summary_out, json.dumps(res.record(), indent=1, sort_keys=True))
+        written.append(str(summary_out))
+    if written:
+        log.info("wrote %s", " and ".join(written))
     return res
+
+
+def _g(value) -> str:
+    return "n/a" if value is None else f"{value:.4g}"
 
 
 def simulate_task(tissue, criteria_file: str, case: str, scenario: str, dt, out_h5: str,

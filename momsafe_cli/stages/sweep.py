@@ -4,6 +4,8 @@
 from __future__ import annotations
 
 import json
+import logging
+import time
 from pathlib import Path
 
 import pandas as pd
@@ -14,11 +16,14 @@ from momsafe_cli.sim.result import json_ready
 from momsafe_cli.stages.criteria import read_criteria
 from momsafe_cli.stages.simulate import sim_config
 
+log = logging.getLogger(__name__)
+
 
 def sweep_chunk(tissue, criteria_file: str, case: str, scenario: str, dt, points: list,
                 out_json: str) -> dict:
     """Run a chunk of sweep points (:func:`~momsafe_cli.stages.simulate.sim_config`'s
     ``point``) and write their summaries to one JSON file atomically."""
+    started = time.perf_counter()
     criterion = read_criteria(criteria_file)
     configs = [sim_config(criterion=criterion, tissue=tissue, case=case, scenario=scenario,
                           dt=dt, point=p) for p in points]
@@ -30,11 +35,16 @@ def sweep_chunk(tissue, criteria_file: str, case: str, scenario: str, dt, points
         row["false_alarm_fraction"] = r["diagnostics"].get("free_motion_false_alarm_fraction")
         out.append(row)
     write_text_atomic(out_json, json.dumps(json_ready(out), sort_keys=True))
-    return {"points": len(out), "failed": sum(1 for r in out if not r.get("success", True))}
+    failed = sum(1 for r in out if not r.get("success", True))
+    log.info("ran %d point(s) of case %s, tissue %s, %d diverged, in %.2f s; wrote %s",
+             len(out), case, tissue or "table1", failed, time.perf_counter() - started,
+             out_json)
+    return {"points": len(out), "failed": failed}
 
 
 def merge_sweep(chunks: list, out_csv: str) -> dict:
     """One CSV row per sweep point of every chunk: ``chunks`` is [(subject, chunk file)]."""
+    started = time.perf_counter()
     rows = []
     for subject, path in chunks:
         for r in json.loads(Path(path).read_text()):
@@ -45,4 +55,6 @@ def merge_sweep(chunks: list, out_csv: str) -> dict:
     frame = pd.DataFrame(rows)
     with atomic_path(out_csv) as tmp:
         frame.to_csv(tmp, index=False, float_format="%.6g")
+    log.info("merged %d chunk(s), %d row(s) in %.2f s; wrote %s", len(chunks),
+             len(frame), time.perf_counter() - started, out_csv)
     return {"rows": len(frame)}

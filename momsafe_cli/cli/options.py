@@ -1,0 +1,135 @@
+"""What every command shares: ``-v``/``-q``/``--version``, logging, progress bars and the old
+spellings of renamed options (accepted for one release, with a deprecation warning on stderr).
+
+Light on purpose (click and the standard library only): ``momsafe --help`` imports it.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import sys
+
+import click
+from click.core import ParameterSource
+
+from momsafe_cli import __version__
+
+#: Where the verbosity of the current command line is counted (``-v`` +1, ``-q`` -1, summed
+#: over the group and the command, so ``momsafe -v run -v`` is ``-vv``).
+_VERBOSITY = "momsafe.verbosity"
+_FORMAT = "%(levelname)s %(name)s: %(message)s"
+
+
+class _StderrHandler(logging.StreamHandler):
+    """A handler that writes to whatever ``sys.stderr`` is now (click's test runner and pytest
+    replace it between invocations; a handler bound to the old stream would write nowhere)."""
+
+    def __init__(self):
+        super().__init__()
+        self.setFormatter(logging.Formatter(_FORMAT))
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value):
+        pass  # always the current sys.stderr
+
+
+def _apply(verbosity: int) -> None:
+    """momsafe's loggers at WARNING, INFO with -v, DEBUG with -vv, ERROR with -q; libraries
+    (matplotlib, fontTools, dask) stay at WARNING whatever the verbosity."""
+    root = logging.getLogger()
+    if not any(isinstance(h, _StderrHandler) for h in root.handlers):
+        root.addHandler(_StderrHandler())
+        root.setLevel(logging.WARNING)
+    level = min(max(logging.WARNING - 10 * verbosity, logging.DEBUG), logging.ERROR)
+    logging.getLogger("momsafe_cli").setLevel(level)
+
+
+def _count(ctx: click.Context, param: click.Parameter, value: int) -> int:
+    meta = ctx.find_root().meta
+    meta[_VERBOSITY] = meta.get(_VERBOSITY, 0) + (value if param.name == "verbose" else -value)
+    _apply(meta[_VERBOSITY])
+    return value
+
+
+def verbosity() -> int:
+    """The verbosity of the running command line: > 0 with ``-v``, < 0 with ``-q``."""
+    ctx = click.get_current_context(silent=True)
+    return ctx.find_root().meta.get(_VERBOSITY, 0) if ctx is not None else 0
+
+
+def progress_kwargs() -> dict:
+    """tqdm options: on stderr, shown on a terminal only, never with ``-q``, gone when done."""
+    return {"file": sys.stderr, "disable": True if verbosity() < 0 else None, "leave": False}
+
+
+def common_options(f):
+    """``-v``/``-vv``, ``-q`` and ``--version``: the same on the group and on every command."""
+    f = click.option("-q", "--quiet", count=True, expose_value=False, callback=_count,
+                     help="Less output: errors only, no progress bars.")(f)
+    f = click.option("-v", "--verbose", count=True, expose_value=False, callback=_count,
+                     help="More logging: -v what each stage read, wrote and how long it took; "
+                          "-vv debug.")(f)
+    return click.version_option(__version__, "--version", prog_name="momsafe")(f)
+
+
+def warn_deprecated(old: str, new: str) -> None:
+    """One line on stderr: ``old`` still works in this release; say what to write instead."""
+    click.echo(f"warning: {old} is deprecated and will be removed in the next release; "
+               f"use {new}", err=True)
+
+
+def renamed(param_decorator, hidden_name: str, *, old: str, new: str, dest: str,
+            convert=None):
+    """Accept an old spelling of parameter ``dest`` for one release.
+
+    ``param_decorator`` declares the old spelling (a hidden option, or an optional argument)
+    under the parameter name ``hidden_name``; when the user gives it, its value (through
+    ``convert``) becomes ``dest``'s with a deprecation warning, and giving both spellings is a
+    usage error.
+    """
+    def decorate(f):
+        @functools.wraps(f)
+        def wrapper(*args, **kwargs):
+            value = kwargs.pop(hidden_name)
+            if value is not None:
+                ctx = click.get_current_context()
+                if ctx.get_parameter_source(dest) is ParameterSource.COMMANDLINE:
+                    raise click.UsageError(f"give {new} only ({old} is its old spelling)")
+                warn_deprecated(old, new)
+                kwargs[dest] = convert(value) if convert is not None else value
+            return f(*args, **kwargs)
+
+        return param_decorator(wrapper)
+
+    return decorate
+
+
+def out_dir_option(help: str):
+    """``--out-dir DIR`` (a command that writes a folder) and its old spelling ``-o/--out``."""
+    def decorate(f):
+        f = renamed(click.option("-o", "--out", "old_out_dir", hidden=True, default=None,
+                                 type=click.Path(file_okay=False)),
+                    "old_out_dir", old="-o/--out for a folder", new="--out-dir DIR",
+                    dest="out_dir")(f)
+        return click.option("--out-dir", "out_dir", type=click.Path(file_okay=False),
+                            default=None, metavar="DIR", help=help)(f)
+    return decorate
+
+
+def contact_option(help: str):
+    """``--contact transient|quasi-static`` (the pipeline file's ``contact``) and its old
+    spelling, the flag pair ``--transient/--quasi-static``."""
+    def decorate(f):
+        f = renamed(click.option("--transient/--quasi-static", "old_transient", hidden=True,
+                                 default=None),
+                    "old_transient", old="--transient/--quasi-static",
+                    new="--contact transient|quasi-static", dest="contact",
+                    convert=lambda transient: "transient" if transient else "quasi-static")(f)
+        return click.option("--contact", type=click.Choice(["transient", "quasi-static"]),
+                            default="transient", show_default=True, help=help)(f)
+    return decorate
