@@ -128,9 +128,9 @@ def test_the_reason_names_the_code(study):
 
 def test_status_json_lists_each_stages_sources(study):
     spec, out = study
-    res = CliRunner().invoke(cli, ["status", str(spec), "--out-dir", str(out), "--json"])
+    res = CliRunner().invoke(cli, ["status", str(spec), "-o", str(out), "--json"])
     assert res.exit_code == 0, res.output
-    sources = json.loads(res.output)["sources"]
+    sources = json.loads(res.stdout)["sources"]
     assert set(sources) == {"ingest", "fit", "criteria", "simulate", "report"}
     assert "momsafe_cli.sim.kernel" in sources["simulate"]
     assert "momsafe_cli.sim.kernel" not in sources["fit"]
