@@ -229,6 +229,8 @@ def test_status_and_dry_run_name_the_report_of_the_run_asked_about(tmp_path):
     assert result.exit_code == 0, result.output
     assert result.stdout.strip().splitlines()[-1] == \
         f"report: {(root / 'out/other/tiny.pdf').resolve()}"
+    result = invoke("status", spec, "--report", tmp_path / "c.pdf")
+    assert result.stdout.strip().splitlines()[-1] == f"report: {(tmp_path / 'c.pdf').resolve()}"
     result = invoke("run", spec, "--out-dir", root / "out/b", "--report", tmp_path / "b.pdf",
                     "--dry-run", "--json")
     assert json.loads(result.stdout)["report"] == str((tmp_path / "b.pdf").resolve())

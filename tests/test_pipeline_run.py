@@ -220,10 +220,11 @@ def test_killed_run_resumes_to_the_same_results(small, tmp_path):
 
 def test_parallel_and_dask_give_identical_results(small, tmp_path):
     root, spec, reference_out, _, _ = small
-    _run(spec, tmp_path / "two", workers=2)
-    assert _results(tmp_path / "two") == _results(reference_out)
-    _run(spec, tmp_path / "dask", workers=2, kind="dask")
-    assert _results(tmp_path / "dask") == _results(reference_out)
+    # each folder named "out" like the reference: its report summary records the name
+    _run(spec, tmp_path / "two" / "out", workers=2)
+    assert _results(tmp_path / "two" / "out") == _results(reference_out)
+    _run(spec, tmp_path / "dask" / "out", workers=2, kind="dask")
+    assert _results(tmp_path / "dask" / "out") == _results(reference_out)
 
 
 def test_dask_scheduler_address(small, tmp_path):
@@ -234,8 +235,8 @@ def test_dask_scheduler_address(small, tmp_path):
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
                       dashboard_address=None) as cluster:
         with Executor("dask", 1, scheduler=cluster.scheduler_address) as ex:
-            runner.run(load_spec(spec), tmp_path / "remote", ex)
-    assert _results(tmp_path / "remote") == _results(reference_out)
+            runner.run(load_spec(spec), tmp_path / "remote" / "out", ex)
+    assert _results(tmp_path / "remote" / "out") == _results(reference_out)
 
 
 def test_sweep_chunks_and_monte_carlo_are_deterministic(tmp_path):

@@ -41,10 +41,9 @@ class _StderrHandler(logging.StreamHandler):
 def _apply(verbosity: int) -> None:
     """momsafe's loggers at WARNING, INFO with -v, DEBUG with -vv, ERROR with -q; libraries
     (matplotlib, fontTools, dask) stay at WARNING whatever the verbosity."""
-    root = logging.getLogger()
+    root = logging.getLogger()  # at WARNING unless the embedding program says otherwise
     if not any(isinstance(h, _StderrHandler) for h in root.handlers):
         root.addHandler(_StderrHandler())
-        root.setLevel(logging.WARNING)
     level = min(max(logging.WARNING - 10 * verbosity, logging.DEBUG), logging.ERROR)
     logging.getLogger("momsafe_cli").setLevel(level)
 

@@ -12,17 +12,21 @@ _pipeline_arg = click.argument("pipeline", required=False, default=None,
                                type=click.Path(dir_okay=False))
 _out_opt = out_dir_option("Output folder of the run [default: out/<pipeline name> in the "
                           "project root].")
+_report_opt = click.option("--report", "report_file", type=click.Path(dir_okay=False),
+                           default=None, metavar="FILE",
+                           help="The run's report PDF [default: [report] output, else "
+                                "<out-dir>/<pipeline name>.pdf].")
 
 
-def _load(pipeline):
+def _load(pipeline, report_file):
     """The pipeline spec (the default study of the project around the current folder when none
-    is named), its deprecation notes printed on stderr."""
+    is named) with its report where ``--report`` says; its deprecation notes on stderr."""
     from momsafe_cli.pipeline.spec import find_default_pipeline, load_spec
 
     spec = load_spec(pipeline if pipeline is not None else find_default_pipeline())
     for note in spec.deprecations:
         click.echo(f"warning: {spec.path}: {note}", err=True)
-    return spec
+    return spec.with_report(report_file) if report_file is not None else spec
 
 
 def _out_dir(spec, out):
@@ -77,10 +81,7 @@ def _progress_factory():
 @common_options
 @_pipeline_arg
 @_out_opt
-@click.option("--report", "report_file", type=click.Path(dir_okay=False), default=None,
-              metavar="FILE",
-              help="Write the report to this PDF [default: [report] output, else "
-                   "<out-dir>/<pipeline name>.pdf].")
+@_report_opt
 @click.option("--workers", type=int, default=1, show_default=True,
               help="Worker processes (local) or Dask workers (local cluster).")
 @click.option("--executor", type=click.Choice(["local", "dask"]), default="local",
@@ -120,9 +121,7 @@ def run(pipeline, out_dir, report_file, workers, executor, scheduler, force, dry
     from momsafe_cli.pipeline import runner
     from momsafe_cli.pipeline.executor import Executor
 
-    spec = _load(pipeline)
-    if report_file is not None:
-        spec = spec.with_report(report_file)
+    spec = _load(pipeline, report_file)
     out = _out_dir(spec, out_dir)
     if dry_run:
         report = runner.status(spec, out, force=force)
@@ -153,12 +152,13 @@ def run(pipeline, out_dir, report_file, workers, executor, scheduler, force, dry
 @common_options
 @_pipeline_arg
 @_out_opt
+@_report_opt
 @click.option("--json", "as_json", is_flag=True, help="Print as JSON.")
-def status(pipeline, out_dir, as_json):
+def status(pipeline, out_dir, report_file, as_json):
     """Say, for each stage item of a pipeline's run, whether it would run and why.
 
     The run is the one in --out-dir (default out/<pipeline name>); its report is the one that
-    run builds.
+    run builds (give the same --report as the run, if it had one).
 
     \b
     Examples:
@@ -170,6 +170,6 @@ def status(pipeline, out_dir, as_json):
 
     from momsafe_cli.pipeline import runner
 
-    spec = _load(pipeline)
+    spec = _load(pipeline, report_file)
     report = runner.status(spec, _out_dir(spec, out_dir))
     click.echo(json.dumps(report.to_dict(), indent=1) if as_json else _status_table(report))

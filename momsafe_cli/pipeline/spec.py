@@ -33,11 +33,12 @@ Example (``pipelines/upper_arm_validation.toml``)::
     [report]                  # optional
     output = "reports/upper_arm_validation.pdf"   # default: <output folder>/<name>.pdf
 
-Every unknown key and every bad value is reported with the file and the expected form.  Keys
-are unit-less, their units documented (docs/pipelines.md); the old unit-suffixed spellings
-(:data:`RENAMED`) are accepted for one release, each with a note in
-:attr:`PipelineSpec.deprecations`.  The internal form (``criteria``, sweep points) keeps the
-unit-suffixed names, so the records a run writes do not change.
+Every unknown key and every bad value is reported with the file and the expected form.  The
+criterion and sweep keys are unit-less, their units documented (docs/pipelines.md), and named
+like the command line's options; the old unit-suffixed spellings (:data:`RENAMED`) are
+accepted for one release, each with a note in :attr:`PipelineSpec.deprecations`.  The
+internal form (``criteria``, sweep points) keeps the unit-suffixed names, so the records a run
+writes do not change.
 """
 
 from __future__ import annotations
