@@ -104,7 +104,7 @@ def test_simulate_with_fit_json(tmp_path):
     (["--velocity", "0"], "contact velocity"),
     (["--dt", "0.01"], "too large for stability"),
     (["--duration", "5"], "shorter than the scenario"),
-    (["--scenario", "nope"], "valid: paper-clamp"),
+    (["--scenario", "nope"], "oblique-clamp, paper-clamp"),
     (["--l-index", "10", "--energy", "1"], "exactly one of"),
 ])
 def test_simulate_bad_input(tmp_path, args, needle):
@@ -128,19 +128,44 @@ def test_simulate_bad_fit_json(tmp_path):
     assert "gamma1" in _one_line_error(_run("simulate", "--tissue", str(neg)))
 
 
-def test_simulate_diverging_exits_3(tmp_path, monkeypatch):
-    import momsafe_cli.sim.closed_loop as cl
-    import numpy as np
-
-    from momsafe_cli.sim.kernel import N_S as _N_S
-
-    def fake(config, record=True):
-        return 1, 5000, np.zeros((config.n_steps // config.stride + 1, 26)), np.full(_N_S, np.nan), 0.0
-    monkeypatch.setattr(cl, "_run_arrays", fake)
+def test_simulate_diverging_is_an_outcome(tmp_path):
+    """A diverged run exits 0 with outcome, time and reason, and is written like any other;
+    --strict makes it exit 1; no smaller step is suggested unless --check-step says so."""
     out = tmp_path / "x.h5"
-    line = _one_line_error(_run("simulate", "-o", str(out)), code=3)
-    assert "t = 0.5000 s" in line
-    assert not out.exists()
+    res = _run("simulate", "--tissue-scale", "3", "-o", str(out), "--json")
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert doc["outcome"] == "diverged" and doc["outcome_reason"] and 10 < doc["end_s"] < 20
+    assert out.exists()
+    from momsafe_cli.sim import load_run
+    assert "smaller --dt" not in load_run(out).message
+    strict = _run("simulate", "--tissue-scale", "3", "--strict")
+    assert strict.exit_code == 1 and "outcome: diverged" in strict.stdout
+    checked = _run("simulate", "--tissue-scale", "3", "--check-step", "--json")
+    assert json.loads(checked.stdout)["step_halving"]["half_dt_outcome"] == "diverged"
+
+
+def test_list_scenarios():
+    res = _run("simulate", "--list-scenarios", "--json")
+    assert res.exit_code == 0
+    names = [s["name"] for s in json.loads(res.stdout)]
+    assert names[0] == "paper-clamp" and "link-clamp" in names and len(names) == 6
+    assert "free-bump" in _run("simulate", "--list-scenarios").stdout
+
+
+@pytest.mark.parametrize("args", [
+    ["--scenario", "rigid-clamp", "--strategy", "none", "--no-compensator"],
+    ["--scenario", "iso-clamp", "--body-region", "chest", "--l-index", "10"],
+    ["--scenario", "free-bump", "--velocity", "0.3"],
+    ["--scenario", "link-clamp", "--encoder-resolution", "1e-5", "--torque-noise", "0.05",
+     "--friction", "0.05,0.01", "--model-error", "0.1", "--delay", "1", "--seed", "3"],
+])
+def test_scenario_options(args):
+    res = _run("simulate", *args, "--json")
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert doc["scenario"] == args[1] and doc["outcome"] in ("escaped", "clamped", "diverged",
+                                                             "moving")
 
 
 def test_check_step_reports_convergence():

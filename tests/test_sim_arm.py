@@ -73,7 +73,8 @@ def test_dynamics_match_pinocchio(arm):
 @pytest.mark.parametrize("arm", ARMS, ids=["table2", "general"])
 def test_joint_acceleration_matches_pinocchio_forward_dynamics(arm):
     """The closed loop's θ'' (pose_sc, M⁻¹, C, G, Jᵀ F) against Pinocchio's ABA."""
-    model, fid = _pin_model(arm)
+    pin = _pinocchio()
+    model, fid = _pin_model(pin, arm)
     data = model.createData()
     P = arm.as_array()
     rng = np.random.default_rng(3)

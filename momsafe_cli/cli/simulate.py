@@ -19,13 +19,41 @@ def _parse_l_index(text):
     return vals
 
 
+def _parse_pair(text, option, units):
+    from momsafe_cli.errors import ConfigError
+
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        vals = ()
+    if len(vals) != 2:
+        raise ConfigError(f"{option} must be two numbers A,B [{units}], got {text!r}")
+    return vals
+
+
+def _outcome_line(s) -> str:
+    def f(v, fmt="{:.4g}"):
+        return "n/a" if v is None else fmt.format(v)
+    line = f"  outcome: {s['outcome']}"
+    if s["outcome"] == "diverged":
+        line += f" at {s['end_s']:.4f} s ({s['outcome_reason']})"
+    line += (f"; momentum criterion {'met' if s['criterion_met'] else 'NOT met'}"
+             f" (peak delivered {f(s['peak_contact_momentum_Ns'])} N*s), force criterion "
+             f"{'met' if s['force_criterion_met'] else 'NOT met'} (limit "
+             f"{s['force_limit_N']:.4g} N, {s['body_region']})")
+    return line
+
+
 def _text(summary, diag):
     s = summary
     def f(v, fmt="{:.4g}"):
         return "n/a" if v is None else fmt.format(v)
     lines = [
-        f"scenario {s['scenario']}  strategy {s['strategy']}  compensator "
+        f"scenario {s['scenario']} ({s['environment']}"
+        + (f" x{s['tissue_scale']:g}" if s['tissue_scale'] != 1 else "")
+        + f")  strategy {s['strategy']}  compensator "
         f"{'on' if s['compensator'] else 'off'}  L_index {s['L_index_Ns']} N*s",
+        _outcome_line(s),
         f"  free motion: tracking error RMS {f(s['free_motion_rms_error_mm'])} mm, max "
         f"{f(s['free_motion_max_error_mm'])} mm; phantom |L_hat| peak "
         f"{f(s['free_motion_peak_estimated_momentum_Ns'])} N*s "
@@ -57,9 +85,27 @@ def _engaged(summary) -> str:
     return ", adjustment never engaged" if t is None else f", adjustment engaged at {t:.4g} s"
 
 
+def _list_scenarios(as_json: bool) -> None:
+    import json
+
+    from momsafe_cli.sim.scenario import scenario_descriptions
+
+    desc = scenario_descriptions()
+    if as_json:
+        click.echo(json.dumps([{"name": n, "description": d} for n, d in desc.items()],
+                              indent=2, ensure_ascii=False))
+    else:
+        width = max(map(len, desc))
+        for name, d in desc.items():
+            click.echo(f"{name:<{width}}  {d}")
+
+
 @click.command()
 @common_options
-@click.option("--scenario", default="paper-clamp", show_default=True, help="Scenario name.")
+@click.option("--scenario", default="paper-clamp", show_default=True,
+              help="Scenario name (see --list-scenarios).")
+@click.option("--list-scenarios", is_flag=True,
+              help="List the scenarios with a one-line description and exit.")
 @click.option("--tissue", "tissue_spec", default="table1", show_default=True,
               help="Tissue: 'table1' (paper Table I) or a fit.json from `momsafe fit`.")
 @click.option("--strategy", type=click.Choice(["adjust", "none", "safe-stop"]),
@@ -71,7 +117,11 @@ def _engaged(summary) -> str:
 @click.option("--energy", type=float, default=None,
               help="Derive L_index = 2E/v_c from an energy limit [J] instead.")
 @click.option("--body-region", "region", default=None,
-              help="Derive L_index from an ISO/TS 15066 body region instead.")
+              help="ISO/TS 15066 body region: the environment's spring constant, mass and "
+                   "force limit, and (without --l-index/--energy) L_index = 2E/v_c "
+                   "[default environment: upper_arm_elbow].")
+@click.option("--tissue-scale", type=float, default=1.0, show_default=True,
+              help="Multiply the environment's stiffness (tissue γ1..γ3, spring or rigid k).")
 @contact_option("Contact type for --body-region.")
 @click.option("--velocity", type=float, default=0.25, show_default=True,
               help="Contact velocity v_c [m/s]: the approach (M-III) speed and the v_c of "
@@ -90,9 +140,26 @@ def _engaged(summary) -> str:
 @click.option("--check-step", is_flag=True,
               help="Also run at dt/2 and report the change of the peak contact momentum "
                    "(numerical convergence, MODEL.md §6; bound 1 %).")
+@click.option("--encoder-resolution", type=float, default=0.0, metavar="RAD",
+              help="Quantise the joint angles the controller reads [rad].")
+@click.option("--encoder-noise", type=float, default=0.0, metavar="RAD",
+              help="White noise on the joint angles the controller reads (σ) [rad].")
+@click.option("--torque-noise", type=float, default=0.0, metavar="NM",
+              help="White noise on the applied joint torques (σ) [N*m].")
+@click.option("--friction", default=None, metavar="COULOMB,VISCOUS",
+              help="Joint friction of the plant [N*m, N*m*s/rad].")
+@click.option("--model-error", type=float, default=0.0, metavar="F",
+              help="The controller's link masses are (1 + F) x the plant's [-].")
+@click.option("--delay", type=click.IntRange(min=0), default=0, metavar="N",
+              help="Apply the torque N control steps late.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Seed of the noise.")
+@click.option("--strict", is_flag=True, help="Exit 1 if the run diverges.")
 @click.option("--json", "as_json", is_flag=True, help="Print the JSON summary.")
-def simulate(scenario, tissue_spec, strategy, no_compensator, l_index, energy, region,
-             contact, velocity, duration, dt, record_dt, out, plot, check_step, as_json):
+def simulate(scenario, list_scenarios, tissue_spec, strategy, no_compensator, l_index, energy,
+             region, tissue_scale, contact, velocity, duration, dt, record_dt, out, plot,
+             check_step, encoder_resolution, encoder_noise, torque_noise, friction,
+             model_error, delay, seed, strict, as_json):
     """Simulate the 2-DOF arm clamping a human upper arm under the momentum controller.
 
     The defaults reproduce the paper: paper-clamp, Table I tissue, adjust, compensator on,
@@ -106,25 +173,48 @@ def simulate(scenario, tissue_spec, strategy, no_compensator, l_index, energy, r
       momsafe simulate --body-region upper_arm_elbow --contact transient --velocity 0.2
       momsafe simulate --check-step --json
       momsafe simulate --strategy none --plot out/none.png
+      momsafe simulate --list-scenarios
+      momsafe simulate --scenario rigid-clamp --strategy none --no-compensator --check-step
+      momsafe simulate --tissue-scale 3 --strict      # exit 1: the paper's law diverges
+      momsafe simulate --scenario link-clamp --encoder-noise 1e-5 --delay 1 --seed 7
+
+    A run that diverges is reported (outcome "diverged", its time and reason) and exits 0;
+    --strict makes it exit 1.
     """
     import json
+
+    if list_scenarios:
+        _list_scenarios(as_json)
+        return
 
     if plot:
         from momsafe_cli.report.figures import figure_format
 
         figure_format(plot)  # refuse a bad plot path before running
     from momsafe_cli.criteria import criterion_inputs, criterion_record
+    from momsafe_cli.errors import ConfigError
+    from momsafe_cli.sim.config import NonIdeal
     from momsafe_cli.stages.simulate import sim_config
     from momsafe_cli.stages.simulate import simulate as simulate_stage
 
+    if l_index is not None and energy is not None:
+        raise ConfigError("give exactly one of --l-index or --energy (or neither)")
     if l_index is None and energy is None and region is None:
         l_index = "10"  # the paper's L_index = [10, 10] N*s
+    # A given L_index or energy is the criterion; the region then only sets the environment.
     inputs = criterion_inputs(l_index=_parse_l_index(l_index) if l_index is not None else None,
-                              energy=energy, body_region=region, contact=contact,
-                              velocity=velocity)
+                              energy=energy,
+                              body_region=region if l_index is None and energy is None else None,
+                              contact=contact, velocity=velocity)
+    nonideal = NonIdeal(encoder_resolution=encoder_resolution, encoder_noise=encoder_noise,
+                        torque_noise=torque_noise,
+                        friction=_parse_pair(friction, "--friction", "N*m, N*m*s/rad")
+                        if friction else (0.0, 0.0),
+                        model_error=model_error, delay=delay, seed=seed)
     cfg = sim_config(criterion=criterion_record(inputs), tissue=tissue_spec, scenario=scenario,
                      strategy=strategy, compensator=not no_compensator, velocity=velocity,
-                     duration=duration, dt=dt, record_dt=record_dt)
+                     duration=duration, dt=dt, record_dt=record_dt, tissue_scale=tissue_scale,
+                     body_region=region, nonideal=nonideal)
     res = simulate_stage(cfg, check_step=check_step)
     if plot:  # before the run file: a plot that cannot be written leaves no run file behind
         from momsafe_cli.report.figures import run_figure, save_figure, style
@@ -144,3 +234,5 @@ def simulate(scenario, tissue_spec, strategy, no_compensator, l_index, energy, r
             click.echo(f"  run written to {out}")
         if plot:
             click.echo(f"  plot written to {plot}")
+    if strict and res.summary["outcome"] == "diverged":
+        raise SystemExit(1)

@@ -195,8 +195,10 @@ def _plan(spec: PipelineSpec, out: Path) -> list[Item]:
             items.append(Item(
                 "simulate", f"{d.name}/{case}", {},
                 {"scenario": spec.scenario, "case": case, "tissue": spec.tissue,
-                 "dt_s": spec.dt_s, "step_halving": True}, [h5, js], simulate_task,
-                (tissue, str(crit_file), case, spec.scenario, spec.dt_s, str(h5), str(js)),
+                 "tissue_scale": spec.tissue_scale, "dt_s": spec.dt_s, "step_halving": True},
+                [h5, js], simulate_task,
+                (tissue, str(crit_file), case, spec.scenario, spec.dt_s, str(h5), str(js),
+                 spec.tissue_scale),
                 deps=deps))
 
     chunks = []
@@ -212,9 +214,11 @@ def _plan(spec: PipelineSpec, out: Path) -> list[Item]:
                 index = f"{start // spec.sweep_chunk:04d}"
                 path = out / layout.SWEEP_DIR / d.name / f"chunk_{index}.json"
                 it = Item("sweep", f"{d.name}/{index}", {},
-                          {"case": "adjust", "dt_s": spec.dt_s, "points": canonical_hash(part)},
+                          {"case": "adjust", "dt_s": spec.dt_s, "points": canonical_hash(part),
+                           "scenario": spec.scenario, "tissue_scale": spec.tissue_scale},
                           [path], sweep_chunk, (tissue, str(crit_file), "adjust", spec.scenario,
-                                                spec.dt_s, part, str(path)), deps=deps)
+                                                spec.dt_s, part, str(path), spec.tissue_scale),
+                          deps=deps)
                 chunks.append((d.name, it))
                 items.append(it)
         merged = layout.sweep_summary_path(out)

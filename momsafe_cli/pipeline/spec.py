@@ -19,7 +19,8 @@ Example (``pipelines/upper_arm_validation.toml``)::
     velocity = 0.25                   # contact velocity v_c [m/s]
 
     [simulate]
-    scenario = "paper-clamp"
+    scenario = "paper-clamp"      # or rigid-clamp, iso-clamp, oblique-clamp, link-clamp, free-bump
+    tissue_scale = 1.0            # multiplies the environment's stiffness
     cases = ["adjust", "none", "no-compensator", "safe-stop"]
     tissue = "fit"            # fit (each subject's fitted tissue) | table1
 
@@ -55,6 +56,7 @@ from momsafe_cli.criteria import criterion_record
 from momsafe_cli.errors import ConfigError, InputError
 from momsafe_cli.layout import CASES
 from momsafe_cli.sim.config import DEFAULT_DT, MAX_STEP_RATE
+from momsafe_cli.sim.scenario import SCENARIOS
 from momsafe_cli.stages.simulate import gains_with
 from momsafe_cli.tissue.model import PARAM_NAMES, PARAM_UNITS
 
@@ -101,6 +103,8 @@ class PipelineSpec:
     sweep_v_c: tuple[float, ...] = ()
     sweep_gains: dict = field(default_factory=dict)
     sweep_tissue: dict = field(default_factory=dict)
+    tissue_scale: float = 1.0
+    sweep_tissue_scale: tuple[float, ...] = ()
     monte_carlo_samples: int = 0
     monte_carlo_seed: int = 0
     sweep_chunk: int = 50
@@ -131,7 +135,7 @@ class PipelineSpec:
     @property
     def has_sweep(self) -> bool:
         return bool(self.sweep_l_index or self.sweep_v_c or self.monte_carlo_samples
-                    or self.sweep_gains or self.sweep_tissue)
+                    or self.sweep_gains or self.sweep_tissue or self.sweep_tissue_scale)
 
     def sweep_points(self) -> list[dict]:
         """The Cartesian product of the sweep axes, each point a dict (deterministic order).
@@ -144,6 +148,8 @@ class PipelineSpec:
             axes.append([("l_index_Ns", v) for v in self.sweep_l_index])
         if self.sweep_v_c:
             axes.append([("v_c_m_s", v) for v in self.sweep_v_c])
+        if self.sweep_tissue_scale:
+            axes.append([("tissue_scale", v) for v in self.sweep_tissue_scale])
         for gain, values in sorted(self.sweep_gains.items()):
             axes.append([(gain, v) for v in values])
         for param, values in sorted(self.sweep_tissue.items()):
@@ -382,11 +388,14 @@ def load_spec(path) -> PipelineSpec:
 
     _check_criteria(criteria, path)
 
-    sim = _take(doc.get("simulate", {}), {"scenario": "paper-clamp", "cases": "list of cases",
+    sim = _take(doc.get("simulate", {}), {"scenario": "|".join(SCENARIOS),
+                                          "tissue_scale": "number > 0",
+                                          "cases": "list of cases",
                                           "tissue": "|".join(_TISSUES), "dt_s": "number > 0"},
                 path, "simulate")
-    scenario = _choice(sim.get("scenario", "paper-clamp"), ("paper-clamp",), path,
+    scenario = _choice(sim.get("scenario", "paper-clamp"), tuple(SCENARIOS), path,
                        "[simulate] scenario")
+    tissue_scale = _number(sim.get("tissue_scale", 1.0), path, "[simulate] tissue_scale")
     cases = sim.get("cases", list(CASES))
     if not isinstance(cases, list) or not cases:
         raise _err(path, f"[simulate] cases must be a non-empty list from {', '.join(CASES)}")
@@ -402,6 +411,7 @@ def load_spec(path) -> PipelineSpec:
     sweep, said = _take_renamed(doc.get("sweep", {}),
                                 {"l_index": "[N*s] list or {start, stop, num}",
                                  "velocity": "[m/s] list or range",
+                                 "tissue_scale": "[-] list or range",
                                  "gains": "table of gain -> list or range",
                                  "tissue": "table of tissue parameter -> list or range",
                                  "monte_carlo": "{samples, seed}", "chunk": "points per task"},
@@ -410,6 +420,8 @@ def load_spec(path) -> PipelineSpec:
         if "l_index" in sweep else ()
     v_axis = _sweep_axis(sweep["velocity"], path, f"[sweep] {said['velocity']}") \
         if "velocity" in sweep else ()
+    scale_axis = _sweep_axis(sweep["tissue_scale"], path, "[sweep] tissue_scale") \
+        if "tissue_scale" in sweep else ()
     gains = {}
     if "gains" in sweep:
         gain_names = {"Kp": "list or range", "Kd": "list or range", "K1": "list or range",
@@ -432,7 +444,7 @@ def load_spec(path) -> PipelineSpec:
 
     if dt_s is not None or gains:
         _check_step(dt_s, gains, path)
-    n_points = math.prod(len(axis) for axis in (l_axis, v_axis, *gains.values(),
+    n_points = math.prod(len(axis) for axis in (l_axis, v_axis, scale_axis, *gains.values(),
                                                 *tissue_axes.values()) if axis)
     n_points *= max(mc_samples, 1)
     if n_points > MAX_SWEEP_POINTS:
@@ -456,6 +468,7 @@ def load_spec(path) -> PipelineSpec:
         subjects=subjects, fit_model=model, fit_bootstrap=bootstrap, fit_seed=seed,
         criteria=criteria, scenario=scenario, cases=tuple(cases), tissue=tissue, dt_s=dt_s,
         sweep_l_index=l_axis, sweep_v_c=v_axis, sweep_gains=gains, sweep_tissue=tissue_axes,
+        tissue_scale=tissue_scale, sweep_tissue_scale=scale_axis,
         monte_carlo_samples=mc_samples, monte_carlo_seed=mc_seed, sweep_chunk=chunk,
         report_output=report_output, report_enabled=enabled, deprecations=tuple(notes),
     )

@@ -208,10 +208,10 @@ def _g(value) -> str:
 
 
 def simulate_task(tissue, criteria_file: str, case: str, scenario: str, dt, out_h5: str,
-                  out_json: str) -> dict:
+                  out_json: str, tissue_scale: float = 1.0) -> dict:
     """One pipeline simulate item: a case with step halving, its run file and summary."""
     criterion, inputs = read_criteria(criteria_file)
     config = sim_config(criterion=criterion, tissue=tissue, case=case, scenario=scenario, dt=dt,
-                        body_region=inputs.get("body_region"))
+                        body_region=inputs.get("body_region"), tissue_scale=tissue_scale)
     res = simulate(config, check_step=True, out=out_h5, summary_out=out_json)
     return {k: res.summary[k] for k in ("peak_force_N", "final_force_N")}

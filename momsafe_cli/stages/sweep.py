@@ -20,13 +20,14 @@ log = logging.getLogger(__name__)
 
 
 def sweep_chunk(tissue, criteria_file: str, case: str, scenario: str, dt, points: list,
-                out_json: str) -> dict:
+                out_json: str, tissue_scale: float = 1.0) -> dict:
     """Run a chunk of sweep points (:func:`~momsafe_cli.stages.simulate.sim_config`'s
     ``point``) and write their summaries to one JSON file atomically."""
     started = time.perf_counter()
     criterion, inputs = read_criteria(criteria_file)
     configs = [sim_config(criterion=criterion, tissue=tissue, case=case, scenario=scenario,
-                          dt=dt, point=p, body_region=inputs.get("body_region"))
+                          dt=dt, point=p, body_region=inputs.get("body_region"),
+                          tissue_scale=tissue_scale)
                for p in points]
     rows = simulate_batch(configs, workers=1)
     out = []
