@@ -23,6 +23,7 @@ COMMANDS = {
     "run": "momsafe_cli.cli.run:run",
     "status": "momsafe_cli.cli.run:status",
     "report": "momsafe_cli.cli.report:report",
+    "map": "momsafe_cli.cli.map:map_command",
 }
 
 

@@ -1,0 +1,85 @@
+"""``momsafe map``: robustness maps of the strategies over 1 to 3 axes (docs/maps.md)."""
+
+from __future__ import annotations
+
+import click
+
+from momsafe_cli.cli.options import common_options, contact_option, out_dir_option, progress_kwargs
+
+
+@click.command(name="map")
+@common_options
+@click.option("--scenario", default="paper-clamp", show_default=True,
+              help="Scenario (momsafe simulate --list-scenarios).")
+@click.option("--strategy", "strategies", multiple=True, metavar="CASE",
+              help="Strategy case, repeatable (adjust, none, no-compensator, safe-stop, ...) "
+                   "[default: adjust].")
+@click.option("--vary", "vary", multiple=True, required=True, metavar="AXIS=SPEC",
+              help="An axis, repeatable (1 to 3): NAME=START:STOP:NUM[:log] or NAME=V1,V2,... "
+                   "with NAME one of tissue_scale, velocity [m/s], l_index [N*s], body_region "
+                   "(=all or names), k1 [1/s^2], k2 [1/s], encoder_noise [rad], model_error, "
+                   "delay [steps].")
+@click.option("--l-index", "l_index", type=float, default=None,
+              help="Momentum limit [N*s] (both axes) [default: from the body region, 2E/v_c].")
+@click.option("--body-region", default="upper_arm_elbow", show_default=True,
+              help="ISO/TS 15066 region where no body_region axis sets it.")
+@contact_option("Contact type of the region's criterion.")
+@click.option("--velocity", type=float, default=0.25, show_default=True,
+              help="Approach velocity [m/s] where no velocity axis sets it.")
+@click.option("--tissue", default="table1", show_default=True,
+              help="Tissue: 'table1' or a fit.json.")
+@click.option("--tissue-scale", type=float, default=1.0, show_default=True,
+              help="Stiffness scale where no tissue_scale axis sets it.")
+@click.option("--dt", type=float, default=None, help="Control step [s] [default: 1e-4].")
+@out_dir_option("Folder for map.csv, map.h5 and map.pdf [default: out/map].")
+@click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Worker processes (local) or Dask workers (local cluster).")
+@click.option("--executor", type=click.Choice(["local", "dask"]), default="local",
+              show_default=True, help="Where the cells run.")
+@click.option("--scheduler", default=None, help="Dask scheduler address (--executor dask).")
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
+def map_command(scenario, strategies, vary, l_index, body_region, contact, velocity, tissue,
+                tissue_scale, dt, out_dir, workers, executor, scheduler, as_json):
+    """Map where each strategy keeps the human safe: every cell of a grid of 1 to 3 axes is a
+    full closed-loop run; writes map.csv (a row per cell and strategy), map.h5 (a table per
+    strategy, the axes as dimension scales) and map.pdf (heat maps of delivered momentum /
+    L_index, peak force / F_max and the outcome, the safe region's boundary on each, and the
+    difference of two strategies).  A cell that cannot run is recorded with its reason.
+
+    \b
+    Examples:
+      momsafe map --strategy adjust --strategy none \\
+          --vary tissue_scale=0.5:20:12:log --vary velocity=0.05:0.5:10 --l-index 10 \\
+          --out-dir out/map --workers 2
+      momsafe map --scenario iso-clamp --strategy no-compensator --vary body_region=all \\
+          --vary velocity=0.1,0.25,0.4 --json
+      momsafe map --vary k2=10:80:8 --vary delay=0,1,2,4 --l-index 10 --executor dask
+    """
+    import json
+
+    from tqdm import tqdm
+
+    from momsafe_cli.maps.axes import parse_axis
+    from momsafe_cli.maps.grid import MapSpec
+    from momsafe_cli.pipeline.executor import Executor
+    from momsafe_cli.stages.map import run_map
+
+    spec = MapSpec(axes=tuple(parse_axis(v) for v in vary),
+                   strategies=tuple(strategies) or ("adjust",), scenario=scenario,
+                   l_index=l_index, body_region=body_region, contact=contact,
+                   velocity=velocity, tissue=tissue, tissue_scale=tissue_scale, dt=dt)
+    total = spec.n_cells * len(spec.strategies)
+    with Executor(executor, workers, scheduler) as ex, \
+            tqdm(total=total, desc="map", unit="cell", **progress_kwargs()) as bar:
+        result = run_map(spec, out_dir or "out/map", ex, progress=bar.update)
+    s = result.summary
+    if as_json:
+        click.echo(json.dumps(result.to_dict(), indent=2))
+        return
+    shares = ", ".join(f"{k} {v:.0%}" for k, v in s["safe_share"].items())
+    rate = total / result.seconds if result.seconds > 0 else float("inf")
+    click.echo(f"map: {spec.n_cells:,} cells x {len(spec.strategies)} strategies in "
+               f"{result.seconds:.1f} s ({rate:.0f} cells/s); safe: {shares}"
+               + (f"; {s['failed_cells']} cells failed (reason in map.csv)"
+                  if s["failed_cells"] else ""))
+    click.echo(f"wrote {', '.join(str(f) for f in result.files)}")
