@@ -8,6 +8,7 @@ A run directory (RUN_DIR) is what ``momsafe report`` reads and ``momsafe run`` w
     RUN_DIR/sims/<subject>/<case>.h5     simulate: one closed-loop run per subject and case
     RUN_DIR/sims/<subject>/<case>.json   its JSON summary
     RUN_DIR/sweep/<subject>/chunk_NNNN.json, RUN_DIR/sweep/summary.csv   sweep (optional)
+    RUN_DIR/map/chunks/<strategy>/chunk_NNNN.json, RUN_DIR/map/map.{csv,h5,pdf}   map (optional)
     RUN_DIR/pipeline.json                the pipeline's options (written by ``momsafe run``)
     RUN_DIR/failures.json                what failed in that run, shown by the report
 
@@ -27,6 +28,7 @@ FIT_NAME = "fit.json"
 CRITERIA_NAME = "criteria.json"
 SIMS_DIR = "sims"
 SWEEP_DIR = "sweep"
+MAP_DIR = "map"
 SWEEP_SUMMARY = "summary.csv"
 PIPELINE_RECORD = "pipeline.json"
 #: Items of the last ``momsafe run`` that failed or were skipped (the report lists them).

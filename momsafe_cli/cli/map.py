@@ -62,7 +62,7 @@ def map_command(scenario, strategies, vary, l_index, body_region, contact, veloc
     from momsafe_cli.maps.axes import parse_axis
     from momsafe_cli.maps.grid import MapSpec
     from momsafe_cli.pipeline.executor import Executor
-    from momsafe_cli.stages.map import run_map
+    from momsafe_cli.stages.map_files import run_map
 
     spec = MapSpec(axes=tuple(parse_axis(v) for v in vary),
                    strategies=tuple(strategies) or ("adjust",), scenario=scenario,

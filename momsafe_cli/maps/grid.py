@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 from momsafe_cli.criteria import criterion_inputs, criterion_record
 from momsafe_cli.errors import ConfigError, MomsafeError
-from momsafe_cli.maps.axes import MAX_AXES, Axis, axis_from_values
+from momsafe_cli.maps.axes import MAX_AXES, axis_from_values
 from momsafe_cli.sim.closed_loop import simulate_batch
 from momsafe_cli.sim.config import CASES, DEFAULT_BODY_REGION, NonIdeal
 from momsafe_cli.sim.scenario import SCENARIOS

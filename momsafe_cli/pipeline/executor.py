@@ -10,9 +10,10 @@ from __future__ import annotations
 import contextlib
 import logging
 import traceback
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import Any
 
 from momsafe_cli.errors import ConfigError, MomsafeError
 

@@ -29,6 +29,7 @@ from pathlib import Path
 from momsafe_cli import layout
 from momsafe_cli.atomic import guard_not_raw, sha256_file, write_text_atomic
 from momsafe_cli.errors import ConfigError, InputError
+from momsafe_cli.maps.grid import MapSpec
 from momsafe_cli.pipeline.cache import Cache, Decision, canonical_hash
 from momsafe_cli.pipeline.executor import Executor
 from momsafe_cli.pipeline.sources import fingerprint, reached_modules
@@ -38,12 +39,16 @@ from momsafe_cli.report.build import build_report
 from momsafe_cli.stages.criteria import criteria as criteria_stage
 from momsafe_cli.stages.fit import fit_task
 from momsafe_cli.stages.ingest import ingest as ingest_stage
+from momsafe_cli.stages.map import chunks as map_chunks
+from momsafe_cli.stages.map import map_chunk
+from momsafe_cli.stages.map_files import MAP_CSV, MAP_H5, MAP_PDF, write_map
 from momsafe_cli.stages.simulate import simulate_task
 from momsafe_cli.stages.sweep import merge_sweep, sweep_chunk
 
 log = logging.getLogger(__name__)
 
-STAGES = ("ingest", "fit", "criteria", "simulate", "sweep", "sweep-summary", "report")
+STAGES = ("ingest", "fit", "criteria", "simulate", "sweep", "sweep-summary", "map",
+          "map-summary", "report")
 
 
 @dataclass
@@ -226,6 +231,9 @@ def _plan(spec: PipelineSpec, out: Path) -> list[Item]:
                           ([(s, str(it.outputs[0])) for s, it in chunks], str(merged)),
                           deps=[it.id for _, it in chunks], local=True))
 
+    if spec.map is not None:
+        _plan_map(spec, out, items)
+
     pdf = spec.report_path(out)
     if pdf is not None:
         items.append(Item("report", spec.name, {}, {"output": str(pdf), "name": spec.name},
@@ -233,8 +241,29 @@ def _plan(spec: PipelineSpec, out: Path) -> list[Item]:
                           functools.partial(build_report, title=spec.name), (str(out), str(pdf)),
                           deps=[it.id for it in items if it.stage in ("fit", "criteria",
                                                                       "simulate")]
-                          + [it.id for it in items if it.stage == "sweep-summary"], local=True))
+                          + [it.id for it in items if it.stage in ("sweep-summary",
+                                                                      "map-summary")],
+                          local=True))
     return items
+
+
+def _plan_map(spec: PipelineSpec, out: Path, items: list[Item]) -> None:
+    """The ``[map]`` items: one per chunk of cells and strategy, then the files of the map."""
+    mspec = MapSpec.from_dict(spec.map)
+    map_dir = out / layout.MAP_DIR
+    parts = []
+    for strategy, first, cells in map_chunks(mspec, spec.map_chunk):
+        name = f"{strategy}/{first // spec.map_chunk:04d}"
+        path = map_dir / "chunks" / strategy / f"chunk_{first // spec.map_chunk:04d}.json"
+        it = Item("map", name, {}, {"map": spec.map, "strategy": strategy,
+                                    "cells": canonical_hash(cells)},
+                  [path], map_chunk, (spec.map, strategy, cells, str(path)))
+        parts.append(it)
+        items.append(it)
+    items.append(Item("map-summary", "map", {}, {"map": spec.map},
+                      [map_dir / MAP_CSV, map_dir / MAP_H5, map_dir / MAP_PDF], write_map,
+                      (spec.map, [str(it.outputs[0]) for it in parts], str(map_dir)),
+                      deps=[it.id for it in parts], local=True))
 
 
 def _decide(items: list[Item], cache: Cache, force: bool) -> None:

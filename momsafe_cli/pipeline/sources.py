@@ -67,7 +67,7 @@ def _with_parents(name: str) -> list[str]:
     return [".".join(parts[:i]) for i in range(1, len(parts) + 1)]
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def reached_modules(module: str, root: Path = _ROOT) -> tuple[str, ...]:
     """Every momsafe module that importing ``module`` can execute, sorted.
 

@@ -52,10 +52,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from momsafe_cli.atomic import guard_not_raw
-from momsafe_cli.criteria import criterion_record
+from momsafe_cli.criteria import ISO_TS_15066_BODY_MODEL, criterion_record
 from momsafe_cli.errors import ConfigError, InputError
-from momsafe_cli.layout import CASES
-from momsafe_cli.sim.config import DEFAULT_DT, MAX_STEP_RATE
+from momsafe_cli.maps.axes import AXES, MAX_AXES, axis_from_values
+from momsafe_cli.maps.grid import MapSpec
+from momsafe_cli.sim.config import CASES, DEFAULT_BODY_REGION, DEFAULT_DT, MAX_STEP_RATE
 from momsafe_cli.sim.scenario import SCENARIOS
 from momsafe_cli.stages.simulate import gains_with
 from momsafe_cli.tissue.model import PARAM_NAMES, PARAM_UNITS
@@ -111,6 +112,8 @@ class PipelineSpec:
     report_output: Path | None = None  # [report] output or --report; None: in the run folder
     report_enabled: bool = True
     deprecations: tuple[str, ...] = ()  # one note per old key spelling the file used
+    map: dict | None = None  # [map]: a MapSpec.to_dict(), or None
+    map_chunk: int = 100
 
     @property
     def default_out(self) -> Path:
@@ -300,6 +303,72 @@ def find_default_pipeline(start=None) -> Path:
                       "folder above it: name one, e.g. momsafe run path/to/study.toml")
 
 
+def _map_table(table, path, criteria: dict, scenario: str, tissue_scale: float, dt_s):
+    """The ``[map]`` table as a :meth:`MapSpec.to_dict` (None without one), and its chunk."""
+    if table is None:
+        return None, 100
+    m = _take(table, {"scenario": "|".join(SCENARIOS), "strategies": "list of cases",
+                      "vary": "table of axis -> list or {start, stop, num, log}",
+                      "l_index": "number [N*s]", "body_region": "ISO/TS 15066 region",
+                      "velocity": "number [m/s]", "tissue_scale": "number > 0",
+                      "chunk": "cells per task"}, path, "map")
+    vary = m.get("vary")
+    if not isinstance(vary, dict) or not vary:
+        raise _err(path, "[map] needs vary = { AXIS = [values] or {start, stop, num, log}, "
+                         f"... }} with 1 to {MAX_AXES} axes (axes: {', '.join(AXES)})")
+    axes = []
+    for name, value in vary.items():
+        where = f"[map.vary] {name}"
+        if name not in AXES:
+            raise _err(path, f"{where}: unknown axis; valid: {', '.join(AXES)}")
+        log = False
+        if name == "body_region":
+            values = (list(ISO_TS_15066_BODY_MODEL) if value == "all" else value)
+            if not isinstance(values, list) or not all(isinstance(v, str) for v in values):
+                raise _err(path, f"{where} must be \"all\" or a list of region names")
+        elif isinstance(value, dict) and "log" in value:
+            log = value["log"]
+            if not isinstance(log, bool):
+                raise _err(path, f"{where}.log must be true or false")
+            rng = {k: v for k, v in value.items() if k != "log"}
+            values = _sweep_axis(rng, path, where)
+            if log:
+                start, stop, num = values[0], values[-1], len(values)
+                if start <= 0 or stop <= 0:
+                    raise _err(path, f"{where}: a log range needs start and stop > 0")
+                values = tuple(start * (stop / start) ** (i / (num - 1)) for i in range(num))
+        else:
+            values = _sweep_axis(value, path, where)
+        try:
+            axes.append(axis_from_values(name, values, log, where))
+        except ConfigError as exc:
+            raise _err(path, str(exc)) from None
+    strategies = m.get("strategies", ["adjust"])
+    if not isinstance(strategies, list) or not all(isinstance(s, str) for s in strategies):
+        raise _err(path, "[map] strategies must be a list of cases")
+    l_index = m.get("l_index")
+    if l_index is None and "l_index_Ns" in criteria:
+        l_index = min(criteria["l_index_Ns"])
+    if l_index is not None and "l_index" not in vary:
+        l_index = _number(l_index, path, "[map] l_index")
+    else:
+        l_index = None
+    try:
+        spec = MapSpec(axes=tuple(axes), strategies=tuple(strategies),
+                       scenario=m.get("scenario", scenario), l_index=l_index,
+                       body_region=m.get("body_region",
+                                         criteria.get("body_region", DEFAULT_BODY_REGION)),
+                       contact=criteria.get("contact", "transient"),
+                       velocity=_number(m.get("velocity", criteria["velocity_m_s"]), path,
+                                        "[map] velocity"),
+                       tissue_scale=_number(m.get("tissue_scale", tissue_scale), path,
+                                            "[map] tissue_scale"), dt=dt_s)
+    except ConfigError as exc:
+        raise _err(path, f"[map] {exc}") from None
+    chunk = _number(m.get("chunk", 100), path, "[map] chunk", integer=True)
+    return spec.to_dict(), chunk
+
+
 def find_root(path: Path) -> Path:
     """The project root for a pipeline file: the parent of ``pipelines/``, else its folder."""
     folder = path.parent
@@ -332,7 +401,8 @@ def load_spec(path) -> PipelineSpec:
         raise _err(path, f"invalid TOML: {exc}") from None
 
     _take(doc, {"pipeline": "table", "data": "table", "fit": "table", "criteria": "table",
-                "simulate": "table", "sweep": "table", "report": "table"}, path, "top level")
+                "simulate": "table", "sweep": "table", "map": "table", "report": "table"},
+          path, "top level")
     root = find_root(path.resolve())
 
     pipe = _take(doc.get("pipeline", {}), {"name": "string", "description": "string"},
@@ -463,7 +533,10 @@ def load_spec(path) -> PipelineSpec:
     if not isinstance(enabled, bool):
         raise _err(path, f"[report] enabled must be true or false, got {enabled!r}")
 
+    map_spec, map_chunk = _map_table(doc.get("map"), path, criteria, scenario, tissue_scale, dt_s)
+
     return PipelineSpec(
+        map=map_spec, map_chunk=map_chunk,
         path=path.resolve(), root=root, name=name, raw=(root / raw).resolve(),
         subjects=subjects, fit_model=model, fit_bootstrap=bootstrap, fit_seed=seed,
         criteria=criteria, scenario=scenario, cases=tuple(cases), tissue=tissue, dt_s=dt_s,

@@ -22,8 +22,8 @@ from momsafe_cli.control.controller import PAPER_GAINS, Gains
 from momsafe_cli.criteria import l_index_at
 from momsafe_cli.errors import ConfigError
 from momsafe_cli.sim import SimConfig, SimResult, case_config, get_scenario
-from momsafe_cli.sim.config import NonIdeal
 from momsafe_cli.sim import simulate as run_closed_loop
+from momsafe_cli.sim.config import NonIdeal
 from momsafe_cli.stages.criteria import read_criteria
 from momsafe_cli.tissue.fit import load_fit_json
 from momsafe_cli.tissue.model import PARAM_NAMES, TABLE_I, TissueParams
