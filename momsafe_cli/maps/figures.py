@@ -140,8 +140,7 @@ def metric_page(spec: MapSpec, frame: pd.DataFrame, strategy: str, metric: str) 
     hi = max(float(finite.max()) if finite.size else 2 * centre, centre * 1.001)
     lo = min(float(finite.min()) if finite.size else 0.0, centre * 0.999)
     norm = TwoSlopeNorm(vcenter=centre, vmin=lo, vmax=hi)
-    cmap = plt.get_cmap("RdBu_r").copy()
-    cmap.set_bad("#bdbdbd")
+    cmap = plt.get_cmap("RdBu_r").with_extremes(bad="#bdbdbd")
 
     def fill(ax, k):
         m = _draw(ax, spec, _slice(values, k), _slice(safe, k), cmap, norm)
@@ -197,8 +196,7 @@ def difference_page(spec: MapSpec, frame: pd.DataFrame, a: str, b: str) -> Figur
     finite = np.abs(diff[np.isfinite(diff)])
     span = float(finite.max()) if finite.size and finite.max() > 0 else 1.0
     norm = TwoSlopeNorm(vcenter=0.0, vmin=-span, vmax=span)
-    cmap = plt.get_cmap("PuOr_r").copy()
-    cmap.set_bad("#bdbdbd")
+    cmap = plt.get_cmap("PuOr_r").with_extremes(bad="#bdbdbd")
     label = f"({b} − {a}) delivered / L_index [-]"
 
     def fill(ax, k):
