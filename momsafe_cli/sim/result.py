@@ -106,7 +106,7 @@ class SimResult:
     def save_h5(self, path) -> Path:
         """Write the run file atomically (temporary file, then rename).
 
-        Layout: dataset ``/t`` and ``/signals/<name>`` (attribute ``unit``,
+        Layout: dataset ``/t`` and ``/signals/<name>`` (attribute ``units``,
         ``description``); root attributes ``format``, ``summary``, ``diagnostics``,
         ``config`` (JSON) and ``success``, ``message``.
         """
@@ -121,12 +121,12 @@ class SimResult:
             f.attrs["success"] = bool(self.success)
             f.attrs["message"] = self.message
             d = f.create_dataset("t", data=self.t)
-            d.attrs["unit"] = "s"
+            d.attrs["units"] = "s"
             grp = f.create_group("signals")
             for name, arr in self.signals.items():
                 ds = grp.create_dataset(name, data=arr, compression="gzip",
                                         compression_opts=4, shuffle=True)
-                ds.attrs["unit"] = self.units[name]
+                ds.attrs["units"] = self.units[name]
                 ds.attrs["description"] = desc.get(name, "")
         return Path(path)
 
@@ -165,7 +165,9 @@ def load_run(path) -> SimResult:
                 raise InputError(f"not a momsafe run file (format {f.attrs.get('format')!r})",
                                  path=path)
             signals = {name: ds[()] for name, ds in f["signals"].items()}
-            units = {name: str(ds.attrs["unit"]) for name, ds in f["signals"].items()}
+            # ``units`` as in the store; run files written before spelt it ``unit``
+            units = {name: str(ds.attrs.get("units", ds.attrs.get("unit")))
+                     for name, ds in f["signals"].items()}
             return SimResult(t=f["t"][()], signals=signals, units=units,
                              summary=json.loads(f.attrs["summary"]),
                              diagnostics=json.loads(f.attrs["diagnostics"]),
