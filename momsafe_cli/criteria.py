@@ -141,6 +141,7 @@ def criteria(energy: float | None = None, region: str | None = None,
         e = region_energy(region, contact)
         source = f"ISO/TS 15066 body model: {region}, {contact} (f_t = {TRANSIENT_FACTOR[contact]:g})"
     else:
+        assert energy is not None
         e = float(energy)
         source = "energy given"
     return {"E_index_J": e, "v_c_m_s": float(velocity),

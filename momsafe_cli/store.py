@@ -25,7 +25,6 @@ Every write goes to a temporary file renamed onto the target (:func:`momsafe_cli
 from __future__ import annotations
 
 import json
-import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 

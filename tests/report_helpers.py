@@ -20,9 +20,9 @@ def make_run_dir(run_dir, subjects=("S01",), *, region="upper_arm_elbow", contac
     from momsafe_cli.layout import CASES, criteria_path, fit_path, sim_path
     from momsafe_cli.sim import SimConfig, simulate
     from momsafe_cli.sim.scenario import paper_clamp
-    from momsafe_cli.tissue.fit import load_fit_json
     from momsafe_cli.stages.fit import fit as run_fit
     from momsafe_cli.stages.ingest import ingest as run_ingest
+    from momsafe_cli.tissue.fit import load_fit_json
 
     run_dir = Path(run_dir)
     raw = run_dir / "_raw"

@@ -158,7 +158,6 @@ def test_divergence_is_an_outcome_with_time_and_reason():
 
 def test_divergence_reported_not_hidden(monkeypatch):
     import momsafe_cli.sim.closed_loop as cl
-
     from momsafe_cli.sim.kernel import REASON_JOINT_SPEED, S_DIVERGE_REASON, S_END_T
 
     def fake(config, record=True):

@@ -7,13 +7,13 @@ import tomllib
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from tissue_helpers import RAW, snapshot
 
 from momsafe_cli.cli import cli
 from momsafe_cli.errors import InputError
 from momsafe_cli.rawdata import load_subjects
 from momsafe_cli.tissue.model import PARAM_NAMES, TABLE_I
 from momsafe_cli.tissue.synth import SynthConfig, write_synth
-from tissue_helpers import RAW, snapshot
 
 
 def test_cli_writes_canonical_format(tmp_path):

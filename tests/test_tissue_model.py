@@ -4,7 +4,13 @@ import numpy as np
 import pytest
 
 from momsafe_cli.errors import ParameterError
-from momsafe_cli.tissue import TABLE_I, TissueParams, closed_form_force, ramp_hold_compression, rate_form_force
+from momsafe_cli.tissue import (
+    TABLE_I,
+    TissueParams,
+    closed_form_force,
+    ramp_hold_compression,
+    rate_form_force,
+)
 
 
 def _ramp_hold(fs=1000.0, t_end=5.128):

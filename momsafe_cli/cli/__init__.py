@@ -32,7 +32,7 @@ class _CleanError(click.ClickException):
 
     def __init__(self, message: str, exit_code: int):
         super().__init__(message)
-        self.exit_code = exit_code
+        self.exit_code = exit_code  # type: ignore[misc]  # click declares a class default
 
 
 class LazyGroup(click.Group):

@@ -4,6 +4,8 @@ boundary of the safe region drawn on each, and with two strategies their differe
 
 from __future__ import annotations
 
+from typing import Any
+
 import matplotlib
 
 matplotlib.use("Agg")
@@ -110,7 +112,7 @@ def _draw(ax, spec: MapSpec, values: np.ndarray, safe: np.ndarray, cmap, norm):
     return mesh
 
 
-def _page(spec: MapSpec, title: str, fill) -> Figure:
+def _page(spec: MapSpec, title: str, fill) -> tuple[Figure, np.ndarray, Any]:
     """A page of panels; ``fill(ax, k)`` draws panel k and returns its mappable (or None)."""
     panels = _panels(spec)
     n = len(panels)

@@ -178,4 +178,4 @@ def run_cells(spec: MapSpec, strategy: str, cells: list[dict]) -> list[dict]:
             rows[i] = failed_row(str(exc))
     for i, result in zip(where, simulate_batch(configs, workers=1)):
         rows[i] = _row(result)
-    return [{"strategy": strategy, **cell, **row} for cell, row in zip(cells, rows)]
+    return [{"strategy": strategy, **cell, **(row or {})} for cell, row in zip(cells, rows)]

@@ -249,6 +249,7 @@ def _plan(spec: PipelineSpec, out: Path) -> list[Item]:
 
 def _plan_map(spec: PipelineSpec, out: Path, items: list[Item]) -> None:
     """The ``[map]`` items: one per chunk of cells and strategy, then the files of the map."""
+    assert spec.map is not None
     mspec = MapSpec.from_dict(spec.map)
     map_dir = out / layout.MAP_DIR
     parts = []
@@ -268,7 +269,7 @@ def _plan_map(spec: PipelineSpec, out: Path, items: list[Item]) -> None:
 
 def _decide(items: list[Item], cache: Cache, force: bool) -> None:
     """Fill each item's decision; downstream inputs are the upstream keys (known in advance)."""
-    keys = {}
+    keys: dict[str, str] = {}
     for it in items:
         for dep in it.deps:
             it.inputs[dep] = keys[dep]

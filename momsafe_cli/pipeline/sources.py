@@ -43,6 +43,7 @@ def _is_package(name: str, root: Path) -> bool:
 def _imported(name: str, root: Path) -> set[str]:
     """momsafe modules named by the import statements of module ``name``."""
     path = module_file(name, root)
+    assert path is not None, name  # only modules module_file found are followed
     tree = ast.parse(path.read_bytes(), filename=str(path))
     package = name if _is_package(name, root) else name.rpartition(".")[0]
     found: set[str] = set()
@@ -100,7 +101,10 @@ def fingerprint(modules, root: Path = _ROOT, read=None) -> str:
     h = hashlib.sha256()
     for name in sorted(modules):
         h.update(name.encode() + b"\0")
-        h.update(read(module_file(name, root)))
+        path = module_file(name, root)
+        if path is None:
+            raise ValueError(f"{name} is not a momsafe module")
+        h.update(read(path))
         h.update(b"\0")
     return h.hexdigest()
 

@@ -197,6 +197,11 @@ def _take_renamed(table, allowed: dict, path, section: str, notes: list) -> tupl
     return _take(out, allowed, path, section), spelled
 
 
+def _integer(value, path, where, *, positive=True) -> int:
+    """A whole number of the pipeline file (see :func:`_number`)."""
+    return int(_number(value, path, where, positive=positive, integer=True))
+
+
 def _number(value, path, where, *, positive=True, integer=False) -> float:
     ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
     if integer:
@@ -229,7 +234,7 @@ def _sweep_axis(value, path, where) -> tuple[float, ...]:
             raise _err(path, f"{where} needs start, stop and num (missing {exc.args[0]})") from None
         start = _number(start, path, f"{where}.start")
         stop = _number(stop, path, f"{where}.stop")
-        num = _number(num, path, f"{where}.num", integer=True)
+        num = _integer(num, path, f"{where}.num")
         if num < 2:
             raise _err(path, f"{where}.num must be >= 2, got {num}")
         return tuple(start + (stop - start) * i / (num - 1) for i in range(num))
@@ -365,7 +370,7 @@ def _map_table(table, path, criteria: dict, scenario: str, tissue_scale: float, 
                                             "[map] tissue_scale"), dt=dt_s)
     except ConfigError as exc:
         raise _err(path, f"[map] {exc}") from None
-    chunk = _number(m.get("chunk", 100), path, "[map] chunk", integer=True)
+    chunk = _integer(m.get("chunk", 100), path, "[map] chunk")
     return spec.to_dict(), chunk
 
 
@@ -421,11 +426,11 @@ def load_spec(path) -> PipelineSpec:
                                      "bootstrap": "integer >= 0", "seed": "integer"},
                 path, "fit")
     model = _choice(fit.get("model", "ode"), _FIT_MODELS, path, "[fit] model")
-    bootstrap = _number(fit.get("bootstrap", 0), path, "[fit] bootstrap",
-                        positive=False, integer=True)
+    bootstrap = _integer(fit.get("bootstrap", 0), path, "[fit] bootstrap",
+                        positive=False)
     if bootstrap < 0:
         raise _err(path, "[fit] bootstrap must be >= 0")
-    seed = _number(fit.get("seed", 0), path, "[fit] seed", positive=False, integer=True)
+    seed = _integer(fit.get("seed", 0), path, "[fit] seed", positive=False)
 
     notes: list[str] = []
     crit, said = _take_renamed(doc.get("criteria", {}),
@@ -506,11 +511,11 @@ def load_spec(path) -> PipelineSpec:
             tissue_axes[pname] = _sweep_axis(axis, path, f"[sweep.tissue] {pname}")
     mc = _take(sweep.get("monte_carlo", {}), {"samples": "integer > 0", "seed": "integer"},
                path, "sweep.monte_carlo")
-    mc_samples = _number(mc["samples"], path, "[sweep.monte_carlo] samples", integer=True) \
+    mc_samples = _integer(mc["samples"], path, "[sweep.monte_carlo] samples") \
         if "samples" in mc else 0
-    mc_seed = _number(mc.get("seed", 0), path, "[sweep.monte_carlo] seed",
-                      positive=False, integer=True)
-    chunk = _number(sweep.get("chunk", 50), path, "[sweep] chunk", integer=True)
+    mc_seed = _integer(mc.get("seed", 0), path, "[sweep.monte_carlo] seed",
+                      positive=False)
+    chunk = _integer(sweep.get("chunk", 50), path, "[sweep] chunk")
 
     if dt_s is not None or gains:
         _check_step(dt_s, gains, path)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -302,10 +303,10 @@ class SimConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> SimConfig:
-        g = d["gains"]
+        g: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v)
+                             for k, v in d["gains"].items()}
         return cls(scenario=ScenarioConfig.from_dict(d["scenario"]), arm=ArmParams(**d["arm"]),
-                   gains=Gains(**{k: (tuple(v) if isinstance(v, list) else v)
-                                  for k, v in g.items()}),
+                   gains=Gains(**g),
                    tissue=TissueParams(**d["tissue"]), tissue_source=d["tissue_source"],
                    exponents=tuple(d["exponents"]), strategy=d["strategy"],
                    compensator=d["compensator"], l_index=tuple(d["L_index_Ns"]),

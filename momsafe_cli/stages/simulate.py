@@ -14,6 +14,7 @@ import json
 import logging
 import math
 import time
+from typing import Any
 
 import numpy as np
 
@@ -62,7 +63,7 @@ def load_tissue(spec) -> tuple[TissueParams, str, dict | None]:
 def gains_with(values: dict, base: Gains = PAPER_GAINS) -> Gains:
     """``base`` with the gains named in ``values`` (pipeline names ``Kp`` .. ``gc``) replaced;
     a per-axis gain given as one number applies to both axes."""
-    changes = {GAIN_NAMES[k]: (v if k == "gc" else (v, v))
+    changes: dict[str, Any] = {GAIN_NAMES[k]: (v if k == "gc" else (v, v))
                for k, v in values.items() if k in GAIN_NAMES}
     return dataclasses.replace(base, **changes) if changes else base
 
@@ -154,10 +155,11 @@ def sim_config(*, criterion: dict, tissue=None, case: str | None = None,
     values = {n: point[n] for n in PARAM_NAMES if n in point}
     if values:
         params = TissueParams(**{**params.to_dict(), **values})
-    scenario_kw = {"approach_speed": v_c}
+    scenario_kw: dict[str, float] = {"approach_speed": v_c}
     if duration is not None:
         scenario_kw["duration"] = duration
-    steps = {k: v for k, v in (("dt", dt), ("record_dt", record_dt)) if v is not None}
+    steps: dict[str, Any] = {k: v for k, v in (("dt", dt), ("record_dt", record_dt))
+                             if v is not None}
     base = SimConfig(scenario=get_scenario(scenario, **scenario_kw), tissue=params,
                      tissue_source=source, strategy=strategy, compensator=compensator,
                      l_index=tuple(float(x) for x in l_index), gains=gains_with(point),

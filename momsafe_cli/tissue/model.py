@@ -81,7 +81,7 @@ class TissueParams:
         return np.array([getattr(self, n) for n in PARAM_NAMES], dtype=float)
 
     @classmethod
-    def from_array(cls, values) -> "TissueParams":
+    def from_array(cls, values) -> TissueParams:
         """Build from a sequence in :data:`PARAM_NAMES` order."""
         return cls(*(float(v) for v in values))
 
@@ -189,7 +189,7 @@ def rate_form_force(t, delta, params=TABLE_I, exponents=DEFAULT_EXPONENTS) -> np
     p = _as_params(params)
     n1, n2, n3 = (float(e) for e in exponents)
     out = np.empty_like(t)
-    return _rate_form_kernel(t, delta, *p, n1, n2, n3, out)
+    return _rate_form_kernel(t, delta, *p, n1, n2, n3, out)  # type: ignore[call-arg]
 
 
 def ramp_hold_compression(t, velocity_mm_s=250.0, max_compression_mm=32.0) -> np.ndarray:

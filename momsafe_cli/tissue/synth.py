@@ -237,7 +237,7 @@ def write_synth(out, n_subjects: int = 6, seed: int = 0, cfg: SynthConfig = Synt
         sensor = {"noise_N": float(rng.uniform(*cfg.noise_N)),
                   "ar1": float(rng.uniform(*cfg.noise_ar1)),
                   "bias_N": float(rng.uniform(-cfg.bias_N, cfg.bias_N))}
-        holds = rng.uniform(*cfg.hold_s, cfg.n_trials)
+        holds = rng.uniform(cfg.hold_s[0], cfg.hold_s[1], cfg.n_trials)
         sensor["hold_min_s"] = float(np.round(holds.min(), 3))
         folder = out / sid
         for k in range(cfg.n_trials):
