@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
+from study_helpers import copy_study
 
 from momsafe_cli.cli import cli
 from momsafe_cli.layout import report_summary_paths
@@ -72,20 +73,27 @@ def _statuses(report):
     return {it.id: it.status for it in report.items}
 
 
+def _copy_project(root, dst):
+    """A writable copy of a project and its runs; ``copy2`` keeps the mtimes the cache checks."""
+    shutil.copytree(root, dst, copy_function=shutil.copy2)
+    return dst, dst / "pipelines" / "small.toml"
+
+
 @pytest.fixture(scope="module")
 def small(tmp_path_factory):
-    """A two-subject study with its report; the report's summary is kept aside because later
-    runs of the same pipeline file write the same report path."""
+    """A two-subject, two-case study with L_index given directly and no report: the serial
+    reference the executors are compared with (the report item always runs in the main
+    process and writes outside OUT, so it was never part of that comparison)."""
     tmp = tmp_path_factory.mktemp("small")
-    root, spec = _project(tmp, report=True)
+    root, spec = _project(tmp)
     out = root / "out"
     first = _run(spec, out)
-    summary = report_summary_paths(root / "reports" / "small.pdf")[0].read_bytes()
-    return root, spec, out, first, summary
+    return root, spec, out, first
 
 
-def test_cold_run_runs_every_item(small):
-    root, spec, out, first, _ = small
+def test_cold_run_runs_every_item(study, small):
+    """The shared study (conftest.py) ran cold with its report; ``small`` gave L_index directly."""
+    first = study.first
     assert set(_statuses(first).values()) == {"ran"}
     assert first.report_path.is_file()
     summary = json.loads(report_summary_paths(first.report_path)[0].read_text())
@@ -93,15 +101,19 @@ def test_cold_run_runs_every_item(small):
     assert [c["subject"] for c in halving] == ["S01", "S02"]
     assert all(c["passed"] and 0 <= c["value"] < 0.01 for c in halving)
     assert not first.failures
-    assert (out / "fits" / "S01" / "fit.json").is_file()
+    assert (study.out / "fits" / "S01" / "fit.json").is_file()
+    _root, _spec, out, first = small
+    assert set(_statuses(first).values()) == {"ran"} and not first.failures
     summary = json.loads((out / "sims" / "S02" / "adjust.json").read_text())
     assert summary["strategy"] == "adjust" and summary["L_index_Ns"] == [10.0, 10.0]
     crit = json.loads((out / "criteria.json").read_text())
     assert crit["L_index_Ns"] == [10.0, 10.0] and crit["source"] == "L_index given directly"
 
 
-def test_warm_rerun_recomputes_nothing(small):
-    root, spec, out, _, _ = small
+def test_warm_rerun_recomputes_nothing(study):
+    """Run the shared study again in place: everything, the report too, is reused and only
+    pipeline.json is rewritten (same content), so the study stays as it was."""
+    spec, out = study.spec, study.out
     before = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()}
     again = _run(spec, out)
     assert set(_statuses(again).values()) == {"reused"}
@@ -110,10 +122,9 @@ def test_warm_rerun_recomputes_nothing(small):
     assert changed == []
 
 
-def test_changed_raw_file_reruns_only_that_subject_and_says_why(tmp_path):
-    root, spec = _project(tmp_path)
+def test_changed_raw_file_reruns_only_that_subject_and_says_why(small, tmp_path):
+    root, spec = _copy_project(small[0], tmp_path / "proj")  # a finished run of the project
     out = root / "out"
-    _run(spec, out)
     csv = sorted((root / "data/raw/S02").glob("*.csv"))[0]
     lines = csv.read_text().splitlines()
     i = len(lines) // 2
@@ -198,44 +209,64 @@ def test_dry_run_and_status_write_nothing(tmp_path):
     assert {i["status"] for i in doc["items"]} == {"would run"}
 
 
-def test_killed_run_resumes_to_the_same_results(small, tmp_path):
-    root, spec, reference_out, _, reference_summary = small
+@pytest.mark.slow
+def test_killed_run_resumes_to_the_same_results(study, tmp_path):
+    spec, reference_out = study.spec, study.out  # fit.json records the raw files' paths
     out = tmp_path / "out"  # same folder name: the report summary records it
-    cmd = [sys.executable, "-m", "momsafe_cli", "run", str(spec), "-o", str(out)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 120
-    stamp = out / ".momsafe/stamps/fit/S01.json"
-    while time.time() < deadline and not stamp.exists():
-        time.sleep(0.01)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    assert not (out / "sims/S02/none.json").exists(), "the run finished before it was killed"
-    resumed = _run(spec, out)
-    statuses = _statuses(resumed)
-    assert statuses["fit/S01"] == "reused"  # finished work is kept
-    assert not list(out.rglob(".*.tmp"))
-    assert _results(out) == _results(reference_out)
-    summary = report_summary_paths(resumed.report_path)[0].read_bytes()
-    assert summary == reference_summary
+    reference_summary = report_summary_paths(study.report)[0].read_bytes()
+    # The resumed run writes the report the pipeline file names, the shared study's: keep
+    # those files aside and put them back (mtimes and all, which the study's cache checks).
+    kept = tmp_path / "kept_reports"
+    shutil.copytree(study.report.parent, kept, copy_function=shutil.copy2)
+    try:
+        cmd = [sys.executable, "-m", "momsafe_cli", "run", str(spec), "-o", str(out)]
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        deadline = time.time() + 120
+        stamp = out / ".momsafe/stamps/fit/S01.json"
+        while time.time() < deadline and not stamp.exists():
+            time.sleep(0.01)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        assert not (out / "sims/S02/none.json").exists(), "the run finished before it was killed"
+        resumed = _run(spec, out)
+        statuses = _statuses(resumed)
+        assert statuses["fit/S01"] == "reused"  # finished work is kept
+        assert not list(out.rglob(".*.tmp"))
+        assert _results(out) == _results(reference_out)
+        summary = report_summary_paths(resumed.report_path)[0].read_bytes()
+        assert summary == reference_summary
+    finally:
+        shutil.rmtree(study.report.parent)
+        shutil.copytree(kept, study.report.parent, copy_function=shutil.copy2)
 
 
-def test_parallel_and_dask_give_identical_results(small, tmp_path):
-    root, spec, reference_out, _, _ = small
+@pytest.fixture(scope="module")
+def dask_executor():
+    """`--executor dask --workers 2`: the local cluster momsafe starts itself, started once for
+    the module (spawning Dask workers takes seconds) and shut down after it."""
+    with Executor("dask", 2) as ex:
+        yield ex
+
+
+@pytest.mark.slow
+def test_parallel_and_dask_give_identical_results(small, dask_executor, tmp_path):
+    _root, spec, reference_out, _ = small
     _run(spec, tmp_path / "two", workers=2)
     assert _results(tmp_path / "two") == _results(reference_out)
-    _run(spec, tmp_path / "dask", workers=2, kind="dask")
+    runner.run(load_spec(spec), tmp_path / "dask", dask_executor)
     assert _results(tmp_path / "dask") == _results(reference_out)
 
 
-def test_dask_scheduler_address(small, tmp_path):
-    """--scheduler: connect to a running cluster (here a local one started by the test)."""
-    from dask.distributed import LocalCluster
+@pytest.mark.slow
+def test_dask_scheduler_address(small, dask_executor, tmp_path):
+    """--scheduler: connect to a running cluster (here the local one the module's Dask
+    executor started; its client is the default one)."""
+    from dask.distributed import default_client
 
-    root, spec, reference_out, _, _ = small
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
-                      dashboard_address=None) as cluster:
-        with Executor("dask", 1, scheduler=cluster.scheduler_address) as ex:
-            runner.run(load_spec(spec), tmp_path / "remote", ex)
+    _root, spec, reference_out, _ = small
+    address = default_client().scheduler_info()["address"]
+    with Executor("dask", 1, scheduler=address) as ex:
+        runner.run(load_spec(spec), tmp_path / "remote", ex)
     assert _results(tmp_path / "remote") == _results(reference_out)
 
 
@@ -264,13 +295,11 @@ chunk = 3
         (root / "a/sweep/summary.csv").read_text()
 
 
-def test_monte_carlo_draws_follow_the_fit_uncertainty():
+def test_monte_carlo_draws_follow_the_fit_uncertainty(study):
     import numpy as np
 
-    from momsafe_cli.rawdata import load_subjects
-    from momsafe_cli.tissue.fit import fit_subject
-
-    fit = fit_subject(load_subjects(REPO / "data" / "raw" / "S01")[0]).to_dict()
+    # The shared study's fit of S01 (fit_subject's document, as the sweep reads it).
+    fit = json.loads((study.out / "fits" / "S01" / "fit.json").read_text())
     names = ("gamma1", "gamma2", "gamma3", "c2", "c3")
     logs = np.log([runner.draw_tissue(fit, seed).as_array() for seed in range(3000)])
     centre = np.log([fit["params"][n]["value"] for n in names])
@@ -282,12 +311,12 @@ def test_monte_carlo_draws_follow_the_fit_uncertainty():
     assert runner.draw_tissue(fit, 5) == runner.draw_tissue(fit, 5)  # seeded
 
 
-def test_a_code_change_reruns_the_stages_that_run_it(small, monkeypatch):
+def test_a_code_change_reruns_the_stages_that_run_it(study, monkeypatch):
     """Within one version, editing the simulation code reruns simulate (and the report that
     reads it) but no fit, and says why."""
     from momsafe_cli.pipeline import cache as cache_mod
 
-    root, spec, out, _, _ = small
+    spec, out = study.spec, study.out
     real = cache_mod.code_fingerprint
 
     def edited(*parts):
@@ -297,20 +326,19 @@ def test_a_code_change_reruns_the_stages_that_run_it(small, monkeypatch):
     why = {it.id: it.decision.reason for it in runner.status(load_spec(spec), out).items}
     assert why["simulate/S01/adjust"] == "momsafe's simulate code changed"
     assert why["fit/S01"] == "up to date" and why["ingest/store"] == "up to date"
-    assert why["report/small"] == "input simulate/S01/adjust changed"
+    assert why[f"report/{study.name}"] == "input simulate/S01/adjust changed"
 
 
-def test_subject_going_bad_after_a_good_run_keeps_the_report(tmp_path):
+def test_subject_going_bad_after_a_good_run_keeps_the_report(study, tmp_path):
     """A subject that worked, then gets a bad file: its old outputs go, the report covers the
     others and lists it; nothing else is recomputed."""
-    root, spec = _project(tmp_path, report=True)
-    out = root / "out"
-    _run(spec, out)
-    csv = sorted((root / "data/raw/S02").glob("*.csv"))[0]
+    proj = copy_study(study, tmp_path / "proj")  # the good run
+    spec, out = proj.spec, proj.out
+    csv = sorted((proj.root / "data/raw/S02").glob("*.csv"))[0]
     csv.write_text(csv.read_text() + "not,a,number\n")
     report = _run(spec, out)
     status = _statuses(report)
-    assert status["report/small"] == "ran" and status["fit/S01"] == "reused"
+    assert status[f"report/{proj.name}"] == "ran" and status["fit/S01"] == "reused"
     assert status["fit/S02"] == "skipped"
     assert not (out / "fits/S02").exists() and not (out / "sims/S02").exists()
     summary = json.loads(report_summary_paths(report.report_path)[0].read_text())

@@ -20,9 +20,10 @@ SECTIONS = ("Verdict", "Tissue identification", "Injury criterion", "Closed loop
 
 
 @pytest.fixture(scope="module")
-def run_dir(tmp_path_factory):
-    """Two subjects of the bundled data, all four cases, the upper-arm criterion."""
-    return make_run_dir(tmp_path_factory.mktemp("run") / "study", ("S01", "S02"))
+def run_dir(study):
+    """Two subjects of the bundled data, all four cases, the upper-arm criterion: the shared
+    study's run (read-only; tests that change it work on a copy)."""
+    return study.out
 
 
 @pytest.fixture(scope="module")
@@ -35,11 +36,29 @@ def built(run_dir, tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
+def built_texts(built):
+    """The text of each page of the built report (extracted once: pypdf takes ~1 s a pass)."""
+    return _pages_text(built[0])
+
+
+@pytest.fixture(scope="module")
 def failing_run(tmp_path_factory):
     """A tiny L_index (3 N*s) and only the adjust case: the phantom momentum of the singular
     start exceeds L_index, so the false-alarm check (and the observer check) must fail."""
     return make_run_dir(tmp_path_factory.mktemp("fail") / "tiny", ("S03",), l_index=3.0,
                         cases=("adjust",))
+
+
+@pytest.fixture(scope="module")
+def failing_report(failing_run, tmp_path_factory):
+    """`momsafe report` of the failing run (the CLI's plain invocation): the PDF and the
+    result, shared by the tests of what a failed check looks like and of the CLI's output."""
+    from click.testing import CliRunner
+
+    from momsafe_cli.cli import cli
+
+    pdf = tmp_path_factory.mktemp("cli") / "a" / "r.pdf"
+    return pdf, CliRunner().invoke(cli, ["report", str(failing_run), "-o", str(pdf)])
 
 
 def _pages_text(pdf):
@@ -53,9 +72,9 @@ def _norm(text):
 
 # ------------------------------------------------------------------------------- contents
 
-def test_pdf_opens_with_expected_pages(built):
+def test_pdf_opens_with_expected_pages(built, built_texts):
     pdf, summary = built
-    texts = _pages_text(pdf)
+    texts = built_texts
     assert len(texts) == len(summary["pages"])
     assert summary["pages"][0] == "Cover"
     assert json.loads(report_summary_paths(pdf)[0].read_text())["pages"] == summary["pages"]
@@ -90,9 +109,9 @@ def test_verify_report(built, tmp_path):
     assert main([str(tmp_path / "broken.pdf"), str(report_summary_paths(pdf)[0])]) == 1
 
 
-def test_cover_has_provenance(built):
-    pdf, summary = built
-    cover = _norm(_pages_text(pdf)[0])
+def test_cover_has_provenance(built, built_texts):
+    _pdf, summary = built
+    cover = _norm(built_texts[0])
     assert summary["input_sha256"] in cover
     assert summary["git_commit"] in cover
     assert summary["momsafe_version"] in cover
@@ -101,11 +120,11 @@ def test_cover_has_provenance(built):
     assert "1600" in cover and "K1" in cover
 
 
-def test_verdict_page_shows_every_check_value(built):
+def test_verdict_page_shows_every_check_value(built, built_texts):
     from momsafe_cli.report.checks import fmt
 
-    pdf, summary = built
-    texts = _pages_text(pdf)
+    _pdf, summary = built
+    texts = built_texts
     verdict = texts[summary["pages"].index("Verdict")]
     cells = verdict.split()
     for c in summary["checks"]:
@@ -116,7 +135,7 @@ def test_verdict_page_shows_every_check_value(built):
     assert n_fail == summary["verdict"]["failed"]
 
 
-def test_summary_files_hold_the_numbers(built):
+def test_summary_files_hold_the_numbers(built, built_texts):
     pdf, summary = built
     js = json.loads(report_summary_paths(pdf)[0].read_text())
     assert js["verdict"] == summary["verdict"]
@@ -133,7 +152,7 @@ def test_summary_files_hold_the_numbers(built):
     # the strategy table's numbers are in the PDF too
     from momsafe_cli.report.checks import fmt
 
-    text = " ".join(_pages_text(pdf))
+    text = " ".join(built_texts)
     for case, e in js["strategies"]["S02"].items():
         assert fmt(e["peak_contact_momentum_Ns"]) in text, case
         assert fmt(e["final_force_N"]) in text, case
@@ -165,14 +184,14 @@ def test_bundled_style_verdict(built):
     assert summary["verdict"]["failed"] == 2
 
 
-def test_failing_check_is_shown_failed(failing_run, tmp_path):
-    from momsafe_cli.report import build_report
-
-    s = build_report(failing_run, tmp_path / "tiny.pdf")
+def test_failing_check_is_shown_failed(failing_report):
+    pdf, result = failing_report
+    assert result.exit_code == 0, result.output
+    s = json.loads(report_summary_paths(pdf)[0].read_text())
     by = {c["id"]: c for c in s["checks"]}
     assert not by["false_alarm"]["passed"]
     assert by["false_alarm"]["value"] > 1
-    texts = _pages_text(tmp_path / "tiny.pdf")
+    texts = _pages_text(pdf)
     cover = _norm(texts[0])
     assert f"{s['verdict']['failed']} of {s['verdict']['n_checks']} checks FAILED" in cover
     verdict = texts[1]
@@ -401,16 +420,16 @@ def test_never_a_half_written_pdf(failing_run, tmp_path, monkeypatch):
 
 # ------------------------------------------------------------------------------- CLI
 
-def test_cli_report(failing_run, tmp_path):
+def test_cli_report(failing_run, failing_report, tmp_path):
     from click.testing import CliRunner
 
     from momsafe_cli.cli import cli
 
-    r = CliRunner().invoke(cli, ["report", str(failing_run), "-o", str(tmp_path / "a" / "r.pdf")])
+    pdf, r = failing_report  # momsafe report FAILING_RUN -o .../a/r.pdf
     assert r.exit_code == 0, r.output
-    doc = json.loads((tmp_path / "a" / "r.summary.json").read_text())
+    doc = json.loads((pdf.parent / "r.summary.json").read_text())
     v = doc["verdict"]
-    assert f"report written to {tmp_path / 'a' / 'r.pdf'}" in r.output
+    assert f"report written to {pdf}" in r.output
     assert (f"verdict: {v['passed']} of {v['n_checks']} checks passed, {v['failed']} failed"
             in r.output)
     r = CliRunner().invoke(cli, ["report", str(failing_run), "-o", str(tmp_path / "b" / "r.pdf"),

@@ -1,0 +1,66 @@
+"""A study project for the end-to-end tests: the bundled pipeline file on bundled subjects.
+
+The session fixture ``study`` (conftest.py) runs one; a test that changes a run works on a
+:func:`copy_study` of it.
+"""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+BUNDLED_PIPELINE = REPO / "pipelines" / "upper_arm_validation.toml"
+#: Two subjects are enough for everything the readers check (per-subject pages, ordering).
+STUDY_SUBJECTS = ("S01", "S02")
+
+
+@dataclass(frozen=True)
+class Study:
+    """A project folder (data/raw, pipelines/, reports/) and its run directory."""
+
+    root: Path
+    spec: Path          # the pipeline file
+    out: Path           # the run directory (OUT of ``momsafe run``)
+    name: str           # the pipeline's name
+    report: Path        # the PDF the pipeline's report stage writes
+    first: object = None  # the RunReport of the cold run (None for a copy)
+
+
+def _study(root: Path, spec: Path, first=None) -> Study:
+    from momsafe_cli.pipeline.spec import load_spec
+
+    s = load_spec(spec)
+    return Study(root, spec, root / "out", s.name, s.report_output, first)
+
+
+def make_study(root, subjects=STUDY_SUBJECTS) -> Study:
+    """Write a project at ``root``: the bundled pipeline file and ``subjects`` of data/raw."""
+    root = Path(root)
+    for sid in subjects:
+        shutil.copytree(REPO / "data" / "raw" / sid, root / "data" / "raw" / sid)
+    (root / "pipelines").mkdir(parents=True)
+    spec = root / "pipelines" / BUNDLED_PIPELINE.name
+    shutil.copy2(BUNDLED_PIPELINE, spec)
+    return _study(root, spec)
+
+
+def run_study(study: Study, **kw) -> Study:
+    """Run the study's pipeline serially into its run directory; the RunReport in ``first``."""
+    from momsafe_cli.pipeline import runner
+    from momsafe_cli.pipeline.executor import Executor
+    from momsafe_cli.pipeline.spec import load_spec
+
+    with Executor("local", 1) as ex:
+        report = runner.run(load_spec(study.spec), study.out, ex, **kw)
+    return _study(study.root, study.spec, report)
+
+
+def copy_study(study: Study, dst) -> Study:
+    """A writable copy of a study's project and run: same folder names and modification times
+    (the pipeline cache compares outputs by size and mtime), so its items stay up to date —
+    except the report, whose stamp records the PDF's absolute path."""
+    dst = Path(dst)
+    shutil.copytree(study.root, dst, copy_function=shutil.copy2)
+    return _study(dst, dst / study.spec.relative_to(study.root))
