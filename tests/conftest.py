@@ -5,6 +5,8 @@ from __future__ import annotations
 import pytest
 from study_helpers import make_study, run_study
 
+STUDY_TITLE = "Test study"
+
 
 @pytest.fixture(scope="session")
 def study(tmp_path_factory):
@@ -14,6 +16,8 @@ def study(tmp_path_factory):
     Shared by every test that only reads a finished run: do not change it (work on a
     ``study_helpers.copy_study`` of it).
     """
-    study = run_study(make_study(tmp_path_factory.mktemp("study") / "proj"))
+    # Named as the report tests title their own build of it: the two summaries must match.
+    study = run_study(make_study(tmp_path_factory.mktemp("study") / "proj", name=STUDY_TITLE))
+    assert study.name == STUDY_TITLE
     assert not study.first.failures, [(it.id, it.message) for it in study.first.failures]
     return study

@@ -6,6 +6,7 @@ The session fixture ``study`` (conftest.py) runs one; a test that changes a run 
 
 from __future__ import annotations
 
+import json
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,14 +36,19 @@ def _study(root: Path, spec: Path, first=None) -> Study:
     return Study(root, spec, root / "out", s.name, s.report_output, first)
 
 
-def make_study(root, subjects=STUDY_SUBJECTS) -> Study:
-    """Write a project at ``root``: the bundled pipeline file and ``subjects`` of data/raw."""
+def make_study(root, subjects=STUDY_SUBJECTS, name: str | None = None) -> Study:
+    """Write a project at ``root``: the bundled pipeline file (its ``[pipeline] name`` set to
+    ``name`` if given; the report is titled by it) and ``subjects`` of data/raw."""
     root = Path(root)
     for sid in subjects:
         shutil.copytree(REPO / "data" / "raw" / sid, root / "data" / "raw" / sid)
     (root / "pipelines").mkdir(parents=True)
     spec = root / "pipelines" / BUNDLED_PIPELINE.name
-    shutil.copy2(BUNDLED_PIPELINE, spec)
+    text = BUNDLED_PIPELINE.read_text(encoding="utf-8")
+    if name is not None:
+        line = next(ln for ln in text.splitlines() if ln.startswith("name = "))
+        text = text.replace(line, f"name = {json.dumps(name)}", 1)
+    spec.write_text(text, encoding="utf-8")
     return _study(root, spec)
 
 

@@ -202,13 +202,13 @@ def test_failing_check_is_shown_failed(failing_report):
     assert set(s["strategies"]["S03"]) == {"adjust"}
 
 
-def test_same_inputs_same_summary(run_dir, built, tmp_path):
-    from momsafe_cli.report import build_report
-
+def test_same_inputs_same_summary(study, built):
+    """`built` and the report the pipeline itself built of the same run directory (the study
+    is named "Test study", the pipeline's report title): byte-identical summaries."""
     pdf, _ = built
-    build_report(run_dir, tmp_path / "again.pdf", title="Test study")
-    assert report_summary_paths(tmp_path / "again.pdf")[0].read_bytes() == report_summary_paths(pdf)[0].read_bytes()
-    assert report_summary_paths(tmp_path / "again.pdf")[1].read_bytes() == report_summary_paths(pdf)[1].read_bytes()
+    again = study.report
+    assert report_summary_paths(again)[0].read_bytes() == report_summary_paths(pdf)[0].read_bytes()
+    assert report_summary_paths(again)[1].read_bytes() == report_summary_paths(pdf)[1].read_bytes()
 
 
 # ------------------------------------------------------------------------------- figures
@@ -438,6 +438,9 @@ def test_cli_report(failing_run, failing_report, tmp_path):
     doc = json.loads(r.output)
     assert doc == json.loads((tmp_path / "b" / "r.summary.json").read_text())
     assert doc["title"] == "Tiny"
+    # the title reaches the cover (the study's report tests cannot tell: its pipeline, shown
+    # on the cover too, has their title as its name)
+    assert "Tiny" in pypdf.PdfReader(str(tmp_path / "b" / "r.pdf")).pages[0].extract_text()
     r = CliRunner().invoke(cli, ["report", str(failing_run), "-o",
                                  str(tmp_path / "c" / "r.pdf"), "--strict"])
     assert r.exit_code == 1
