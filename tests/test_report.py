@@ -61,9 +61,10 @@ def failing_report(failing_run, tmp_path_factory):
     return pdf, CliRunner().invoke(cli, ["report", str(failing_run), "-o", str(pdf)])
 
 
-def _pages_text(pdf):
+def _pages_text(pdf, first=None):
+    """The text of each page, or of the ``first`` pages only (extraction is the slow part)."""
     reader = pypdf.PdfReader(str(pdf))
-    return [p.extract_text() for p in reader.pages]
+    return [p.extract_text() for p in reader.pages[:first]]
 
 
 def _norm(text):
@@ -191,7 +192,7 @@ def test_failing_check_is_shown_failed(failing_report):
     by = {c["id"]: c for c in s["checks"]}
     assert not by["false_alarm"]["passed"]
     assert by["false_alarm"]["value"] > 1
-    texts = _pages_text(pdf)
+    texts = _pages_text(pdf, first=2)  # the cover and the verdict
     cover = _norm(texts[0])
     assert f"{s['verdict']['failed']} of {s['verdict']['n_checks']} checks FAILED" in cover
     verdict = texts[1]
@@ -292,7 +293,7 @@ def test_sweep_page_when_present(failing_run, tmp_path):
     assert "Parameter sweep" in s["pages"]
     assert s["sweep"]["runs"] == 3
     assert s["pipeline_name"] == "sweep_study"
-    assert "sweep_study" in _pages_text(tmp_path / "out" / "s.pdf")[0]
+    assert "sweep_study" in _pages_text(tmp_path / "out" / "s.pdf", first=1)[0]
 
 
 # ------------------------------------------------------------------------------- analysis
@@ -440,7 +441,7 @@ def test_cli_report(failing_run, failing_report, tmp_path):
     assert doc["title"] == "Tiny"
     # the title reaches the cover (the study's report tests cannot tell: its pipeline, shown
     # on the cover too, has their title as its name)
-    assert "Tiny" in pypdf.PdfReader(str(tmp_path / "b" / "r.pdf")).pages[0].extract_text()
+    assert "Tiny" in _pages_text(tmp_path / "b" / "r.pdf", first=1)[0]
     r = CliRunner().invoke(cli, ["report", str(failing_run), "-o",
                                  str(tmp_path / "c" / "r.pdf"), "--strict"])
     assert r.exit_code == 1
