@@ -366,6 +366,7 @@ def test_unusable_output_locations_fail_cleanly(tmp_path):
     assert why["criteria/L_index"] == "no previous run"
 
 
+@pytest.mark.slow
 def test_ctrl_c_exits_130_with_a_resume_hint(tmp_path):
     root, spec = _project(tmp_path, subjects=("S01", "S02"))
     out = tmp_path / "out"

@@ -421,6 +421,7 @@ def test_never_a_half_written_pdf(failing_run, tmp_path, monkeypatch):
 
 # ------------------------------------------------------------------------------- CLI
 
+@pytest.mark.slow
 def test_cli_report(failing_run, failing_report, tmp_path):
     from click.testing import CliRunner
 
