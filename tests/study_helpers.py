@@ -10,6 +10,10 @@ import json
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from momsafe_cli.pipeline.runner import RunReport
 
 REPO = Path(__file__).resolve().parents[1]
 BUNDLED_PIPELINE = REPO / "pipelines" / "upper_arm_validation.toml"
@@ -25,11 +29,11 @@ class Study:
     spec: Path          # the pipeline file
     out: Path           # the run directory (OUT of ``momsafe run``)
     name: str           # the pipeline's name
-    report: Path        # the PDF the pipeline's report stage writes
-    first: object = None  # the RunReport of the cold run (None for a copy)
+    report: Path | None  # the PDF the pipeline's report stage writes (None if disabled)
+    first: RunReport | None = None  # what the run did (None for a copy)
 
 
-def _study(root: Path, spec: Path, first=None) -> Study:
+def _study(root: Path, spec: Path, first: RunReport | None = None) -> Study:
     from momsafe_cli.pipeline.spec import load_spec
 
     s = load_spec(spec)
@@ -46,8 +50,9 @@ def make_study(root, subjects=STUDY_SUBJECTS, name: str | None = None) -> Study:
     spec = root / "pipelines" / BUNDLED_PIPELINE.name
     text = BUNDLED_PIPELINE.read_text(encoding="utf-8")
     if name is not None:
-        line = next(ln for ln in text.splitlines() if ln.startswith("name = "))
-        text = text.replace(line, f"name = {json.dumps(name)}", 1)
+        lines = [ln for ln in text.splitlines() if ln.startswith("name = ")]
+        assert len(lines) == 1, f"{BUNDLED_PIPELINE.name}: expected one name = line"
+        text = text.replace(lines[0], f"name = {json.dumps(name)}", 1)
     spec.write_text(text, encoding="utf-8")
     return _study(root, spec)
 
