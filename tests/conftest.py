@@ -1,6 +1,16 @@
-"""Fixtures shared by several test modules."""
+"""Fixtures shared by several test modules, and the suite's BLAS threads."""
 
 from __future__ import annotations
+
+import os
+
+# One BLAS thread, set before numpy loads (no test module has imported it yet).  The tissue
+# fits' least squares are small (5 parameters), where OpenBLAS's thread pool costs more than it
+# gains, the more so on a loaded machine.  The subprocesses and Dask workers the tests start
+# inherit it, so results compared across processes come from one setting.  An explicit
+# setting is kept.
+for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
 import pytest
 from study_helpers import make_study, run_study
