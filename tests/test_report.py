@@ -276,12 +276,18 @@ def test_each_figure_function(run_dir):
         assert any(F.CASE_LABELS[case] in lab for lab in labels), case
 
 
-def test_sweep_page_when_present(failing_run, tmp_path):
+@pytest.fixture(scope="module")
+def sweep_report(failing_run, tmp_path_factory):
+    """The failing run with a sweep summary and a pipeline record, and `momsafe report` of it
+    with --json and --title (the PDF and the result), shared by the sweep page test and the
+    CLI test."""
     import pandas as pd
+    from click.testing import CliRunner
 
-    from momsafe_cli.report import build_report
+    from momsafe_cli.cli import cli
 
-    rd = tmp_path / "with_sweep"
+    tmp = tmp_path_factory.mktemp("sweep")
+    rd = tmp / "with_sweep"
     shutil.copytree(failing_run, rd)
     (rd / "sweep").mkdir()
     pd.DataFrame({"L_index_x_Ns": [8.0, 10.0, 12.0], "v_c_m_s": [0.25, 0.25, 0.3],
@@ -289,11 +295,19 @@ def test_sweep_page_when_present(failing_run, tmp_path):
                   "final_force_N": [0.0, 0.0, 0.1]}).to_csv(rd / "sweep" / "summary.csv",
                                                            index=False)
     (rd / "pipeline.json").write_text(json.dumps({"name": "sweep_study"}))
-    s = build_report(rd, tmp_path / "out" / "s.pdf")
+    pdf = tmp / "b" / "r.pdf"
+    return pdf, CliRunner().invoke(cli, ["report", str(rd), "-o", str(pdf), "--json",
+                                         "--title", "Tiny"])
+
+
+def test_sweep_page_when_present(sweep_report):
+    pdf, r = sweep_report
+    assert r.exit_code == 0, r.output
+    s = json.loads(r.output)
     assert "Parameter sweep" in s["pages"]
     assert s["sweep"]["runs"] == 3
     assert s["pipeline_name"] == "sweep_study"
-    assert "sweep_study" in _pages_text(tmp_path / "out" / "s.pdf", first=1)[0]
+    assert "sweep_study" in _pages_text(pdf, first=1)[0]
 
 
 # ------------------------------------------------------------------------------- analysis
@@ -422,7 +436,7 @@ def test_never_a_half_written_pdf(failing_run, tmp_path, monkeypatch):
 # ------------------------------------------------------------------------------- CLI
 
 @pytest.mark.slow
-def test_cli_report(failing_run, failing_report, tmp_path):
+def test_cli_report(failing_run, failing_report, sweep_report, tmp_path):
     from click.testing import CliRunner
 
     from momsafe_cli.cli import cli
@@ -434,15 +448,14 @@ def test_cli_report(failing_run, failing_report, tmp_path):
     assert f"report written to {pdf}" in r.output
     assert (f"verdict: {v['passed']} of {v['n_checks']} checks passed, {v['failed']} failed"
             in r.output)
-    r = CliRunner().invoke(cli, ["report", str(failing_run), "-o", str(tmp_path / "b" / "r.pdf"),
-                                 "--json", "--title", "Tiny"])
+    pdf, r = sweep_report  # momsafe report SWEEP_RUN -o .../b/r.pdf --json --title Tiny
     assert r.exit_code == 0
     doc = json.loads(r.output)
-    assert doc == json.loads((tmp_path / "b" / "r.summary.json").read_text())
+    assert doc == json.loads((pdf.parent / "r.summary.json").read_text())
     assert doc["title"] == "Tiny"
     # the title reaches the cover (the study's report tests cannot tell: its pipeline, shown
     # on the cover too, has their title as its name)
-    assert "Tiny" in _pages_text(tmp_path / "b" / "r.pdf", first=1)[0]
+    assert "Tiny" in _pages_text(pdf, first=1)[0]
     r = CliRunner().invoke(cli, ["report", str(failing_run), "-o",
                                  str(tmp_path / "c" / "r.pdf"), "--strict"])
     assert r.exit_code == 1
