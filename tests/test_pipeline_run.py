@@ -148,6 +148,7 @@ def test_changed_raw_file_reruns_only_that_subject_and_says_why(small, tmp_path)
     assert set(_statuses(forced).values()) == {"ran"}
 
 
+@pytest.mark.slow
 def test_bad_subject_is_isolated(tmp_path):
     root, spec = _project(tmp_path, report=True)
     bad = root / "data/raw/S09"
