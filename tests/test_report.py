@@ -20,9 +20,10 @@ SECTIONS = ("Verdict", "Tissue identification", "Injury criterion", "Closed loop
 
 
 @pytest.fixture(scope="module")
-def run_dir(tmp_path_factory):
-    """Two subjects of the bundled data, all four cases, the upper-arm criterion."""
-    return make_run_dir(tmp_path_factory.mktemp("run") / "study", ("S01", "S02"))
+def run_dir(study):
+    """Two subjects of the bundled data, all four cases, the upper-arm criterion: the shared
+    study's run (read-only; tests that change it work on a copy)."""
+    return study.out
 
 
 @pytest.fixture(scope="module")
@@ -35,6 +36,12 @@ def built(run_dir, tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
+def built_texts(built):
+    """The text of each page of the built report (extracted once: pypdf takes ~1 s a pass)."""
+    return _pages_text(built[0])
+
+
+@pytest.fixture(scope="module")
 def failing_run(tmp_path_factory):
     """A tiny L_index (3 N*s) and only the adjust case: the phantom momentum of the singular
     start exceeds L_index, so the false-alarm check (and the observer check) must fail."""
@@ -42,9 +49,22 @@ def failing_run(tmp_path_factory):
                         cases=("adjust",))
 
 
-def _pages_text(pdf):
+@pytest.fixture(scope="module")
+def failing_report(failing_run, tmp_path_factory):
+    """`momsafe report` of the failing run (the CLI's plain invocation): the PDF and the
+    result, shared by the tests of what a failed check looks like and of the CLI's output."""
+    from click.testing import CliRunner
+
+    from momsafe_cli.cli import cli
+
+    pdf = tmp_path_factory.mktemp("cli") / "a" / "r.pdf"
+    return pdf, CliRunner().invoke(cli, ["report", str(failing_run), "-o", str(pdf)])
+
+
+def _pages_text(pdf, first=None):
+    """The text of each page, or of the ``first`` pages only (extraction is the slow part)."""
     reader = pypdf.PdfReader(str(pdf))
-    return [p.extract_text() for p in reader.pages]
+    return [p.extract_text() for p in reader.pages[:first]]
 
 
 def _norm(text):
@@ -53,9 +73,9 @@ def _norm(text):
 
 # ------------------------------------------------------------------------------- contents
 
-def test_pdf_opens_with_expected_pages(built):
+def test_pdf_opens_with_expected_pages(built, built_texts):
     pdf, summary = built
-    texts = _pages_text(pdf)
+    texts = built_texts
     assert len(texts) == len(summary["pages"])
     assert summary["pages"][0] == "Cover"
     assert json.loads(report_summary_paths(pdf)[0].read_text())["pages"] == summary["pages"]
@@ -90,9 +110,9 @@ def test_verify_report(built, tmp_path):
     assert main([str(tmp_path / "broken.pdf"), str(report_summary_paths(pdf)[0])]) == 1
 
 
-def test_cover_has_provenance(built):
-    pdf, summary = built
-    cover = _norm(_pages_text(pdf)[0])
+def test_cover_has_provenance(built, built_texts):
+    _pdf, summary = built
+    cover = _norm(built_texts[0])
     assert summary["input_sha256"] in cover
     assert summary["git_commit"] in cover
     assert summary["momsafe_version"] in cover
@@ -101,11 +121,11 @@ def test_cover_has_provenance(built):
     assert "1600" in cover and "K1" in cover
 
 
-def test_verdict_page_shows_every_check_value(built):
+def test_verdict_page_shows_every_check_value(built, built_texts):
     from momsafe_cli.report.checks import fmt
 
-    pdf, summary = built
-    texts = _pages_text(pdf)
+    _pdf, summary = built
+    texts = built_texts
     verdict = texts[summary["pages"].index("Verdict")]
     cells = verdict.split()
     for c in summary["checks"]:
@@ -116,7 +136,7 @@ def test_verdict_page_shows_every_check_value(built):
     assert n_fail == summary["verdict"]["failed"]
 
 
-def test_summary_files_hold_the_numbers(built):
+def test_summary_files_hold_the_numbers(built, built_texts):
     pdf, summary = built
     js = json.loads(report_summary_paths(pdf)[0].read_text())
     assert js["verdict"] == summary["verdict"]
@@ -133,7 +153,7 @@ def test_summary_files_hold_the_numbers(built):
     # the strategy table's numbers are in the PDF too
     from momsafe_cli.report.checks import fmt
 
-    text = " ".join(_pages_text(pdf))
+    text = " ".join(built_texts)
     for case, e in js["strategies"]["S02"].items():
         assert fmt(e["peak_contact_momentum_Ns"]) in text, case
         assert fmt(e["final_force_N"]) in text, case
@@ -165,14 +185,14 @@ def test_bundled_style_verdict(built):
     assert summary["verdict"]["failed"] == 2
 
 
-def test_failing_check_is_shown_failed(failing_run, tmp_path):
-    from momsafe_cli.report import build_report
-
-    s = build_report(failing_run, tmp_path / "tiny.pdf")
+def test_failing_check_is_shown_failed(failing_report):
+    pdf, result = failing_report
+    assert result.exit_code == 0, result.output
+    s = json.loads(report_summary_paths(pdf)[0].read_text())
     by = {c["id"]: c for c in s["checks"]}
     assert not by["false_alarm"]["passed"]
     assert by["false_alarm"]["value"] > 1
-    texts = _pages_text(tmp_path / "tiny.pdf")
+    texts = _pages_text(pdf, first=2)  # the cover and the verdict
     cover = _norm(texts[0])
     assert f"{s['verdict']['failed']} of {s['verdict']['n_checks']} checks FAILED" in cover
     verdict = texts[1]
@@ -183,13 +203,13 @@ def test_failing_check_is_shown_failed(failing_run, tmp_path):
     assert set(s["strategies"]["S03"]) == {"adjust"}
 
 
-def test_same_inputs_same_summary(run_dir, built, tmp_path):
-    from momsafe_cli.report import build_report
-
+def test_same_inputs_same_summary(study, built):
+    """`built` and the report the pipeline itself built of the same run directory (the study
+    is named "Test study", the pipeline's report title): byte-identical summaries."""
     pdf, _ = built
-    build_report(run_dir, tmp_path / "again.pdf", title="Test study")
-    assert report_summary_paths(tmp_path / "again.pdf")[0].read_bytes() == report_summary_paths(pdf)[0].read_bytes()
-    assert report_summary_paths(tmp_path / "again.pdf")[1].read_bytes() == report_summary_paths(pdf)[1].read_bytes()
+    again = study.report
+    assert report_summary_paths(again)[0].read_bytes() == report_summary_paths(pdf)[0].read_bytes()
+    assert report_summary_paths(again)[1].read_bytes() == report_summary_paths(pdf)[1].read_bytes()
 
 
 # ------------------------------------------------------------------------------- figures
@@ -256,12 +276,18 @@ def test_each_figure_function(run_dir):
         assert any(F.CASE_LABELS[case] in lab for lab in labels), case
 
 
-def test_sweep_page_when_present(failing_run, tmp_path):
+@pytest.fixture(scope="module")
+def sweep_report(failing_run, tmp_path_factory):
+    """The failing run with a sweep summary and a pipeline record, and `momsafe report` of it
+    with --json and --title (the PDF and the result), shared by the sweep page test and the
+    CLI test."""
     import pandas as pd
+    from click.testing import CliRunner
 
-    from momsafe_cli.report import build_report
+    from momsafe_cli.cli import cli
 
-    rd = tmp_path / "with_sweep"
+    tmp = tmp_path_factory.mktemp("sweep")
+    rd = tmp / "with_sweep"
     shutil.copytree(failing_run, rd)
     (rd / "sweep").mkdir()
     pd.DataFrame({"L_index_x_Ns": [8.0, 10.0, 12.0], "v_c_m_s": [0.25, 0.25, 0.3],
@@ -269,11 +295,19 @@ def test_sweep_page_when_present(failing_run, tmp_path):
                   "final_force_N": [0.0, 0.0, 0.1]}).to_csv(rd / "sweep" / "summary.csv",
                                                            index=False)
     (rd / "pipeline.json").write_text(json.dumps({"name": "sweep_study"}))
-    s = build_report(rd, tmp_path / "out" / "s.pdf")
+    pdf = tmp / "b" / "r.pdf"
+    return pdf, CliRunner().invoke(cli, ["report", str(rd), "-o", str(pdf), "--json",
+                                         "--title", "Tiny"])
+
+
+def test_sweep_page_when_present(sweep_report):
+    pdf, r = sweep_report
+    assert r.exit_code == 0, r.output
+    s = json.loads(r.output)
     assert "Parameter sweep" in s["pages"]
     assert s["sweep"]["runs"] == 3
     assert s["pipeline_name"] == "sweep_study"
-    assert "sweep_study" in _pages_text(tmp_path / "out" / "s.pdf")[0]
+    assert "sweep_study" in _pages_text(pdf, first=1)[0]
 
 
 # ------------------------------------------------------------------------------- analysis
@@ -401,24 +435,27 @@ def test_never_a_half_written_pdf(failing_run, tmp_path, monkeypatch):
 
 # ------------------------------------------------------------------------------- CLI
 
-def test_cli_report(failing_run, tmp_path):
+@pytest.mark.slow
+def test_cli_report(failing_run, failing_report, sweep_report, tmp_path):
     from click.testing import CliRunner
 
     from momsafe_cli.cli import cli
 
-    r = CliRunner().invoke(cli, ["report", str(failing_run), "-o", str(tmp_path / "a" / "r.pdf")])
+    pdf, r = failing_report  # momsafe report FAILING_RUN -o .../a/r.pdf
     assert r.exit_code == 0, r.output
-    doc = json.loads((tmp_path / "a" / "r.summary.json").read_text())
+    doc = json.loads((pdf.parent / "r.summary.json").read_text())
     v = doc["verdict"]
-    assert f"report written to {tmp_path / 'a' / 'r.pdf'}" in r.output
+    assert f"report written to {pdf}" in r.output
     assert (f"verdict: {v['passed']} of {v['n_checks']} checks passed, {v['failed']} failed"
             in r.output)
-    r = CliRunner().invoke(cli, ["report", str(failing_run), "-o", str(tmp_path / "b" / "r.pdf"),
-                                 "--json", "--title", "Tiny"])
+    pdf, r = sweep_report  # momsafe report SWEEP_RUN -o .../b/r.pdf --json --title Tiny
     assert r.exit_code == 0
     doc = json.loads(r.output)
-    assert doc == json.loads((tmp_path / "b" / "r.summary.json").read_text())
+    assert doc == json.loads((pdf.parent / "r.summary.json").read_text())
     assert doc["title"] == "Tiny"
+    # the title reaches the cover (the study's report tests cannot tell: its pipeline, shown
+    # on the cover too, has their title as its name)
+    assert "Tiny" in _pages_text(pdf, first=1)[0]
     r = CliRunner().invoke(cli, ["report", str(failing_run), "-o",
                                  str(tmp_path / "c" / "r.pdf"), "--strict"])
     assert r.exit_code == 1

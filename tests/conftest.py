@@ -1,0 +1,33 @@
+"""Fixtures shared by several test modules, and the suite's BLAS threads."""
+
+from __future__ import annotations
+
+import os
+
+# One BLAS thread, set before numpy loads (no test module has imported it yet).  The tissue
+# fits' least squares are small (5 parameters), where OpenBLAS's thread pool costs more than it
+# gains, the more so on a loaded machine.  The subprocesses and Dask workers the tests start
+# inherit it, so results compared across processes come from one setting.  An explicit
+# setting is kept.
+for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import pytest
+from study_helpers import make_study, run_study
+
+STUDY_TITLE = "Test study"
+
+
+@pytest.fixture(scope="session")
+def study(tmp_path_factory):
+    """The bundled study (pipelines/upper_arm_validation.toml) on S01 and S02 — ingest, fit,
+    the upper-arm criterion, the four cases and the report — run cold once for the session.
+
+    Shared by every test that only reads a finished run: do not change it (work on a
+    ``study_helpers.copy_study`` of it).
+    """
+    # Named as the report tests title their own build of it: the two summaries must match.
+    study = run_study(make_study(tmp_path_factory.mktemp("study") / "proj", name=STUDY_TITLE))
+    assert study.name == STUDY_TITLE
+    assert not study.first.failures, [(it.id, it.message) for it in study.first.failures]
+    return study
