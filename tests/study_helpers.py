@@ -37,7 +37,7 @@ def _study(root: Path, spec: Path, first: RunReport | None = None) -> Study:
     from momsafe_cli.pipeline.spec import load_spec
 
     s = load_spec(spec)
-    return Study(root, spec, root / "out", s.name, s.report_output, first)
+    return Study(root, spec, root / "out", s.name, s.report_path(root / "out"), first)
 
 
 def make_study(root, subjects=STUDY_SUBJECTS, name: str | None = None) -> Study:

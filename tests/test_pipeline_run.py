@@ -206,7 +206,7 @@ def test_dry_run_and_status_write_nothing(tmp_path):
     assert "fit/S01" in result.output and "no previous run" in result.output
     assert not out.exists()
     result = CliRunner().invoke(cli, ["status", str(spec), "-o", str(out), "--json"])
-    doc = json.loads(result.output)
+    doc = json.loads(result.stdout)
     assert {i["status"] for i in doc["items"]} == {"would run"}
 
 

@@ -40,11 +40,13 @@ from momsafe_cli.cli.options import common_options, contact_option, out_dir_opti
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 def map_command(scenario, strategies, vary, l_index, body_region, contact, velocity, tissue,
                 tissue_scale, dt, out_dir, workers, executor, scheduler, as_json):
-    """Map where each strategy keeps the human safe: every cell of a grid of 1 to 3 axes is a
-    full closed-loop run; writes map.csv (a row per cell and strategy), map.h5 (a table per
-    strategy, the axes as dimension scales) and map.pdf (heat maps of delivered momentum /
-    L_index, peak force / F_max and the outcome, the safe region's boundary on each, and the
-    difference of two strategies).  A cell that cannot run is recorded with its reason.
+    """Map where each strategy keeps the human safe, over a grid of 1 to 3 axes.
+
+    Every cell is a full closed-loop run.  Writes map.csv (a row per cell and strategy),
+    map.h5 (a table per strategy, the axes as dimension scales) and map.pdf (heat maps of
+    delivered momentum / L_index, peak force / F_max and the outcome, the safe region's
+    boundary on each, and the difference of two strategies).  A cell that cannot run is
+    recorded with its reason; the map goes on.
 
     \b
     Examples:
