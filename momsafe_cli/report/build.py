@@ -22,6 +22,8 @@ import platform
 import subprocess
 from pathlib import Path
 
+import numpy as np
+
 from momsafe_cli import __version__
 from momsafe_cli.errors import InputError
 
@@ -135,6 +137,7 @@ def _fit_entry(sid, doc, trials) -> dict:
 
 
 def _strategy_entry(sid, case, run) -> dict:
+    from momsafe_cli.report.analysis import peak_estimated_force
     from momsafe_cli.report.checks import ESCAPE_FORCE_N
 
     s, d = run.summary, run.diagnostics
@@ -152,7 +155,8 @@ def _strategy_entry(sid, case, run) -> dict:
             "free_motion_max_error_mm": s.get("free_motion_max_error_mm"),
             "steady_contact_error_mm": s.get("steady_contact_error_mm"),
             "free_motion_peak_estimated_momentum_Ns":
-                s.get("free_motion_peak_estimated_momentum_Ns")}
+                s.get("free_motion_peak_estimated_momentum_Ns"),
+            "peak_estimated_force_N": peak_estimated_force(run)}
 
 
 def _derivation(crit) -> list:
@@ -241,8 +245,8 @@ def build_summary(data) -> tuple[dict, dict]:
         "observer": observer,
         "sweep": None,
         "config": {
-            "simulation": {k: v for k, v in cfg.items() if k not in ("tissue", "strategy",
-                                                                       "compensator")},
+            "simulation": {k: v for k, v in cfg.items()     # per subject or case: below
+                           if k not in ("tissue", "tissue_source", "strategy", "compensator")},
             "tissue_per_subject": {s: {"tissue": data.runs[s]["adjust"].config.get("tissue"),
                                        "tissue_source":
                                            data.runs[s]["adjust"].config.get("tissue_source")}
@@ -314,95 +318,253 @@ def summary_csv(summary: dict) -> str:
 
 # --------------------------------------------------------------------------------- the PDF
 
-def _pages(data, summary, extras):
-    """(title, builder) for every page, in order."""
-    from momsafe_cli.report import figures as F
+def _chunks(items: list, first: int, rest: int) -> list:
+    """``items`` cut into pages of ``first`` then ``rest`` items (at least one page)."""
+    out, i = [], 0
+    while i < len(items) or not out:
+        n = first if not out else rest
+        out.append(items[i:i + n])
+        i += n
+    return out
+
+
+def _part(i: int, n: int) -> str:
+    return f"{i + 1} of {n}" if n > 1 else ""
+
+
+def _pages(data, summary, extras) -> list:
+    """Every page after the cover, in order: a :class:`~momsafe_cli.report.render.PageSpec`
+    (page function and the data it draws) each."""
+    from momsafe_cli.report.render import PageSpec
 
     subjects = data.subjects
     l_plot = min(min(x) for x in summary["l_index_used_Ns"])
     pages = []
-    chunks = [subjects[i:i + VERDICT_COLUMNS] for i in range(0, len(subjects),
-                                                             VERDICT_COLUMNS)]
+    chunks = _chunks(subjects, VERDICT_COLUMNS, VERDICT_COLUMNS)
     for i, ch in enumerate(chunks):
-        part = f"{i + 1} of {len(chunks)}" if len(chunks) > 1 else ""
-        pages.append(("Verdict" + (f" ({part})" if part else ""),
-                      lambda ch=ch, part=part, first=(i == 0): F.verdict_page(
-                          summary["checks"], ch, summary["verdict"], part,
-                          summary["pipeline_failures"] if first else ())))
+        part = _part(i, len(chunks))
+        pages.append(PageSpec("Verdict" + (f" ({part})" if part else ""), "verdict_page",
+                              (summary["checks"], ch, summary["verdict"], part,
+                               summary["pipeline_failures"] if i == 0 else ())))
     for sid in subjects:
-        pages.append((f"Tissue identification — {sid}",
-                      lambda sid=sid: F.tissue_page(sid, summary["fits"][sid],
-                                                    extras["series"][sid])))
-    pages.append(("Injury criterion", lambda: F.criteria_page(
-        data.criteria, summary["criteria_derivation"], summary["l_index_used_Ns"][0])))
+        pages.append(PageSpec(f"Tissue identification — {sid}", "tissue_page",
+                              (sid, summary["fits"][sid], extras["series"][sid])))
+    pages.append(PageSpec("Injury criterion", "criteria_page",
+                          (data.criteria, summary["criteria_derivation"],
+                           summary["l_index_used_Ns"][0])))
     surface = data.runs[subjects[0]]["adjust"].config.get("scenario", {}).get("surface_x_m",
                                                                               0.25)
     for sid in subjects[:DETAILED_SUBJECTS]:
-        pages.append((f"Closed loop: tracking — {sid}",
-                      lambda sid=sid: F.closed_loop_tracking_page(sid, data.runs[sid], surface)))
-        pages.append((f"Closed loop: momentum and force — {sid}",
-                      lambda sid=sid: F.closed_loop_momentum_page(sid, data.runs[sid], l_plot)))
-    pages.append(("Closed loop: every subject (adjust)",
-                  lambda: F.overview_page(subjects, data.runs, l_plot)))
+        runs = data.runs[sid]
+        pages.append(PageSpec(f"Closed loop: tracking — {sid}", "closed_loop_tracking_page",
+                              (sid, runs, surface)))
+        pages.append(PageSpec(f"Closed loop: momentum and force — {sid}",
+                              "closed_loop_momentum_page", (sid, runs, l_plot)))
+    pages.append(PageSpec("Closed loop: every subject (adjust)", "overview_page",
+                          (subjects, {s: data.runs[s]["adjust"] for s in subjects}, l_plot)))
     for sid in subjects[:DETAILED_SUBJECTS]:
-        pages.append((f"Observer validation — {sid}",
-                      lambda sid=sid: F.observer_page(sid, data.runs[sid],
-                                                      extras["eq16"][sid])))
+        shown = [c for c in ("adjust", "none") if c in data.runs[sid]]
+        pages.append(PageSpec(f"Observer validation — {sid}", "observer_page",
+                              (sid, {c: data.runs[sid][c] for c in shown},
+                               {c: extras["eq16"][sid][c] for c in shown},
+                               {c: summary["observer"][sid][c] for c in shown})))
     obs_rows = [dict(subject=s, case=c, **summary["observer"][s][c])
                 for s in subjects for c in summary["observer"][s]]
-    for i in range(0, len(obs_rows), TABLE_ROWS):
-        n = math.ceil(len(obs_rows) / TABLE_ROWS)
-        part = f"{i // TABLE_ROWS + 1} of {n}" if n > 1 else ""
-        title = "Observer validation: error, eq. 16 and lag" + (f" ({part})" if part else "")
-        pages.append((title,
-                      lambda rows=obs_rows[i:i + TABLE_ROWS], part=part:
-                      F.observer_table_page(rows, part)))
+    chunks = _chunks(obs_rows, TABLE_ROWS, TABLE_ROWS)
+    for i, rows in enumerate(chunks):
+        part = _part(i, len(chunks))
+        pages.append(PageSpec("Observer validation: error, eq. 16 and lag"
+                              + (f" ({part})" if part else ""), "observer_table_page",
+                              (rows, part)))
     st_rows = [summary["strategies"][s][c] for s in subjects for c in summary["strategies"][s]]
-    per = 24                       # the first page also holds the chart
-    starts, i = [], 0
-    while i < len(st_rows):
-        n = per if not starts else TABLE_ROWS
-        starts.append((i, min(i + n, len(st_rows))))
-        i += n
-    for k, (a, b) in enumerate(starts):
-        part = f"{k + 1} of {len(starts)}" if len(starts) > 1 else ""
-        pages.append(("Strategy comparison" + (f" ({part})" if part else ""),
-                      lambda rows=st_rows[a:b], part=part, chart=(k == 0):
-                      F.strategy_page(rows, data.cases, l_plot, part,
-                                      chart=chart)))
+    chunks = _chunks(st_rows, 24, TABLE_ROWS)        # the first page also holds the charts
+    for i, rows in enumerate(chunks):
+        part = _part(i, len(chunks))
+        pages.append(PageSpec("Strategy comparison" + (f" ({part})" if part else ""),
+                              "strategy_page", (rows, data.cases, l_plot, part),
+                              {"chart": i == 0,
+                               "safe_stop_force_N": (summary["gains"] or {}).get(
+                                   "safe_stop_force")}))
     if data.sweep is not None and "peak_contact_momentum_Ns" in data.sweep:
-        pages.append(("Parameter sweep", lambda: F.sweep_page(data.sweep)))
-    pipeline_file = (summary["pipeline"] or {}).get("pipeline_file") or "<pipeline file>"
-    sections = [
-        ("Software", F.json_block(summary["software"])),
-        ("Provenance", F.json_block({k: summary[k] for k in ("momsafe_version", "git_commit",
-                                                             "input_sha256", "run_dir")})),
-        ("Pipeline (pipeline.json)", F.json_block(summary["pipeline"])),
-        ("Criteria (criteria.json)", F.json_block(summary["criteria"])),
-        ("Simulation configuration (shared by all subjects and cases)",
-         F.json_block(summary["config"]["simulation"])),
-        ("Cases", F.json_block(summary["config"]["cases"])),
-        ("Tissue per subject (the fitted parameters used in the simulations)",
-         F.json_block(summary["config"]["tissue_per_subject"], depth=2)),
-        ("Fit settings", F.json_block({s: {"model": f["model"], "ci_method": f["ci_method"],
-                                           "sources": {x["trial"]: x["sha256"]
-                                                       for x in f["sources"]}}
-                                       for s, f in summary["fits"].items()})),
-        ("Repeat this run", (f"momsafe run {pipeline_file}   (or the stages one by one:)\n"
-         "momsafe ingest RAW -o RUN_DIR/store.h5\nmomsafe fit RUN_DIR/store.h5 -o RUN_DIR/fits\n"
-         "momsafe criteria ... -o RUN_DIR/criteria.json\n"
-         "momsafe simulate --tissue RUN_DIR/fits/<subject>/fit.json --strategy <s> "
-         "[--no-compensator] -o RUN_DIR/sims/<subject>/<case>.h5\n"
-         "momsafe report RUN_DIR -o reports/NAME.pdf")),
-    ]
-    app = F.appendix_pages(sections)
-    for i, fig in enumerate(app):
-        pages.append(("Appendix: configuration and software" + (f" ({i + 1})" if i else ""),
-                      lambda fig=fig: fig))
+        cols = ("L_index_x_Ns", "l_index_Ns", "v_c_m_s", "peak_contact_momentum_Ns",
+                "final_force_N")
+        sweep = {c: np.asarray(data.sweep[c], float) for c in cols if c in data.sweep}
+        pages.append(PageSpec("Parameter sweep", "sweep_page", (sweep,)))
+    for i, blocks in enumerate(_paginate(_appendix_blocks(data, summary))):
+        part = str(i + 1) if i else ""
+        pages.append(PageSpec("Appendix: configuration and software"
+                              + (f" ({part})" if part else ""), "appendix_page", (blocks, part)))
     return pages
 
 
-def build_report(run_dir, output, *, title: str | None = None) -> dict:
+# ----------------------------------------------------------------------------- the appendix
+
+def repository_path(pipeline_file: str) -> str:
+    """The pipeline file as ``momsafe run`` is given it from the repository root
+    (``pipelines/NAME.toml``), when it is one of the repository's; otherwise as recorded."""
+    repo = Path(__file__).resolve().parents[2]
+    p = Path(pipeline_file)
+    for cand in (p, repo / p, repo / "pipelines" / p.name):
+        if cand.is_file():
+            try:
+                return cand.resolve().relative_to(repo).as_posix()
+            except ValueError:
+                return str(cand)
+    return pipeline_file
+
+
+def _flat(doc: dict, prefix: str = "") -> list:
+    """(dotted key, value) of every leaf of a nested dict."""
+    out = []
+    for k, v in doc.items():
+        key = f"{prefix}.{k}" if prefix else str(k)
+        if isinstance(v, dict) and v:
+            out += _flat(v, key)
+        else:
+            out.append((key, v))
+    return out
+
+
+def _appendix_blocks(data, summary) -> list:
+    """The appendix as tables: [{"heading", "header", "rows", "widths"}, ...]."""
+    from momsafe_cli.report.checks import fmt
+    from momsafe_cli.report.figures import (
+        PARAMS,
+        param_label,
+        param_unit,
+        unit,
+        value_text,
+    )
+
+    def kv(doc, special=None):
+        special = special or {}
+        return [(param_label(k), special[k] if k in special else value_text(v, k))
+                for k, v in _flat(doc)]
+
+    def pairs(heading, name, items):
+        """Name/value items two to a row."""
+        half = math.ceil(len(items) / 2)
+        left, right = items[:half], items[half:] + [("", "")] * (2 * half - len(items))
+        return {"heading": heading, "header": [name, "Value", name, "Value"],
+                "rows": [a + b for a, b in zip(left, right)], "widths": [0.8, 1.2, 0.8, 1.2]}
+
+    blocks = []
+    prov = [("software", ", ".join(f"{k} {v}" for k, v in summary["software"].items())),
+            ("git commit", summary["git_commit"]), ("input data sha256", summary["input_sha256"]),
+            ("run directory", summary["run_dir"])]
+    blocks.append({"heading": "Software and provenance", "header": ["Item", "Value"],
+                   "rows": prov, "widths": [0.25, 0.75]})
+    pipeline = summary["pipeline"]
+    sim = summary["config"]["simulation"]
+    dt = sim.get("dt_s")
+    pipeline_file = repository_path((pipeline or {}).get("pipeline_file") or "") or None
+    if pipeline:
+        special = {"dt_s": f"default (the simulation's step, {fmt_(dt)} s)"
+                   if pipeline.get("dt_s") is None else value_text(pipeline["dt_s"], "dt_s")}
+        if pipeline_file:
+            special["pipeline_file"] = pipeline_file
+        rows = kv(pipeline, special)
+    else:
+        rows = [("pipeline", "none (the stages were run one by one)")]
+    blocks.append(pairs("Pipeline (pipeline.json)", "Option", rows))
+    blocks.append(pairs("Criterion (criteria.json)", "Field", kv(summary["criteria"])))
+    scen = dict(sim.get("scenario") or {})
+    segments = scen.pop("segments", [])
+    blocks.append(pairs("Scenario (shared by all subjects and cases)", "Parameter", kv(scen)))
+    if segments:
+        seg_rows = [(g.get("name", ""), fmt_(g.get("t0_s")), fmt_(g.get("t1_s")),
+                     value_text(g.get("start_m")), value_text(g.get("end_m")),
+                     g.get("profile", "")) for g in segments]
+        blocks.append({"heading": "Scenario path segments",
+                       "header": ["Segment", "t0 [s]", "t1 [s]", "start (x, y) [m]",
+                                  "end (x, y) [m]", "profile"],
+                       "rows": seg_rows, "widths": [0.8, 0.7, 0.7, 1.6, 1.6, 0.9]})
+    rows = []
+    for group in ("arm", "gains"):
+        for k, v in (sim.get(group) or {}).items():
+            meaning = PARAMS.get(k, ("", ""))[1]
+            rows.append((f"{group}.{k}", value_text(v), unit(param_unit(k)) or "—", meaning))
+    meanings = {"dt_s": "control and integration step", "record_dt_s": "record spacing",
+                "exponents": PARAMS["exponents"][1], "L_index_Ns": "momentum limit per axis"}
+    for k, v in sim.items():
+        if k in ("scenario", "arm", "gains", "criteria"):
+            continue
+        rows.append((param_label(k), value_text(v), param_unit(k) or "—", meanings.get(k, "")))
+    if "criteria" in sim:
+        rows.append(("criteria", "the record above (criteria.json)", "", ""))
+    blocks.append({"heading": "Arm, gains and step (shared by all subjects and cases)",
+                   "header": ["Parameter", "Value", "Unit", "Meaning"], "rows": rows,
+                   "widths": [0.9, 1.1, 0.6, 1.8]})
+    blocks.append({"heading": "Cases", "header": ["Case", "Strategy", "Compensator"],
+                   "rows": [(c, v.get("strategy"), value_text(v.get("compensator")))
+                            for c, v in summary["config"]["cases"].items()],
+                   "widths": [1, 1, 1]})
+    tissue = summary["config"]["tissue_per_subject"]
+    names = list(next(iter(summary["fits"].values()))["params"])
+    units = {n: next(iter(summary["fits"].values()))["params"][n]["unit"] for n in names}
+    rows = [(s, e.get("tissue_source") or "—",
+             *[fmt((e.get("tissue") or {}).get(n), fixed=True) for n in names])
+            for s, e in tissue.items()]
+    blocks.append({"heading": "Tissue per subject (the fitted parameters its simulations used)",
+                   "header": ["Subject", "Source"] + [f"{n} [{unit(units[n])}]" for n in names],
+                   "rows": rows, "widths": [0.7, 0.8] + [1.0] * len(names)})
+    rows = []
+    for s, f in summary["fits"].items():
+        for i, src in enumerate(f["sources"] or [{"trial": "—", "sha256": "—"}]):
+            first = i == 0
+            rows.append((s if first else "", f["model"] if first else "",
+                         f["ci_method"] if first else "", src["trial"], src["sha256"]))
+    blocks.append({"heading": "Fit settings and source files",
+                   "header": ["Subject", "Model", "CI method", "Trial", "sha256"],
+                   "rows": rows, "widths": [0.6, 0.8, 0.9, 0.5, 4.2]})
+    cmds = [(f"momsafe run {pipeline_file}" if pipeline_file else
+             "momsafe run pipelines/NAME.toml", "the whole run (from the repository root)"),
+            ("momsafe ingest RAW -o RUN_DIR/store.h5", "or the stages one by one:"),
+            ("momsafe fit RUN_DIR/store.h5 -o RUN_DIR/fits", ""),
+            ("momsafe criteria ... -o RUN_DIR/criteria.json", ""),
+            (("momsafe simulate --tissue RUN_DIR/fits/<subject>/fit.json --strategy <s> "
+              "[--no-compensator] -o RUN_DIR/sims/<subject>/<case>.h5"), ""),
+            ("momsafe report RUN_DIR -o reports/NAME.pdf", "")]
+    blocks.append({"heading": "Repeat this run", "header": ["Command", "Note"], "rows": cmds,
+                   "widths": [3.2, 1.0]})
+    return blocks
+
+
+#: Fewest rows of a table left on a page when it continues on the next one.
+MIN_SPLIT_ROWS = 4
+
+
+def _paginate(blocks: list) -> list:
+    """Blocks in pages; a block taller than what is left of a page continues on the next
+    (with at least :data:`MIN_SPLIT_ROWS` rows on each side), a short one moves whole."""
+    from momsafe_cli.report.figures import BOTTOM, TOP, appendix_block_height
+
+    room = TOP - BOTTOM - 0.02
+    pages, current, left = [], [], room
+    for b in blocks:
+        rows, head = list(b["rows"]), b["heading"]
+        while rows:
+            n = len(rows)
+            while n > 0 and appendix_block_height(dict(b, rows=rows[:n])) > left:
+                n -= 1
+            if n < len(rows) and (n < MIN_SPLIT_ROWS or len(rows) - n < MIN_SPLIT_ROWS):
+                n = 0 if current else max(n, 1)      # move it whole to a fresh page
+            if n == 0:
+                pages.append(current)
+                current, left = [], room
+                continue
+            current.append(dict(b, heading=head, rows=rows[:n]))
+            left -= appendix_block_height(current[-1])
+            rows, head = rows[n:], b["heading"] + " (continued)"
+    if current:
+        pages.append(current)
+    return pages
+
+
+# ------------------------------------------------------------------------------ the report
+
+def build_report(run_dir, output, *, title: str | None = None, progress=None,
+                 workers: int | None = None, cache: bool = True) -> dict:
     """Build the validation report of a run directory.
 
     Parameters
@@ -414,12 +576,21 @@ def build_report(run_dir, output, *, title: str | None = None) -> dict:
         written beside it.
     title : str, optional
         Cover title (default "momsafe validation report").
+    progress : callable, optional
+        ``progress(done, total)``, called once per page as it is drawn or reused.
+    workers : int, optional
+        Processes that draw the pages (default: the CPUs available, at most 4; 1 draws in
+        this process).  The PDF is the same whatever the number.
+    cache : bool
+        Reuse the pages whose content did not change since the last build from this run
+        directory (kept in ``RUN_DIR/.momsafe/report-pages``).
 
     Returns
     -------
     dict
         The summary (the content of ``summary.json``) plus ``"outputs"`` (the three
-        paths written) and ``"render_s"`` (neither is in the JSON file).
+        paths written), ``"render_s"`` and ``"pages_drawn"`` / ``"pages_reused"`` (none of
+        these is in the JSON file).
 
     Raises
     ------
@@ -439,6 +610,8 @@ def build_report(run_dir, output, *, title: str | None = None) -> dict:
         raise InputError("the report is a PDF: give a file name ending in .pdf", path=output)
     from momsafe_cli.atomic import atomic_path, guard_not_raw
     from momsafe_cli.report.collect import collect
+    from momsafe_cli.report.pdfjoin import join_pdfs
+    from momsafe_cli.report.render import CACHE_DIR, PageJob, PageSpec, render_pages
 
     guard_not_raw(out)
     data = collect(run_dir)
@@ -446,21 +619,10 @@ def build_report(run_dir, output, *, title: str | None = None) -> dict:
     summary["title"] = title or DEFAULT_TITLE
     js_path, csv_path = summary_paths(out)
 
-    import sys
-
-    import matplotlib
-
-    if "matplotlib.pyplot" not in sys.modules:   # never switch a caller's interactive backend
-        matplotlib.use("Agg")
-    from matplotlib.backends.backend_pdf import PdfPages
-
-    from momsafe_cli.report import figures as F
-
     date = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
-    with F.style():
-        pages = _pages(data, summary, extras)
-    total = len(pages) + 1
-    contents = [(1, "Cover")] + [(i + 2, t) for i, (t, _) in enumerate(pages)]
+    specs = _pages(data, summary, extras)
+    total = len(specs) + 1
+    contents = [(1, "Cover")] + [(i + 2, p.title) for i, p in enumerate(specs)]
     summary["pages"] = [t for _, t in contents]
     js_text = json.dumps(summary, indent=2, ensure_ascii=False, allow_nan=False) + "\n"
     csv_text = summary_csv(summary)
@@ -468,26 +630,24 @@ def build_report(run_dir, output, *, title: str | None = None) -> dict:
     meta["dt_s"] = summary["config"]["simulation"].get("dt_s")
     footer = (f"{summary['title']} · run {summary['run_dir']} · data sha256 "
               f"{summary['input_sha256'][:12]} · momsafe {__version__}")
+    jobs = [PageJob(s, i + 1, total, footer)
+            for i, s in enumerate([PageSpec("Cover", "cover_page", (meta, contents))] + specs)]
+    pages, stats = render_pages(jobs, workers=workers, progress=progress,
+                                cache_dir=Path(run_dir) / CACHE_DIR if cache else None)
+    pdf = join_pdfs(pages, {
+        "Title": summary["title"], "Author": "momsafe",
+        "Subject": f"run {summary['run_dir']}, data sha256 {summary['input_sha256']}",
+        "Creator": f"momsafe {__version__}"})
     with contextlib.ExitStack() as stack:
         tmp_pdf = stack.enter_context(atomic_path(out, suffix=".pdf.tmp"))
         tmp_js = stack.enter_context(atomic_path(js_path))
         tmp_csv = stack.enter_context(atomic_path(csv_path))
-        with F.style(), PdfPages(tmp_pdf, metadata={
-                "Title": summary["title"], "Author": "momsafe", "Subject":
-                f"run {summary['run_dir']}, data sha256 {summary['input_sha256']}",
-                "Creator": f"momsafe {__version__}", "CreationDate": None}) as pdf:
-            fig = F.cover_page(meta, contents)
-            F.footer(fig, footer, 1, total)
-            pdf.savefig(fig)
-            for i, (_title, make) in enumerate(pages):
-                fig = make()
-                F.footer(fig, footer, i + 2, total)
-                pdf.savefig(fig)
-                fig.clear()
+        tmp_pdf.write_bytes(pdf)
         tmp_js.write_text(js_text, encoding="utf-8")
         tmp_csv.write_text(csv_text, encoding="utf-8")
     result = dict(summary)
     result["outputs"] = {"pdf": str(out), "summary_json": str(js_path),
                          "summary_csv": str(csv_path)}
     result["render_s"] = time.perf_counter() - t0
+    result["pages_drawn"], result["pages_reused"] = stats["drawn"], stats["reused"]
     return result

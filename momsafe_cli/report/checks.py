@@ -89,14 +89,20 @@ OP_SYMBOLS = {"<=": "≤", "<": "<", ">=": "≥"}
 _OPS = {"<=": lambda v, b: v <= b, "<": lambda v, b: v < b, ">=": lambda v, b: v >= b}
 
 
-def fmt(v, digits: int = 4) -> str:
-    """The one number format of the report (PDF text and tests): 4 significant digits."""
+def fmt(v, digits: int = 4, fixed: bool = False) -> str:
+    """The one number format of the report (PDF text, summary notes and tests).
+
+    ``digits`` significant figures; by default trailing zeros are dropped (12, 0.25: how given
+    values such as gains and bounds read), with ``fixed=True`` they are kept (12.00, 0.2500),
+    so that every measured value in a table shows the same precision and 12.004 never reads
+    as a round 12.
+    """
     if v is None:
         return "n/a"
     if isinstance(v, bool):
         return "yes" if v else "no"
     if isinstance(v, (list, tuple)):
-        return "(" + ", ".join(fmt(x, digits) for x in v) + ")"
+        return "(" + ", ".join(fmt(x, digits, fixed) for x in v) + ")"
     if isinstance(v, int):
         return str(v)
     v = float(v)
@@ -104,16 +110,30 @@ def fmt(v, digits: int = 4) -> str:
         return "n/a"
     if v == 0:
         return "0"
-    s = f"{v:.{digits}g}"
+    s = f"{v:#.{digits}g}" if fixed else f"{v:.{digits}g}"
+    if fixed and "e" not in s:
+        s = s.rstrip(".")
     return s.replace("e-0", "e-").replace("e+0", "e")
+
+
+def margin(check: dict) -> float | None:
+    """How far a check's value lies inside its bound, in the check's unit: bound − value for
+    an upper bound (≤, <), value − bound for a lower bound (≥); negative when it fails."""
+    if check["value"] is None or not math.isfinite(check["value"]):
+        return None
+    if check["op"] == ">=":
+        return check["value"] - check["bound"]
+    return check["bound"] - check["value"]
 
 
 def _check(cid, subject, value, bound, op, note="", case="adjust"):
     title, unit = CHECKS[cid]
     ok = value is not None and math.isfinite(float(value)) and _OPS[op](float(value), bound)
-    return {"id": cid, "name": title, "subject": subject, "case": case,
-            "value": None if value is None else float(value), "bound": float(bound), "op": op,
-            "unit": unit, "passed": bool(ok), "note": note}
+    out = {"id": cid, "name": title, "subject": subject, "case": case,
+           "value": None if value is None else float(value), "bound": float(bound), "op": op,
+           "unit": unit, "passed": bool(ok), "note": note}
+    out["margin"] = margin(out)
+    return out
 
 
 def ci_half_widths(fit_doc) -> dict:

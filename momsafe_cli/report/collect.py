@@ -56,7 +56,7 @@ class CaseRun:
     success: bool
     message: str
     t: object            # numpy array [s]
-    signals: dict        # name -> numpy array
+    signals: dict        # name -> numpy array (:data:`REPORT_SIGNALS`)
     units: dict
     path: Path
 
@@ -227,9 +227,46 @@ def _failed_subjects(failures: list) -> set:
     return out
 
 
-def _read_runs(run_dir: Path, subjects) -> dict:
-    from momsafe_cli.sim.result import RUN_FORMAT, SUMMARY_KEYS, load_run
+#: The recorded signals the report draws or measures (a run file holds 14; reading only these
+#: takes a third of the time).
+REPORT_SIGNALS = ("L_ext", "L_hat", "F_ext", "F_hat", "x", "x_d")
 
+
+def _read_run(p: Path, hint: str) -> dict:
+    """Summary, diagnostics, configuration and :data:`REPORT_SIGNALS` of one run file (the
+    layout of ``momsafe_cli.sim.result``; its ``load_run`` reads every signal), in one open."""
+    import h5py
+
+    from momsafe_cli.sim.result import RUN_FORMAT, SUMMARY_KEYS
+
+    older = f"(this momsafe reads {RUN_FORMAT}: an older format?); re-run {hint}"
+    try:
+        with h5py.File(p, "r") as f:
+            if f.attrs.get("format") != RUN_FORMAT:
+                raise InputError(f"not a momsafe run file (format {f.attrs.get('format')!r}) "
+                                 + older, path=p)
+            group = f["signals"]
+            lacking = [n for n in REPORT_SIGNALS if n not in group]
+            summary = json.loads(f.attrs["summary"])
+            missing = [k for k in SUMMARY_KEYS if k not in summary]
+            if missing or lacking:
+                raise InputError(f"run file lacks {', '.join(missing + lacking)} (older "
+                                 f"format?); re-run {hint}", path=p)
+            return {"summary": summary, "diagnostics": json.loads(f.attrs["diagnostics"]),
+                    "config": json.loads(f.attrs["config"]), "success": bool(f.attrs["success"]),
+                    "message": str(f.attrs["message"]), "t": f["t"][()],
+                    "signals": {n: group[n][()] for n in REPORT_SIGNALS},
+                    "units": {n: str(group[n].attrs["unit"]) for n in REPORT_SIGNALS}}
+    except InputError:
+        raise
+    except OSError as exc:
+        raise InputError(f"cannot read run file: {exc} {older}", path=p) from None
+    except (KeyError, ValueError) as exc:   # a damaged file: missing group, attribute, JSON
+        raise InputError(f"damaged run file ({type(exc).__name__}: {exc}) {older}",
+                         path=p) from None
+
+
+def _read_runs(run_dir: Path, subjects) -> dict:
     runs = {}
     for sid in subjects:
         runs[sid] = {}
@@ -245,24 +282,13 @@ def _read_runs(run_dir: Path, subjects) -> dict:
                     raise StageMissingError(f"{what}; run {hint} (or `momsafe run`)",
                                             path=run_dir)
                 continue
-            try:
-                res = load_run(p)
-            except InputError as exc:
-                raise InputError(f"{exc.message} (this momsafe reads {RUN_FORMAT}: an older "
-                                 f"format?); re-run {hint}", path=p) from None
-            missing = [k for k in SUMMARY_KEYS if k not in res.summary]
-            if missing or "L_ext" not in res.signals or "L_hat" not in res.signals:
-                raise InputError(f"run file lacks {', '.join(missing) or 'signals'} (older "
-                                 f"format?); re-run {hint}", path=p)
-            if res.summary.get("strategy") != strategy or \
-                    bool(res.summary.get("compensator")) != comp:
-                raise InputError(f"run file is strategy {res.summary.get('strategy')!r}, "
-                                 f"compensator {res.summary.get('compensator')!r}, not the "
-                                 f"{case} case; re-run {hint}", path=p)
-            runs[sid][case] = CaseRun(case=case, summary=res.summary,
-                                      diagnostics=res.diagnostics, config=res.config,
-                                      success=res.success, message=res.message, t=res.t,
-                                      signals=res.signals, units=res.units, path=p)
+            res = _read_run(p, hint)
+            s = res["summary"]
+            if s.get("strategy") != strategy or bool(s.get("compensator")) != comp:
+                raise InputError(f"run file is strategy {s.get('strategy')!r}, compensator "
+                                 f"{s.get('compensator')!r}, not the {case} case; re-run "
+                                 f"{hint}", path=p)
+            runs[sid][case] = CaseRun(case=case, path=p, **res)
     return runs
 
 

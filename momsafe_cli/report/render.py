@@ -1,0 +1,271 @@
+"""Render the report's pages: in parallel, and only those whose content changed.
+
+A page is a :class:`PageSpec`: the name of its function in :mod:`~momsafe_cli.report.figures`
+and the plain data it draws.  :func:`page_figure` builds its Figure (with the footer) — the
+one path the PDF and the tests take — and :func:`render_pages` turns every page into a
+one-page PDF:
+
+* **cache**: a page's key is a sha256 over its function, its data (arrays by content), its
+  footer and page number, the report's source code, the house style and the matplotlib
+  version; a page whose key is in the cache folder (``RUN_DIR/.momsafe/report-pages/``) is
+  reused as it is, so a report rebuilt after one subject changed redraws only that subject's
+  pages and the pages that summarise every subject.  The cache is best effort: a folder that
+  cannot be written only costs the speed-up; entries the build did not use are removed.
+* **parallel**: the other pages are drawn by worker processes (forked, so they start in
+  milliseconds with everything imported; spawned where forking is unsafe), in page order,
+  and :func:`~momsafe_cli.report.pdfjoin.join_pdfs` joins the results.  A PDF page depends
+  only on its inputs, so the report is the same whatever the number of workers.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import io
+import logging
+import os
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields, is_dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+log = logging.getLogger(__name__)
+
+#: Where the pages of a run's report are kept, inside the run directory.
+CACHE_DIR = Path(".momsafe") / "report-pages"
+#: Most worker processes (pages are short: more only adds start-up and contention).
+MAX_WORKERS = 4
+
+
+@dataclass(frozen=True)
+class PageSpec:
+    """One page: ``figures.<fn>(*args, **kwargs)`` and its title (the contents entry)."""
+
+    title: str
+    fn: str
+    args: tuple = ()
+    kwargs: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class PageJob:
+    """A page with what its footer shows."""
+
+    spec: PageSpec
+    number: int
+    total: int
+    footer: str
+
+
+def page_figure(job: PageJob) -> Figure:
+    """The page's Figure, footer included (call inside :func:`figures.style`)."""
+    from momsafe_cli.report import figures as F
+
+    fig = getattr(F, job.spec.fn)(*job.spec.args, **job.spec.kwargs)
+    F.footer(fig, job.footer, job.number, job.total)
+    return fig
+
+
+def render_pdf(job: PageJob) -> bytes:
+    """The page as a one-page PDF (deterministic: no date, no producer string)."""
+    from matplotlib.backends.backend_pdf import PdfPages
+
+    from momsafe_cli.report import figures as F
+
+    buf = io.BytesIO()
+    with F.style():
+        fig = page_figure(job)
+        with PdfPages(buf, metadata={"CreationDate": None, "Creator": None,
+                                     "Producer": None}) as pdf:
+            pdf.savefig(fig)
+    return buf.getvalue()
+
+
+# ------------------------------------------------------------------------------------- keys
+
+def _feed(h, obj) -> None:
+    """Feed a canonical, type-tagged form of ``obj`` to the hash ``h``."""
+    if obj is None or isinstance(obj, (bool, int, float, str)):
+        h.update(f"{type(obj).__name__}:{obj!r};".encode())
+    elif isinstance(obj, np.ndarray):
+        a = np.ascontiguousarray(obj)
+        h.update(f"nd:{a.dtype.str}:{a.shape};".encode())
+        h.update(memoryview(a).cast("B"))
+    elif isinstance(obj, np.generic):
+        _feed(h, obj.item())
+    elif isinstance(obj, dict):
+        h.update(f"dict:{len(obj)};".encode())
+        for k, v in obj.items():
+            _feed(h, k)
+            _feed(h, v)
+    elif isinstance(obj, (list, tuple)):
+        h.update(f"{type(obj).__name__}:{len(obj)};".encode())
+        for v in obj:
+            _feed(h, v)
+    elif isinstance(obj, Path):
+        _feed(h, str(obj))
+    elif is_dataclass(obj) and not isinstance(obj, type):
+        _feed(h, type(obj).__qualname__)
+        _feed(h, {f.name: getattr(obj, f.name) for f in fields(obj)})
+    else:
+        raise TypeError(f"a page's data must be plain values and arrays, not {type(obj)}")
+
+
+def code_salt() -> str:
+    """What every page's look depends on besides its data: the report's source code, the
+    house style and the matplotlib version."""
+    import matplotlib
+
+    from momsafe_cli import __version__
+    from momsafe_cli.report import figures as F
+
+    h = hashlib.sha256(f"momsafe {__version__} matplotlib {matplotlib.__version__}".encode())
+    for p in sorted(Path(__file__).parent.glob("*.py")):
+        h.update(p.name.encode())
+        h.update(p.read_bytes())
+    _feed(h, F.STYLE)
+    return h.hexdigest()
+
+
+def page_key(job: PageJob, salt: str) -> str:
+    """The cache key of a page (hex sha256)."""
+    h = hashlib.sha256(salt.encode())
+    _feed(h, (job.spec.fn, job.spec.args, job.spec.kwargs, job.number, job.total, job.footer))
+    return h.hexdigest()
+
+
+# ------------------------------------------------------------------------------------ cache
+
+def _cached(cache: Path | None, key: str) -> bytes | None:
+    from momsafe_cli.report.pdfjoin import PdfJoinError, split_objects
+
+    if cache is None:
+        return None
+    try:
+        data = (cache / f"{key}.pdf").read_bytes()
+        split_objects(data)            # a damaged entry is redrawn
+        return data
+    except (OSError, PdfJoinError):
+        return None
+
+
+def _store(cache: Path | None, key: str, data: bytes) -> None:
+    from momsafe_cli.atomic import atomic_path
+    from momsafe_cli.errors import InputError
+
+    if cache is None:
+        return
+    try:
+        with atomic_path(cache / f"{key}.pdf") as tmp:
+            tmp.write_bytes(data)
+    except (OSError, InputError) as exc:
+        log.debug("report page cache not written: %s", exc)
+
+
+def _prune(cache: Path | None, keep: set) -> None:
+    if cache is None or not cache.is_dir():
+        return
+    for p in cache.glob("*.pdf"):
+        if p.stem not in keep:
+            with contextlib.suppress(OSError):
+                p.unlink()
+
+
+# ---------------------------------------------------------------------------------- workers
+
+def _ignore_sigint() -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)   # the main process stops the build
+
+
+def _context():
+    """Fork when it is safe (POSIX, this process has one thread, not macOS), else spawn."""
+    import multiprocessing as mp
+    import threading
+
+    if "fork" in mp.get_all_start_methods() and sys.platform != "darwin" \
+            and threading.active_count() == 1:
+        return mp.get_context("fork")
+    return mp.get_context("spawn")
+
+
+def worker_count(workers: int | None, pages: int) -> int:
+    """Processes to draw ``pages`` pages with (1: in this process)."""
+    import multiprocessing as mp
+
+    if pages < 2 or mp.current_process().daemon:    # daemons (Dask workers) cannot fork
+        return 1
+    if workers is None:
+        try:
+            cpus = len(os.sched_getaffinity(0))
+        except AttributeError:                      # not Linux
+            cpus = os.cpu_count() or 1
+        workers = min(cpus, MAX_WORKERS)
+    return max(1, min(int(workers), pages))
+
+
+def render_pages(jobs: list, *, workers: int | None = None, cache_dir=None,
+                 progress: Callable[[int, int], None] | None = None) -> tuple[list, dict]:
+    """Every job as a one-page PDF, in order, and what was done.
+
+    Parameters
+    ----------
+    jobs : list of PageJob
+    workers : int, optional
+        Worker processes (default: the CPUs available, at most :data:`MAX_WORKERS`; 1 draws
+        in this process).
+    cache_dir : path-like, optional
+        Page cache folder (None: no cache).
+    progress : callable, optional
+        ``progress(done, total)`` after each page (cached pages included).
+
+    Returns
+    -------
+    (list of bytes, dict)
+        The pages, and ``{"drawn", "reused", "workers"}``.
+    """
+    cache = Path(cache_dir) if cache_dir is not None else None
+    salt = code_salt()
+    keys = [page_key(j, salt) for j in jobs]
+    out: list = [None] * len(jobs)
+    done = 0
+
+    def finished(i, data, fresh):
+        nonlocal done
+        out[i] = data
+        if fresh:
+            _store(cache, keys[i], data)
+        done += 1
+        if progress is not None:
+            progress(done, len(jobs))
+
+    todo = []
+    for i, k in enumerate(keys):
+        data = _cached(cache, k)
+        if data is None:
+            todo.append(i)
+        else:
+            finished(i, data, False)
+    n = worker_count(workers, len(todo))
+    if n == 1:
+        for i in todo:
+            finished(i, render_pdf(jobs[i]), True)
+    else:
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        pool = ProcessPoolExecutor(n, mp_context=_context(), initializer=_ignore_sigint)
+        try:
+            futures = {pool.submit(render_pdf, jobs[i]): i for i in todo}
+            for fut in as_completed(futures):
+                finished(futures[fut], fut.result(), True)
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+    _prune(cache, set(keys))
+    return out, {"drawn": len(todo), "reused": len(jobs) - len(todo), "workers": n}
