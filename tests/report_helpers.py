@@ -178,9 +178,9 @@ def layout_problems(fig) -> list:
         if cell is not None:
             if not _inside(bb, t.axes.transAxes.transform_bbox(cell)):
                 problems.append(f"text leaves its table cell: {_describe(t)}")
-        elif t.axes is not None and t in t.axes.texts:
-            if not _inside(bb, t.axes.get_window_extent(renderer)):
-                problems.append(f"text leaves its axes: {_describe(t)}")
+        elif t.axes is not None and t in t.axes.texts and \
+                not _inside(bb, t.axes.get_window_extent(renderer)):
+            problems.append(f"text leaves its axes: {_describe(t)}")
     for i in range(len(drawn)):
         for j in range(i + 1, len(drawn)):
             if _overlap(drawn[i][1], drawn[j][1]):

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from report_helpers import make_run_dir
+from report_helpers import layout_problems, make_run_dir
 
 from momsafe_cli.layout import report_summary_paths
 
@@ -106,10 +106,22 @@ def test_verdict_page_shows_every_check_value(built):
 
     pdf, summary = built
     texts = _pages_text(pdf)
-    verdict = texts[summary["pages"].index("Verdict")]
+    verdict = _norm(texts[summary["pages"].index("Verdict")])
     cells = verdict.split()
     for c in summary["checks"]:
-        assert fmt(c["value"]) in verdict, c
+        if c["unit"] == "runs":
+            assert f"{fmt(c['value'])} of {fmt(c['bound'])}" in verdict, c
+            continue
+        # 4 significant figures, trailing zeros kept, with the unit; then the margin
+        unit = "" if c["unit"] == "—" else " " + c["unit"]
+        assert f"{fmt(c['value'], fixed=True)}{unit}" in verdict, c
+        sign = "+" if c["margin"] >= 0 else "−"
+        status = "PASS" if c["passed"] else "FAIL"
+        assert f"{status} {sign}{fmt(abs(c['margin']), fixed=True)}" in verdict, c
+        expected = c["bound"] - c["value"] if c["op"] != ">=" else c["value"] - c["bound"]
+        assert c["margin"] == pytest.approx(expected)
+    peak = next(c for c in summary["checks"] if c["id"] == "peak_true")
+    assert peak["margin"] < 0 and "FAIL −" in verdict
     n_pass = sum(1 for w in cells if w == "PASS")
     n_fail = sum(1 for w in cells if w == "FAIL")
     assert n_pass == summary["verdict"]["passed"]
@@ -135,8 +147,12 @@ def test_summary_files_hold_the_numbers(built):
 
     text = " ".join(_pages_text(pdf))
     for case, e in js["strategies"]["S02"].items():
-        assert fmt(e["peak_contact_momentum_Ns"]) in text, case
-        assert fmt(e["final_force_N"]) in text, case
+        assert fmt(e["peak_contact_momentum_Ns"], fixed=True) in text, case
+        assert fmt(e["final_force_N"], fixed=True) in text, case
+        assert fmt(e["peak_estimated_force_N"], fixed=True) in text, case
+    # tissue_source differs per subject: not under the shared simulation configuration
+    assert "tissue_source" not in js["config"]["simulation"]
+    assert js["config"]["tissue_per_subject"]["S02"]["tissue_source"] == "fit:S02"
 
 
 def test_fit_numbers_against_truth(built):
@@ -187,73 +203,163 @@ def test_same_inputs_same_summary(run_dir, built, tmp_path):
     from momsafe_cli.report import build_report
 
     pdf, _ = built
-    build_report(run_dir, tmp_path / "again.pdf", title="Test study")
+    again = build_report(run_dir, tmp_path / "again.pdf", title="Test study")
     assert report_summary_paths(tmp_path / "again.pdf")[0].read_bytes() == report_summary_paths(pdf)[0].read_bytes()
     assert report_summary_paths(tmp_path / "again.pdf")[1].read_bytes() == report_summary_paths(pdf)[1].read_bytes()
+    # every page but the cover (which shows the date) came from the page cache ...
+    assert again["outputs"]["page_cache"]["reused"] >= len(again["pages"]) - 1
+    # ... and is the page a fresh build in this process draws, to the byte
+    build_report(run_dir, tmp_path / "fresh.pdf", title="Test study", workers=1, cache=False)
+    for a, b in zip(_page_streams(tmp_path / "fresh.pdf")[1:], _page_streams(pdf)[1:]):
+        assert a == b
+
+
+def _page_streams(pdf):
+    return [p.get_contents().get_data() for p in pypdf.PdfReader(str(pdf)).pages]
+
+
+def test_a_changed_input_redraws_its_pages_only(run_dir, built, tmp_path):
+    """The page cache never serves a stale page: a changed fit redraws the pages that show it
+    (its tissue page, the verdict) and reuses the others."""
+    from momsafe_cli.report import build_report
+
+    pdf, _summary = built
+    rd = _copy(run_dir, tmp_path, run_dir.name)      # the same run name: the same footers
+    fp = rd / "fits" / "S02" / "fit.json"
+    doc = json.loads(fp.read_text())
+    doc["r2"] = 0.97531
+    fp.write_text(json.dumps(doc))
+    seen = []
+    s = build_report(rd, tmp_path / "changed.pdf", title="Test study",
+                     progress=lambda done, total: seen.append((done, total)))
+    assert seen == [(i, len(s["pages"])) for i in range(1, len(s["pages"]) + 1)]
+    assert 2 <= s["outputs"]["page_cache"]["drawn"] <= 5 < len(s["pages"])
+    texts = _pages_text(tmp_path / "changed.pdf")
+    assert "0.9753" in texts[s["pages"].index("Tissue identification — S02")]
+    assert "0.9753" in texts[s["pages"].index("Verdict")]
+    old, new = _page_streams(pdf), _page_streams(tmp_path / "changed.pdf")
+    same = s["pages"].index("Tissue identification — S01")
+    assert old[same] == new[same]
 
 
 # ------------------------------------------------------------------------------- figures
 
-def _axes_have_units(fig):
-    for ax in fig.axes:
-        if not ax.axison:
-            continue
-        for label in (ax.get_xlabel(), ax.get_ylabel()):
-            if label:
-                assert "[" in label and "]" in label, label
-        assert ax.get_ylabel(), ax.get_title()
+def _report_pages(rd, title="T"):
+    """(title, Figure) of every page of the report of ``rd``, built through the same functions
+    the report uses (page specs, page_figure with its footer), before saving."""
+    from momsafe_cli.report import figures as F
+    from momsafe_cli.report.build import _pages, build_summary
+    from momsafe_cli.report.collect import collect
+    from momsafe_cli.report.render import PageJob, PageSpec, page_figure
+
+    data = collect(rd)
+    summary, extras = build_summary(data)
+    summary["title"] = title
+    specs = _pages(data, summary, extras)
+    meta = dict(summary, date="2026-01-01 00:00 UTC", dt_s=1e-4)
+    contents = [(1, "Cover")] + [(i + 2, p.title) for i, p in enumerate(specs)]
+    specs = [PageSpec("Cover", "cover_page", (meta, contents))] + specs
+    with F.style():
+        for i, spec in enumerate(specs):
+            footer = f"{title} · run {data.run_dir.name} · data sha256 0123456789ab · momsafe 0.1.0"
+            yield spec.title, page_figure(PageJob(spec, i + 1, len(specs), footer))
 
 
-def test_each_figure_function(run_dir):
+def test_every_page_reads_cleanly(run_dir, failing_run):
+    """At 100 dpi no text overlaps another or leaves its cell, axes or page, no legend or note
+    lies on the data, and every axis that shows numbers has a label with a unit in brackets
+    (and no other unit style appears): on the two-subject study with every case and on a
+    single-case run."""
+    from momsafe_cli.report import figures as F
+
+    for rd in (run_dir, failing_run):
+        for title, fig in _report_pages(rd):
+            assert tuple(fig.get_size_inches()) == pytest.approx(F.A4)
+            assert layout_problems(fig) == [], title
+
+
+def test_layout_checker_finds_problems():
+    """The checker is not vacuous: each kind of problem it looks for is reported."""
     from matplotlib.figure import Figure
 
     from momsafe_cli.report import figures as F
-    from momsafe_cli.report.build import _derivation, build_summary
-    from momsafe_cli.report.checks import verdict_counts
+
+    with F.style():
+        fig = Figure(figsize=F.A4)
+        fig.text(0.1, 0.5, "a caption that runs on", size=12)
+        fig.text(0.15, 0.5, "and another on top of it", size=12)
+        fig.text(0.9, 0.9, "off the page to the right edge and beyond", size=12)
+        ax = fig.add_axes([0.1, 0.1, 0.8, 0.3])
+        ax.plot([0, 1], [0, 1], label="data line")
+        ax.legend(loc="center")
+        ax.set_xlabel("time")
+        ax.set_ylabel("force (N*s)")
+        ax.text(0.5, 5.0, "outside its axes")
+        problems = layout_problems(fig)
+    kinds = " | ".join(problems)
+    for what in ("texts overlap", "text leaves the page", "legend covers the line",
+                 "x label 'time' has no [unit]", "unit not in the report's style",
+                 "text leaves its axes"):
+        assert what in kinds, (what, problems)
+
+
+def test_page_details(run_dir, failing_run, tmp_path):
+    """Closed-form caveat, a measured subject, the cases drawn, the untriggered safe stop, the
+    appendix as tables with units and the repeat command from the repository root."""
+    from matplotlib.text import Text
+
+    from momsafe_cli.report import figures as F
+    from momsafe_cli.report.build import build_summary
     from momsafe_cli.report.collect import collect
 
     data = collect(run_dir)
     summary, extras = build_summary(data)
-    runs = data.runs["S01"]
-    li = 12.0
-    meta = dict(summary, title="T", date="2026-01-01 00:00 UTC", dt_s=1e-4)
-    with F.style():
-        figs = {
-            "cover": F.cover_page(meta, [(1, "Cover"), (2, "Verdict")]),
-            "verdict": F.verdict_page(summary["checks"], data.subjects,
-                                      verdict_counts(summary["checks"])),
-            "tissue": F.tissue_page("S01", summary["fits"]["S01"], extras["series"]["S01"]),
-            "criteria": F.criteria_page(data.criteria, _derivation(data.criteria), [li, li]),
-            "tracking": F.closed_loop_tracking_page("S01", runs, 0.25),
-            "momentum": F.closed_loop_momentum_page("S01", runs, li),
-            "overview": F.overview_page(data.subjects, data.runs, li),
-            "observer": F.observer_page("S01", runs, extras["eq16"]["S01"]),
-            "observer_table": F.observer_table_page(
-                [dict(subject="S01", case=c, **o) for c, o in summary["observer"]["S01"].items()]),
-            "strategy": F.strategy_page([summary["strategies"]["S01"][c] for c in runs],
-                                        list(runs), li),
-            "appendix": F.appendix_pages([("Config", F.json_block(summary["config"]))])[0],
-        }
-    for name, fig in figs.items():
-        assert isinstance(fig, Figure), name
-        assert tuple(fig.get_size_inches()) == pytest.approx(F.A4)
-        _axes_have_units(fig)
-        texts = " ".join(t.get_text() for t in fig.texts)
-        assert texts.strip(), name
-    # a measured (non-synthetic) subject: no truth columns
-    measured = dict(summary["fits"]["S01"], truth_available=False, trial_spread_cv={},
-                    warnings=["hold shorter than 5 s"])
-    with F.style():
-        fig = F.tissue_page("M1", measured, extras["series"]["S01"])
-    from matplotlib.text import Text
+    fit = summary["fits"]["S01"]
 
-    text = " ".join(c.get_text() for ax in fig.axes for c in ax.findobj(Text))
-    assert "Truth" not in text and "hold shorter than 5 s" in " ".join(
-        t.get_text() for t in fig.texts)
-    # the closed-loop page plots every case present
-    labels = {ln.get_label() for ax in figs["momentum"].axes for ln in ax.get_lines()}
+    def texts(fig):
+        return " ".join(t.get_text() for t in fig.findobj(Text))
+
+    with F.style():
+        plain = texts(F.tissue_page("S01", fit, extras["series"]["S01"]))
+        closed = texts(F.tissue_page("S01", dict(fit, model="closed-form"),
+                                     extras["series"]["S01"]))
+        measured = texts(F.tissue_page("M1", dict(fit, truth_available=False,
+                                                  trial_spread_cv={},
+                                                  warnings=["hold shorter than 5 s"]),
+                                       extras["series"]["S01"]))
+        momentum = F.closed_loop_momentum_page("S01", data.runs["S01"], 12.0)
+    assert "rate form" in closed and "not expected to match" in closed
+    assert "rate form" not in plain
+    assert "Truth" not in measured and "hold shorter than 5 s" in measured
+    assert "N/mm³" in plain and "N·s/mm" in plain and "N/mm^3" not in plain
+    labels = {ln.get_label() for ax in momentum.axes for ln in ax.get_lines()}
     for case in ("adjust", "none", "no-compensator", "safe-stop"):
         assert any(F.CASE_LABELS[case] in lab for lab in labels), case
+    key = momentum.axes[0]
+    assert key.get_title(loc="left") == "Delivered momentum under the adjustment loop"
+    peak = data.runs["S01"]["adjust"].summary["peak_contact_momentum_Ns"]
+    assert F.num(peak) in texts(momentum)
+
+    rd = _copy(run_dir, tmp_path)
+    (rd / "pipeline.json").write_text(json.dumps({
+        "name": "study", "pipeline_file": "upper_arm_validation.toml", "dt_s": None,
+        "cases": ["adjust", "none"], "criteria": {"velocity_m_s": 0.25}}))
+    from momsafe_cli.report import build_report
+
+    s = build_report(rd, tmp_path / "r.pdf")
+    text = _norm(" ".join(_pages_text(tmp_path / "r.pdf")))
+    by = {(r["subject"], r["case"]): r for r in
+          (x for cases in s["strategies"].values() for x in cases.values())}
+    stop = by[("S02", "safe-stop")]
+    if stop["safe_stop_s"] is None:        # the bundled S02: the estimate stays under 10 N
+        assert stop["peak_estimated_force_N"] < s["gains"]["safe_stop_force"]
+        assert "S02: the safe stop never triggered" in text and "not triggered" in text
+    appendix = _norm(" ".join(t for t, title in zip(_pages_text(tmp_path / "r.pdf"),
+                                                    s["pages"]) if title.startswith("Appendix")))
+    assert "momsafe run pipelines/upper_arm_validation.toml" in appendix
+    assert "default (the simulation's step, 0.0001 s)" in appendix
+    assert "kg·m²" in appendix and "link 1 length" in appendix and "velocity 0.25 m/s" in appendix
+    assert "dt_s = null" not in appendix and "tissue_source" not in appendix
 
 
 def test_sweep_page_when_present(failing_run, tmp_path):
@@ -271,6 +377,8 @@ def test_sweep_page_when_present(failing_run, tmp_path):
     (rd / "pipeline.json").write_text(json.dumps({"name": "sweep_study"}))
     s = build_report(rd, tmp_path / "out" / "s.pdf")
     assert "Parameter sweep" in s["pages"]
+    sweep = dict(_report_pages(rd))["Parameter sweep"]
+    assert layout_problems(sweep) == []        # legends beside the titles, not on the data
     assert s["sweep"]["runs"] == 3
     assert s["pipeline_name"] == "sweep_study"
     assert "sweep_study" in _pages_text(tmp_path / "out" / "s.pdf")[0]
@@ -281,7 +389,11 @@ def test_sweep_page_when_present(failing_run, tmp_path):
 def test_eq16_prediction_matches_lsim():
     from scipy import signal
 
-    from momsafe_cli.report.analysis import eq16_prediction, least_squares_lag
+    from momsafe_cli.report.analysis import (
+        eq16_coefficients,
+        eq16_prediction,
+        least_squares_lag,
+    )
 
     t = np.arange(4001) * 1e-3
     u = np.stack([np.clip(t - 1.0, 0, None) * 11.0, np.sin(3 * t)], axis=1)
@@ -289,10 +401,93 @@ def test_eq16_prediction_matches_lsim():
     for i, (k1, k2) in enumerate(((400.0, 40.0), (300.0, 30.0))):
         _, y, _ = signal.lsim(([k1], [1.0, k2, k1]), u[:, i], t)
         np.testing.assert_allclose(got[:, i], y, atol=1e-8)
+        # without scipy.signal, yet its numbers to the bit (summary.json stays the same)
+        num, den, _ = signal.cont2discrete(([k1], [1.0, k2, k1]), 1e-3, method="foh")
+        b, a = eq16_coefficients(k1, k2, 1e-3)
+        np.testing.assert_array_equal(b, np.ravel(num))
+        np.testing.assert_array_equal(a, den)
+        np.testing.assert_array_equal(got[:, i], signal.lfilter(np.ravel(num), den, u[:, i]))
     # a ramp through eq. 16 lags by K2/K1 = 0.1 s (eq. 17)
     m = t > 2.0
     assert least_squares_lag(t[m], got[m, 0], u[m, 0]) == pytest.approx(0.1, abs=2e-3)
     assert least_squares_lag(t, np.zeros_like(t), np.zeros_like(t)) is None
+
+
+def test_decimate_keeps_extremes():
+    from momsafe_cli.report.analysis import decimate
+
+    t = np.arange(20001) * 1e-3
+    y = np.sin(t)
+    y[12345] = 50.0                      # a one-sample spike (the phantom momentum's kind)
+    z = np.cos(t)
+    z[777] = np.nan
+    td, yd, zd = decimate(t, y, z, max_points=1000)
+    assert len(td) <= 1000 and np.all(np.diff(td) > 0)
+    assert td[0] == t[0] and td[-1] == t[-1]
+    assert yd.max() == 50.0 and np.nanmin(zd) == pytest.approx(np.nanmin(z), abs=1e-6)
+    short = np.arange(10.0)
+    assert all(np.array_equal(a, short) for a in decimate(short, short, max_points=100))
+
+
+def test_pages_join_into_one_pdf(tmp_path):
+    """One-page PDFs from matplotlib join into one that readers open, text and all; anything
+    else is refused rather than joined into a broken file."""
+    import io
+
+    from matplotlib.backends.backend_pdf import PdfPages
+    from matplotlib.figure import Figure
+
+    from momsafe_cli.report import figures as F
+    from momsafe_cli.report.pdfjoin import PdfJoinError, join_pdfs
+
+    pages = []
+    with F.style():
+        for i in range(3):
+            fig = Figure(figsize=F.A4)
+            ax = fig.add_axes([0.1, 0.1, 0.8, 0.8])
+            ax.plot([0, 1], [i, 2], "o-", alpha=0.5)
+            ax.fill_between([0, 1], [0, 1], alpha=0.3, hatch="//")
+            fig.text(0.1, 0.95, f"page {i} — ≤ 12 N·s")
+            buf = io.BytesIO()
+            with PdfPages(buf, metadata={"CreationDate": None}) as pdf:
+                pdf.savefig(fig)
+            pages.append(buf.getvalue())
+    out = join_pdfs(pages, {"Title": "Joined — study", "Author": "momsafe"})
+    assert out == join_pdfs(pages, {"Title": "Joined — study", "Author": "momsafe"})
+    (tmp_path / "j.pdf").write_bytes(out)
+    reader = pypdf.PdfReader(str(tmp_path / "j.pdf"), strict=True)
+    assert [p.extract_text().count(f"page {i} — ≤ 12 N·s") for i, p in
+            enumerate(reader.pages)] == [1, 1, 1]
+    assert reader.metadata["/Title"] == "Joined — study"
+    with pytest.raises(PdfJoinError):
+        join_pdfs([pages[0], b"%PDF-1.4 not really"], {})
+    with pytest.raises(PdfJoinError):
+        join_pdfs([out], {})                                   # three pages, not one
+
+
+def test_page_keys_and_workers():
+    from momsafe_cli.report.render import (
+        PageJob,
+        PageSpec,
+        code_salt,
+        page_key,
+        worker_count,
+    )
+
+    a = np.arange(5.0)
+    job = PageJob(PageSpec("T", "criteria_page", ({"x": a, "y": [1, "s", None]},)), 2, 9, "f")
+    salt = code_salt()
+    assert page_key(job, salt) == page_key(PageJob(PageSpec("T", "criteria_page",
+                                                            ({"x": a.copy(), "y": [1, "s", None]},)),
+                                                   2, 9, "f"), salt)
+    changed = a.copy()
+    changed[3] += 1e-12
+    for other in (PageJob(PageSpec("T", "criteria_page", ({"x": changed, "y": [1, "s", None]},)),
+                          2, 9, "f"),
+                  PageJob(job.spec, 3, 9, "f"), PageJob(job.spec, 2, 9, "g")):
+        assert page_key(other, salt) != page_key(job, salt)
+    assert worker_count(1, 10) == 1 and worker_count(None, 1) == 1
+    assert 1 <= worker_count(None, 10) <= 4 and worker_count(3, 2) == 2
 
 
 # ------------------------------------------------------------------------------- bad input
@@ -394,7 +589,7 @@ def test_never_a_half_written_pdf(failing_run, tmp_path, monkeypatch):
 
     monkeypatch.setattr(F, "observer_page", boom)
     with pytest.raises(RuntimeError, match="disk full"):
-        build_report(failing_run, out)
+        build_report(failing_run, out, cache=False)   # drawn, not reused from the cache
     assert out.read_bytes() == b"%PDF-old"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.pdf"]
 

@@ -588,9 +588,9 @@ def build_report(run_dir, output, *, title: str | None = None, progress=None,
     Returns
     -------
     dict
-        The summary (the content of ``summary.json``) plus ``"outputs"`` (the three
-        paths written), ``"render_s"`` and ``"pages_drawn"`` / ``"pages_reused"`` (none of
-        these is in the JSON file).
+        The summary (the content of ``summary.json``) plus ``"outputs"`` (the three paths
+        written and ``"page_cache"``: its folder and how many pages were drawn / reused, with
+        how many worker processes) and ``"render_s"`` (neither is in the JSON file).
 
     Raises
     ------
@@ -632,8 +632,8 @@ def build_report(run_dir, output, *, title: str | None = None, progress=None,
               f"{summary['input_sha256'][:12]} · momsafe {__version__}")
     jobs = [PageJob(s, i + 1, total, footer)
             for i, s in enumerate([PageSpec("Cover", "cover_page", (meta, contents))] + specs)]
-    pages, stats = render_pages(jobs, workers=workers, progress=progress,
-                                cache_dir=Path(run_dir) / CACHE_DIR if cache else None)
+    cache_dir = Path(run_dir) / CACHE_DIR if cache else None
+    pages, stats = render_pages(jobs, workers=workers, progress=progress, cache_dir=cache_dir)
     pdf = join_pdfs(pages, {
         "Title": summary["title"], "Author": "momsafe",
         "Subject": f"run {summary['run_dir']}, data sha256 {summary['input_sha256']}",
@@ -647,7 +647,9 @@ def build_report(run_dir, output, *, title: str | None = None, progress=None,
         tmp_csv.write_text(csv_text, encoding="utf-8")
     result = dict(summary)
     result["outputs"] = {"pdf": str(out), "summary_json": str(js_path),
-                         "summary_csv": str(csv_path)}
+                         "summary_csv": str(csv_path),
+                         "page_cache": {"dir": None if cache_dir is None else str(cache_dir),
+                                        "drawn": stats["drawn"], "reused": stats["reused"],
+                                        "workers": stats["workers"]}}
     result["render_s"] = time.perf_counter() - t0
-    result["pages_drawn"], result["pages_reused"] = stats["drawn"], stats["reused"]
     return result

@@ -58,7 +58,7 @@ class CaseRun:
     t: object            # numpy array [s]
     signals: dict        # name -> numpy array (:data:`REPORT_SIGNALS`)
     units: dict
-    path: Path
+    path: Path = field(metadata={"page_key": False})   # where, not what: pages do not show it
 
 
 @dataclass

@@ -163,7 +163,8 @@ def _wrap_cell(text: str, chars: int) -> str:
         if len(line) <= chars:
             out.append(line)
         else:
-            out.extend(textwrap.wrap(line, max(chars, 4), break_on_hyphens=False))
+            out.extend(textwrap.wrap(line, max(chars, 4), break_on_hyphens=False,
+                                     break_long_words=False))
     return "\n".join(out)
 
 
@@ -473,7 +474,7 @@ def tissue_page(subject: str, fit: dict, series: list) -> Figure:
         rows.append(row)
         colours.append(col)
     y = table(fig, LEFT, 0.92, RIGHT - LEFT, header, rows, fontsize=6.8, colours=colours,
-              col_widths=[0.95, 0.85, 1.05, 2.4, 0.85, 0.8] + ([1.05, 1.05, 0.6] if synth else [])
+              col_widths=[1.1, 0.85, 1.05, 2.35, 0.85, 0.8] + ([1.05, 1.05, 0.7] if synth else [])
               + [0.8], spacing=1.4)
     if closed and synth:
         y = caption(fig, y - 0.008,
@@ -508,7 +509,7 @@ def tissue_page(subject: str, fit: dict, series: list) -> Figure:
         _band(ax, t0, meas, c, f"{name} measured")
         td, fd = decimate(t0, model, max_points=MAX_POINTS)
         ax.plot(td, fd, "-", color="k", lw=0.9, zorder=3,
-                label="model (each trial)" if i == 0 else None)
+                label="model (each trial)" if i == len(series) - 1 else None)
         tr, rr = decimate(t0, meas - model, max_points=MAX_POINTS)
         axr.plot(tr, rr, "-", color=c, lw=0.5, alpha=0.8)
         m = t0 <= 0.4
@@ -749,21 +750,21 @@ def closed_loop_tracking_page(subject: str, runs: dict, surface_x_m: float) -> F
     return fig
 
 
-def _momentum(ax, runs, cases, t0, l_index, estimate=True):
+def _momentum(ax, runs, cases, t0, l_index, estimate=True, named=True):
     """True (solid) and estimated (dashed) L_c,x of ``cases`` from ``t0`` on, the controller
-    under test drawn last (on top)."""
+    under test drawn last (on top); ``named``: the case in the legend labels."""
     for case in [c for c in cases if c != "adjust"] + (["adjust"] if "adjust" in cases else []):
+        name = f"{CASE_LABELS[case]}: " if named else ""
         r = runs[case]
         t = np.asarray(r.t)
         m = t >= t0
         tt, lt, lh = decimate(t[m], -_sig(r, "L_ext", 0)[m], -_sig(r, "L_hat", 0)[m],
                               max_points=MAX_POINTS)
         z = 3 if case == "adjust" else 2
-        ax.plot(tt, lt, color=CASE_COLORS[case], lw=1.4, zorder=z,
-                label=f"{CASE_LABELS[case]}: true L_c")
+        ax.plot(tt, lt, color=CASE_COLORS[case], lw=1.4, zorder=z, label=f"{name}true L_c")
         if estimate:
             ax.plot(tt, lh, "--", color=CASE_COLORS[case], lw=1.1, zorder=z,
-                    label=f"{CASE_LABELS[case]}: estimate L̂_c")
+                    label=f"{name}estimate L̂_c")
     ax.axhline(l_index, color="k", lw=0.8, ls=":", label=f"L_index = {fmt(l_index)} N·s")
 
 
@@ -778,11 +779,11 @@ def closed_loop_momentum_page(subject: str, runs: dict, l_index: float) -> Figur
     peak, est = s["peak_contact_momentum_Ns"], s["peak_estimated_momentum_Ns"]
     t_adj = s.get("adjust_engaged_s")
     t_c = adj.diagnostics.get("first_contact_s") or 10.4
-    y = 0.905
-    h_key = 0.17
+    y = 0.89
+    h_key = 0.165
     ax = _ax(fig, [LEFT + 0.02, y - h_key, w, h_key], "time t [s]", "contact momentum L_c,x [N·s]",
              "Delivered momentum under the adjustment loop")
-    _momentum(ax, {"adjust": adj}, ["adjust"], t_c - 0.2, l_index)
+    _momentum(ax, {"adjust": adj}, ["adjust"], t_c - 0.2, l_index, named=False)
     t = np.asarray(adj.t)
     lc = -_sig(adj, "L_ext", 0)
     k = int(np.argmax(lc))
@@ -790,21 +791,22 @@ def closed_loop_momentum_page(subject: str, runs: dict, l_index: float) -> Figur
         ax.axhspan(l_index, peak, color=FAIL_BG, alpha=0.6, lw=0, zorder=1,
                    label=f"overshoot {signed(peak - l_index)} N·s")
     ax.plot([t[k]], [lc[k]], "o", color=FAIL_FG, ms=4, zorder=4)
-    t_end = (t_adj or t_c + 1.5) + 0.9
+    t_end = max(t_c + 1.2, float(t[k]) + 0.8)
+    top = 1.3 * max(peak or 0.0, est or 0.0, l_index)
     ax.set_xlim(t_c - 0.2, t_end)
-    ax.set_ylim(0, 1.25 * max(peak or l_index, l_index))
+    ax.set_ylim(0, top)
     ratio = f" = {num(peak / l_index)} L_index" if peak is not None else ""
     x_txt = t_c - 0.15
     ax.annotate(f"delivered (true) peak\n{num(peak)} N·s{ratio}",
-                xy=(t[k], lc[k]), xytext=(x_txt, 0.82 * l_index), ha="left", va="center",
+                xy=(t[k], lc[k]), xytext=(x_txt, 0.62 * top), ha="left", va="center",
                 size=7.5, weight="bold", color=FAIL_FG,
                 arrowprops={"arrowstyle": "->", "color": FAIL_FG, "lw": 0.8})
-    ax.text(x_txt, 0.52 * l_index, f"estimated peak {num(est)} N·s\n(eq. 18 bounds it by "
+    ax.text(x_txt, 0.4 * top, f"estimated peak {num(est)} N·s\n(eq. 18 bounds it by "
             f"L_index = {fmt(l_index)} N·s)", ha="left", va="center", size=7.5,
             color=CASE_COLORS["adjust"])
-    if t_adj is not None:
+    if t_adj is not None and t_c - 0.2 <= t_adj <= t_end:
         ax.axvline(t_adj, color="#666666", lw=0.7, ls="-.", label=f"eq. 18 engages {num(t_adj)} s")
-    ax.legend(loc="lower right", fontsize=6.5)
+    legend_above(ax, fontsize=6.5)
     y -= h_key + 0.045
     y = caption(fig, y + 0.012, "The key result. The estimate L̂_c (dashed) stops at L_index: "
                 "that is what eq. 18 bounds. The momentum really delivered, L_c = ∫F dt "

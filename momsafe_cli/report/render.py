@@ -112,7 +112,8 @@ def _feed(h, obj) -> None:
         _feed(h, str(obj))
     elif is_dataclass(obj) and not isinstance(obj, type):
         _feed(h, type(obj).__qualname__)
-        _feed(h, {f.name: getattr(obj, f.name) for f in fields(obj)})
+        _feed(h, {f.name: getattr(obj, f.name) for f in fields(obj)
+                  if f.metadata.get("page_key", True)})
     else:
         raise TypeError(f"a page's data must be plain values and arrays, not {type(obj)}")
 
@@ -254,6 +255,10 @@ def render_pages(jobs: list, *, workers: int | None = None, cache_dir=None,
         else:
             finished(i, data, False)
     n = worker_count(workers, len(todo))
+    # Imported here, before forking, so that no worker imports matplotlib again (0.5 s each).
+    import matplotlib.backends.backend_agg
+    import matplotlib.backends.backend_pdf
+    import matplotlib.figure  # noqa: F401
     if n == 1:
         for i in todo:
             finished(i, render_pdf(jobs[i]), True)

@@ -2,8 +2,9 @@
 
 ``python -m momsafe_cli.report.verify reports/NAME.pdf`` exits 0 when the PDF opens, has one
 page per title listed in the NAME.summary.json beside it, every section title is present, and the
-verdict pages show every check's value and as many PASS / FAIL cells as the summary counts;
-otherwise it prints each problem and exits 1.  Needs ``pypdf`` (a test dependency).
+verdict pages show every check's value (4 significant figures, as the cells print it) and as
+many PASS / FAIL cells as the summary counts; otherwise it prints each problem and exits 1.
+Needs ``pypdf`` (a test dependency).
 """
 
 from __future__ import annotations
@@ -47,9 +48,11 @@ def verify_report(pdf, summary_json=None) -> list:
             problems.append(f"page {i + 1}: title {title!r} not found")
     verdict = [t for t, title in zip(texts, titles) if title.startswith("Verdict")]
     words = " ".join(verdict).split()
+    shown = " ".join(verdict)
     for c in summary.get("checks", []):
-        if fmt(c["value"]) not in " ".join(verdict):
-            problems.append(f"check {c['subject']} {c['id']}: value {fmt(c['value'])} not shown")
+        value = fmt(c["value"], fixed=c["unit"] != "runs")
+        if value not in shown:
+            problems.append(f"check {c['subject']} {c['id']}: value {value} not shown")
     v = summary.get("verdict", {})
     if words.count("PASS") != v.get("passed") or words.count("FAIL") != v.get("failed"):
         problems.append(f"verdict pages show {words.count('PASS')} PASS / {words.count('FAIL')} "
