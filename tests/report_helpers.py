@@ -176,7 +176,7 @@ def layout_problems(fig) -> list:
             problems.append(f"unit not in the report's style: {_describe(t)}")
         cell = getattr(t, "momsafe_cell", None)
         if cell is not None:
-            if not _inside(bb, t.axes.transAxes.transform_bbox(cell)):
+            if not _inside(bb, fig.transFigure.transform_bbox(cell)):
                 problems.append(f"text leaves its table cell: {_describe(t)}")
         elif t.axes is not None and t in t.axes.texts and \
                 not _inside(bb, t.axes.get_window_extent(renderer)):

@@ -225,12 +225,13 @@ def test_a_changed_input_redraws_its_pages_only(run_dir, built, tmp_path):
 
     pdf, _summary = built
     rd = _copy(run_dir, tmp_path, run_dir.name)      # the same run name: the same footers
+    title = "Another title"                          # on the cover only: pages are reused
     fp = rd / "fits" / "S02" / "fit.json"
     doc = json.loads(fp.read_text())
     doc["r2"] = 0.97531
     fp.write_text(json.dumps(doc))
     seen = []
-    s = build_report(rd, tmp_path / "changed.pdf", title="Test study",
+    s = build_report(rd, tmp_path / "changed.pdf", title=title,
                      progress=lambda done, total: seen.append((done, total)))
     assert seen == [(i, len(s["pages"])) for i in range(1, len(s["pages"]) + 1)]
     assert 2 <= s["outputs"]["page_cache"]["drawn"] <= 5 < len(s["pages"])
@@ -248,7 +249,7 @@ def _report_pages(rd, title="T"):
     """(title, Figure) of every page of the report of ``rd``, built through the same functions
     the report uses (page specs, page_figure with its footer), before saving."""
     from momsafe_cli.report import figures as F
-    from momsafe_cli.report.build import _pages, build_summary
+    from momsafe_cli.report.build import _pages, build_summary, page_footer
     from momsafe_cli.report.collect import collect
     from momsafe_cli.report.render import PageJob, PageSpec, page_figure
 
@@ -261,8 +262,7 @@ def _report_pages(rd, title="T"):
     specs = [PageSpec("Cover", "cover_page", (meta, contents))] + specs
     with F.style():
         for i, spec in enumerate(specs):
-            footer = f"{title} · run {data.run_dir.name} · data sha256 0123456789ab · momsafe 0.1.0"
-            yield spec.title, page_figure(PageJob(spec, i + 1, len(specs), footer))
+            yield spec.title, page_figure(PageJob(spec, i + 1, len(specs), page_footer(summary)))
 
 
 def test_every_page_reads_cleanly(run_dir, failing_run):
@@ -589,7 +589,8 @@ def test_never_a_half_written_pdf(failing_run, tmp_path, monkeypatch):
 
     monkeypatch.setattr(F, "observer_page", boom)
     with pytest.raises(RuntimeError, match="disk full"):
-        build_report(failing_run, out, cache=False)   # drawn, not reused from the cache
+        # drawn (not reused from the cache) in this process, where the patch applies
+        build_report(failing_run, out, cache=False, workers=1)
     assert out.read_bytes() == b"%PDF-old"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.pdf"]
 

@@ -22,7 +22,6 @@ import functools
 import math
 
 import numpy as np
-from numba import njit
 
 #: Longest lag searched [s].
 MAX_LAG_S = 0.5
@@ -75,8 +74,7 @@ def eq16_coefficients(k1: float, k2: float, dt: float) -> tuple[np.ndarray, np.n
     return b_z, a_z
 
 
-@njit(cache=True)
-def _lfilter2(b, a, x):  # pragma: no cover - compiled
+def _lfilter2_py(b, a, x):
     # Direct form II transposed, the recursion (and operation order) of scipy.signal.lfilter.
     y = np.empty_like(x)
     z0 = 0.0
@@ -90,6 +88,15 @@ def _lfilter2(b, a, x):  # pragma: no cover - compiled
         z1 = xn * b2 - yn * a2
         y[k] = yn
     return y
+
+
+@functools.cache
+def _lfilter2():
+    """The compiled filter (numba is imported on first use: the page workers, which only
+    decimate, never need it)."""
+    from numba import njit
+
+    return njit(cache=True)(_lfilter2_py)
 
 
 def eq16_prediction(t, l_ext, k1, k2) -> np.ndarray:
@@ -117,7 +124,7 @@ def eq16_prediction(t, l_ext, k1, k2) -> np.ndarray:
     dt = float(t[1] - t[0])
     for i in range(u.shape[1]):
         b, a = eq16_coefficients(float(k1[i]), float(k2[i]), dt)
-        out[:, i] = _lfilter2(np.ravel(b), a, np.ascontiguousarray(u[:, i]))
+        out[:, i] = _lfilter2()(np.ravel(b), a, np.ascontiguousarray(u[:, i]))
     return out
 
 

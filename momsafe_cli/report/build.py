@@ -563,6 +563,13 @@ def _paginate(blocks: list) -> list:
 
 # ------------------------------------------------------------------------------ the report
 
+def page_footer(summary: dict) -> str:
+    """The footer of every page.  No title: a page does not change with the title (the cover
+    shows it), so `momsafe report` reuses the pages `momsafe run` drew under the pipeline's."""
+    return (f"run {summary['run_dir']} · data sha256 {summary['input_sha256'][:12]} · "
+            f"momsafe {__version__}")
+
+
 def build_report(run_dir, output, *, title: str | None = None, progress=None,
                  workers: int | None = None, cache: bool = True) -> dict:
     """Build the validation report of a run directory.
@@ -611,29 +618,35 @@ def build_report(run_dir, output, *, title: str | None = None, progress=None,
     from momsafe_cli.atomic import atomic_path, guard_not_raw
     from momsafe_cli.report.collect import collect
     from momsafe_cli.report.pdfjoin import join_pdfs
-    from momsafe_cli.report.render import CACHE_DIR, PageJob, PageSpec, render_pages
+    from momsafe_cli.report.render import (
+        CACHE_DIR,
+        PageJob,
+        PagePool,
+        PageSpec,
+        render_pages,
+    )
 
     guard_not_raw(out)
-    data = collect(run_dir)
-    summary, extras = build_summary(data)
-    summary["title"] = title or DEFAULT_TITLE
-    js_path, csv_path = summary_paths(out)
+    with PagePool(workers) as pool:        # its workers import matplotlib while this reads
+        data = collect(run_dir)
+        summary, extras = build_summary(data)
+        summary["title"] = title or DEFAULT_TITLE
+        js_path, csv_path = summary_paths(out)
 
-    date = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
-    specs = _pages(data, summary, extras)
-    total = len(specs) + 1
-    contents = [(1, "Cover")] + [(i + 2, p.title) for i, p in enumerate(specs)]
-    summary["pages"] = [t for _, t in contents]
-    js_text = json.dumps(summary, indent=2, ensure_ascii=False, allow_nan=False) + "\n"
-    csv_text = summary_csv(summary)
-    meta = dict(summary, date=date)
-    meta["dt_s"] = summary["config"]["simulation"].get("dt_s")
-    footer = (f"{summary['title']} · run {summary['run_dir']} · data sha256 "
-              f"{summary['input_sha256'][:12]} · momsafe {__version__}")
-    jobs = [PageJob(s, i + 1, total, footer)
-            for i, s in enumerate([PageSpec("Cover", "cover_page", (meta, contents))] + specs)]
-    cache_dir = Path(run_dir) / CACHE_DIR if cache else None
-    pages, stats = render_pages(jobs, workers=workers, progress=progress, cache_dir=cache_dir)
+        date = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
+        specs = _pages(data, summary, extras)
+        total = len(specs) + 1
+        contents = [(1, "Cover")] + [(i + 2, p.title) for i, p in enumerate(specs)]
+        summary["pages"] = [t for _, t in contents]
+        js_text = json.dumps(summary, indent=2, ensure_ascii=False, allow_nan=False) + "\n"
+        csv_text = summary_csv(summary)
+        meta = dict(summary, date=date)
+        meta["dt_s"] = summary["config"]["simulation"].get("dt_s")
+        footer = page_footer(summary)
+        jobs = [PageJob(s, i + 1, total, footer) for i, s in
+                enumerate([PageSpec("Cover", "cover_page", (meta, contents))] + specs)]
+        cache_dir = Path(run_dir) / CACHE_DIR if cache else None
+        pages, stats = render_pages(jobs, pool=pool, progress=progress, cache_dir=cache_dir)
     pdf = join_pdfs(pages, {
         "Title": summary["title"], "Author": "momsafe",
         "Subject": f"run {summary['run_dir']}, data sha256 {summary['input_sha256']}",

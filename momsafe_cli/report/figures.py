@@ -198,29 +198,23 @@ def table(fig, left: float, top: float, width: float, header, rows, col_widths=N
 
     Each row is as tall as its tallest cell; a cell wider than its column is wrapped at word
     boundaries (estimated from :data:`CHAR_EM`).  Cell backgrounds and borders are one patch
-    collection and each cell one text (a fraction of the cost of ``Axes.table``).  Every cell
-    text carries ``momsafe_cell``, its cell's box in axes fraction, so that a test can check
-    that it stays inside.
+    collection and each cell one figure text (a fraction of the cost of ``Axes.table``).
+    Every cell text carries ``momsafe_cell``, its cell's box in figure fraction, so that a
+    test can check that it stays inside.
     """
     from matplotlib.collections import PatchCollection
     from matplotlib.patches import Rectangle
     from matplotlib.transforms import Bbox
 
     fracs, grid, heights = _table_layout(width, header, rows, col_widths, fontsize, spacing)
-    total = sum(heights)
-    ax = fig.add_axes([left, top - total, width, total])
-    ax.set_axis_off()
-    ax.set_xlim(0, 1)
-    ax.set_ylim(0, 1)
-    xs = np.concatenate([[0.0], np.cumsum(fracs)])
-    px = CELL_PAD_PT / 72 / (width * A4[0])
+    xs = left + width * np.concatenate([[0.0], np.cumsum(fracs)])
+    px = CELL_PAD_PT / 72 / A4[0]
     patches, faces = [], []
-    y = 1.0
+    y = top
     for r, (cells, h) in enumerate(zip(grid, heights)):
-        hh = h / total
         for c, text in enumerate(cells):
             x0, x1 = xs[c], xs[c + 1]
-            patches.append(Rectangle((x0, y - hh), x1 - x0, hh))
+            patches.append(Rectangle((x0, y - h), x1 - x0, h))
             face = HEAD_BG if r == 0 else (colours[r - 1][c] if colours is not None else None)
             faces.append(face or "white")
             if not text:
@@ -230,13 +224,14 @@ def table(fig, left: float, top: float, width: float, header, rows, col_widths=N
                 a = "center"
             tx = x0 + px if a == "left" else (x1 - px if a == "right" else (x0 + x1) / 2)
             wgt = "bold" if r == 0 else (weights[r - 1][c] if weights is not None else None)
-            t = ax.text(tx, y - hh / 2, text, ha=a, va="center", fontsize=fontsize,
-                        weight=wgt or "normal", linespacing=1.12)
-            t.momsafe_cell = Bbox([[x0, y - hh], [x1, y]])
-        y -= hh
-    ax.add_collection(PatchCollection(patches, facecolors=faces, edgecolors="#888888",
-                                      linewidths=0.4, clip_on=False))
-    return top - total
+            t = fig.text(tx, y - h / 2, text, ha=a, va="center", fontsize=fontsize,
+                         weight=wgt or "normal", linespacing=1.12)
+            t.momsafe_cell = Bbox([[x0, y - h], [x1, y]])
+        y -= h
+    # One collection on the figure itself: no axes to create and draw per table.
+    fig.add_artist(PatchCollection(patches, facecolors=faces, edgecolors="#888888",
+                                   linewidths=0.4, transform=fig.transFigure, zorder=0.5))
+    return y
 
 
 def _renderer(fig):
@@ -278,6 +273,7 @@ def legend_above(ax, ncol: int | None = None, **kw):
 
 def _ax(fig, rect, xlabel, ylabel, title=""):
     ax = fig.add_axes(rect)
+    ax.locator_params(nbins=6)       # readable ticks (and fewer tick artists to draw)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     if title:

@@ -78,11 +78,17 @@ def _renumber(body: bytes, mapping: dict[int, int]) -> bytes:
     return _REF.sub(sub, head) + tail
 
 
+def _text(s: str) -> bytes:
+    """A PDF text string: a literal when ASCII, else UTF-16BE with its byte-order mark."""
+    if s.isascii():
+        return b"(" + s.replace("\\", "\\\\").replace("(", "\\(").replace(")", "\\)") \
+            .encode("ascii") + b")"
+    return b"<FEFF" + s.encode("utf-16-be").hex().upper().encode("ascii") + b">"
+
+
 def join_pdfs(pages: list[bytes], info: dict) -> bytes:
     """One PDF of every single-page PDF in ``pages`` (in order), with the info dictionary
     ``info`` (``Title``, ``Author``, ... as str).  The result depends only on the inputs."""
-    from matplotlib.backends.backend_pdf import Name, Reference, pdfRepr
-
     out = [b"%PDF-1.4\n%\xac\xdc \xab\xba\n"]
     offsets: dict[int, int] = {}
     size = len(out[0])
@@ -113,15 +119,18 @@ def join_pdfs(pages: list[bytes], info: dict) -> bytes:
         for old in sorted(objects):
             mapping[old] = next_num
             next_num += 1
-        kids.append(Reference(mapping[int(km.group(1))]))
+        kids.append(b"%d 0 R" % mapping[int(km.group(1))])
         for old in sorted(objects):
             emit(mapping[old], _renumber(objects[old], mapping))
-    emit(catalog, pdfRepr({"Type": Name("Catalog"), "Pages": Reference(tree)}) + b"\n")
-    emit(tree, pdfRepr({"Type": Name("Pages"), "Kids": kids, "Count": len(kids)}) + b"\n")
-    emit(info_num, pdfRepr(dict(info)) + b"\n")
+    emit(catalog, b"<< /Type /Catalog /Pages %d 0 R >>\n" % tree)
+    emit(tree, b"<< /Type /Pages /Kids [ " + b" ".join(kids) + b" ] /Count %d >>\n" % len(kids))
+    for key in info:
+        if not re.fullmatch(r"[A-Za-z]+", key):
+            raise PdfJoinError(f"not an info dictionary key: {key!r}")
+    emit(info_num, b"<< " + b" ".join(b"/" + k.encode() + b" " + _text(str(v))
+                                     for k, v in info.items()) + b" >>\n")
     xref = [b"xref\n0 %d\n" % next_num, b"0000000000 65535 f \n"]
     xref += [b"%010d 00000 n \n" % offsets[i] for i in range(1, next_num)]
-    trailer = pdfRepr({"Size": next_num, "Root": Reference(catalog),
-                       "Info": Reference(info_num)})
+    trailer = b"<< /Size %d /Root %d 0 R /Info %d 0 R >>" % (next_num, catalog, info_num)
     out += xref + [b"trailer\n", trailer, b"\nstartxref\n%d\n%%%%EOF\n" % size]
     return b"".join(out)

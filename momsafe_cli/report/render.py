@@ -11,10 +11,11 @@ one-page PDF:
   reused as it is, so a report rebuilt after one subject changed redraws only that subject's
   pages and the pages that summarise every subject.  The cache is best effort: a folder that
   cannot be written only costs the speed-up; entries the build did not use are removed.
-* **parallel**: the other pages are drawn by worker processes (forked, so they start in
-  milliseconds with everything imported; spawned where forking is unsafe), in page order,
-  and :func:`~momsafe_cli.report.pdfjoin.join_pdfs` joins the results.  A PDF page depends
-  only on its inputs, so the report is the same whatever the number of workers.
+* **parallel**: the other pages are drawn by the worker processes of a :class:`PagePool`
+  (forked; spawned where forking is unsafe), started before the run is read so that they
+  import matplotlib while the main process reads; :func:`~momsafe_cli.report.pdfjoin.join_pdfs`
+  joins the results.  A PDF page depends only on its inputs, so the report is the same
+  whatever the number of workers.
 """
 
 from __future__ import annotations
@@ -120,13 +121,13 @@ def _feed(h, obj) -> None:
 
 def code_salt() -> str:
     """What every page's look depends on besides its data: the report's source code, the
-    house style and the matplotlib version."""
-    import matplotlib
+    house style and the matplotlib version (read without importing matplotlib)."""
+    import importlib.metadata as md
 
     from momsafe_cli import __version__
     from momsafe_cli.report import figures as F
 
-    h = hashlib.sha256(f"momsafe {__version__} matplotlib {matplotlib.__version__}".encode())
+    h = hashlib.sha256(f"momsafe {__version__} matplotlib {md.version('matplotlib')}".encode())
     for p in sorted(Path(__file__).parent.glob("*.py")):
         h.update(p.name.encode())
         h.update(p.read_bytes())
@@ -180,10 +181,20 @@ def _prune(cache: Path | None, keep: set) -> None:
 
 # ---------------------------------------------------------------------------------- workers
 
-def _ignore_sigint() -> None:
+def _start_worker() -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # the main process stops the build
+    # matplotlib is imported here, while the main process reads the run (0.5 s each).
+    import matplotlib.backends.backend_agg
+    import matplotlib.backends.backend_pdf
+    import matplotlib.figure  # noqa: F401
+
+    from momsafe_cli.report import figures  # noqa: F401
+
+
+def _ready() -> bool:
+    return True
 
 
 def _context():
@@ -197,31 +208,66 @@ def _context():
     return mp.get_context("spawn")
 
 
-def worker_count(workers: int | None, pages: int) -> int:
-    """Processes to draw ``pages`` pages with (1: in this process)."""
+def worker_count(workers: int | None, pages: int | None = None) -> int:
+    """Processes to draw ``pages`` pages with (None: not known yet; 1: in this process)."""
     import multiprocessing as mp
 
-    if pages < 2 or mp.current_process().daemon:    # daemons (Dask workers) cannot fork
-        return 1
+    if (pages is not None and pages < 2) or mp.current_process().daemon:
+        return 1                                    # daemons (Dask workers) cannot fork
     if workers is None:
         try:
             cpus = len(os.sched_getaffinity(0))
         except AttributeError:                      # not Linux
             cpus = os.cpu_count() or 1
         workers = min(cpus, MAX_WORKERS)
-    return max(1, min(int(workers), pages))
+    return max(1, min(int(workers), pages if pages is not None else int(workers)))
 
 
-def render_pages(jobs: list, *, workers: int | None = None, cache_dir=None,
+class PagePool:
+    """The processes that draw pages, started before the run is read so that they import
+    matplotlib meanwhile (the main process then never needs it); without workers (one CPU,
+    ``workers=1``, a daemon process) pages are drawn in this process.  A context manager."""
+
+    def __init__(self, workers: int | None = None):
+        self.workers = worker_count(workers)
+        self._pool = None
+        if self.workers > 1:
+            from concurrent.futures import ProcessPoolExecutor
+
+            self._pool = ProcessPoolExecutor(self.workers, mp_context=_context(),
+                                             initializer=_start_worker)
+            self._pool.submit(_ready)               # starts the workers now
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, *exc):
+        if self._pool is not None:                  # on an error, do not wait for imports
+            self._pool.shutdown(wait=exc_type is None, cancel_futures=True)
+        return False
+
+    def map(self, fn, items: list, done: Callable) -> None:
+        """``done(index, fn(item))`` for every item, as each finishes."""
+        if self._pool is None or len(items) < 2:
+            for i, item in enumerate(items):
+                done(i, fn(item))
+            return
+        from concurrent.futures import as_completed
+
+        futures = {self._pool.submit(fn, item): i for i, item in enumerate(items)}
+        for fut in as_completed(futures):
+            done(futures[fut], fut.result())
+
+
+def render_pages(jobs: list, *, pool: PagePool | None = None, cache_dir=None,
                  progress: Callable[[int, int], None] | None = None) -> tuple[list, dict]:
     """Every job as a one-page PDF, in order, and what was done.
 
     Parameters
     ----------
     jobs : list of PageJob
-    workers : int, optional
-        Worker processes (default: the CPUs available, at most :data:`MAX_WORKERS`; 1 draws
-        in this process).
+    pool : PagePool, optional
+        Where pages are drawn (default: in this process).
     cache_dir : path-like, optional
         Page cache folder (None: no cache).
     progress : callable, optional
@@ -236,16 +282,16 @@ def render_pages(jobs: list, *, workers: int | None = None, cache_dir=None,
     salt = code_salt()
     keys = [page_key(j, salt) for j in jobs]
     out: list = [None] * len(jobs)
-    done = 0
+    count = 0
 
     def finished(i, data, fresh):
-        nonlocal done
+        nonlocal count
         out[i] = data
         if fresh:
             _store(cache, keys[i], data)
-        done += 1
+        count += 1
         if progress is not None:
-            progress(done, len(jobs))
+            progress(count, len(jobs))
 
     todo = []
     for i, k in enumerate(keys):
@@ -254,23 +300,9 @@ def render_pages(jobs: list, *, workers: int | None = None, cache_dir=None,
             todo.append(i)
         else:
             finished(i, data, False)
-    n = worker_count(workers, len(todo))
-    # Imported here, before forking, so that no worker imports matplotlib again (0.5 s each).
-    import matplotlib.backends.backend_agg
-    import matplotlib.backends.backend_pdf
-    import matplotlib.figure  # noqa: F401
-    if n == 1:
-        for i in todo:
-            finished(i, render_pdf(jobs[i]), True)
-    else:
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-
-        pool = ProcessPoolExecutor(n, mp_context=_context(), initializer=_ignore_sigint)
-        try:
-            futures = {pool.submit(render_pdf, jobs[i]): i for i in todo}
-            for fut in as_completed(futures):
-                finished(futures[fut], fut.result(), True)
-        finally:
-            pool.shutdown(wait=True, cancel_futures=True)
+    pool = pool or PagePool(1)
+    pool.map(render_pdf, [jobs[i] for i in todo],
+             lambda k, data: finished(todo[k], data, True))
     _prune(cache, set(keys))
-    return out, {"drawn": len(todo), "reused": len(jobs) - len(todo), "workers": n}
+    return out, {"drawn": len(todo), "reused": len(jobs) - len(todo),
+                 "workers": pool.workers if len(todo) > 1 else 1}
