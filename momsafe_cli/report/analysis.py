@@ -160,8 +160,9 @@ def least_squares_lag(t, estimate, truth, max_lag_s: float = MAX_LAG_S):
     return round(best_k * dt, 9)
 
 
-def observer_metrics(run) -> dict:
-    """Observer-validation figures of one :class:`~momsafe_cli.report.collect.CaseRun`."""
+def observer_metrics(run) -> tuple[dict, np.ndarray]:
+    """Observer-validation figures of one :class:`~momsafe_cli.report.collect.CaseRun`, and
+    the eq. 16 prediction [N*s] they compare with."""
     t = np.asarray(run.t, float)
     l_ext = np.asarray(run.signals["L_ext"], float)
     l_hat = np.asarray(run.signals["L_hat"], float)

@@ -91,7 +91,7 @@ def _clean(v):
 
 # --------------------------------------------------------------------------- summary pieces
 
-def _fit_entry(sid, doc, trials) -> dict:
+def _fit_entry(sid, doc, trials) -> tuple[dict, list]:
     from momsafe_cli.report.analysis import fit_model_force
     from momsafe_cli.report.checks import ci_half_widths
     from momsafe_cli.tissue.fit import validate_fit_dict
@@ -208,7 +208,9 @@ def build_summary(data) -> tuple[dict, dict]:
     fits, series = {}, {}
     for sid in data.subjects:
         fits[sid], series[sid] = _fit_entry(sid, data.fits[sid], data.trials[sid])
-    strategies, observer, eq16 = {}, {}, {}
+    strategies: dict = {}
+    observer: dict = {}
+    eq16: dict = {}
     for sid in data.subjects:
         strategies[sid], observer[sid], eq16[sid] = {}, {}, {}
         for case, run in data.runs[sid].items():
@@ -320,7 +322,8 @@ def summary_csv(summary: dict) -> str:
 
 def _chunks(items: list, first: int, rest: int) -> list:
     """``items`` cut into pages of ``first`` then ``rest`` items (at least one page)."""
-    out, i = [], 0
+    out: list = []
+    i = 0
     while i < len(items) or not out:
         n = first if not out else rest
         out.append(items[i:i + n])
@@ -330,6 +333,15 @@ def _chunks(items: list, first: int, rest: int) -> list:
 
 def _part(i: int, n: int) -> str:
     return f"{i + 1} of {n}" if n > 1 else ""
+
+
+def _only(runs: dict, *names) -> dict:
+    """The runs with only the signals a page draws (less to hash and to send to a worker)."""
+    import dataclasses
+
+    return {k: dataclasses.replace(r, signals={n: r.signals[n] for n in names},
+                                   units={n: r.units[n] for n in names})
+            for k, r in runs.items()}
 
 
 def _pages(data, summary, extras) -> list:
@@ -357,15 +369,18 @@ def _pages(data, summary, extras) -> list:
     for sid in subjects[:DETAILED_SUBJECTS]:
         runs = data.runs[sid]
         pages.append(PageSpec(f"Closed loop: tracking — {sid}", "closed_loop_tracking_page",
-                              (sid, runs, surface)))
+                              (sid, _only(runs, "x", "x_d"), surface)))
         pages.append(PageSpec(f"Closed loop: momentum and force — {sid}",
-                              "closed_loop_momentum_page", (sid, runs, l_plot)))
+                              "closed_loop_momentum_page",
+                              (sid, _only(runs, "L_ext", "L_hat", "F_ext"), l_plot)))
     pages.append(PageSpec("Closed loop: every subject (adjust)", "overview_page",
-                          (subjects, {s: data.runs[s]["adjust"] for s in subjects}, l_plot)))
+                          (subjects, _only({s: data.runs[s]["adjust"] for s in subjects},
+                                           "L_ext", "L_hat", "F_ext"), l_plot)))
     for sid in subjects[:DETAILED_SUBJECTS]:
         shown = [c for c in ("adjust", "none") if c in data.runs[sid]]
         pages.append(PageSpec(f"Observer validation — {sid}", "observer_page",
-                              (sid, {c: data.runs[sid][c] for c in shown},
+                              (sid, _only({c: data.runs[sid][c] for c in shown}, "L_ext",
+                                          "L_hat"),
                                {c: extras["eq16"][sid][c] for c in shown},
                                {c: summary["observer"][sid][c] for c in shown})))
     obs_rows = [dict(subject=s, case=c, **summary["observer"][s][c])
@@ -540,7 +555,9 @@ def _paginate(blocks: list) -> list:
     from momsafe_cli.report.figures import BOTTOM, TOP, appendix_block_height
 
     room = TOP - BOTTOM - 0.02
-    pages, current, left = [], [], room
+    pages: list = []
+    current: list = []
+    left = room
     for b in blocks:
         rows, head = list(b["rows"]), b["heading"]
         while rows:

@@ -184,7 +184,7 @@ def subject_checks(subject: str, fit_doc: dict, runs: dict) -> list:
     from momsafe_cli.tissue.fit import ci_extent
 
     ext = {n: ci_extent(p["value"], *p["ci95"]) for n, p in fit_doc["params"].items()}
-    worst = max(ext, key=ext.get)
+    worst = max(ext, key=lambda n: ext[n])
     out.append(_check("fit_ci", subject, ext[worst], FIT_CI_EXTENT_MAX, "<=",
                       note=f"widest: {worst}", case="fit"))
     sh = d.get("step_halving")

@@ -267,7 +267,7 @@ def _read_run(p: Path, hint: str) -> dict:
 
 
 def _read_runs(run_dir: Path, subjects) -> dict:
-    runs = {}
+    runs: dict = {}
     for sid in subjects:
         runs[sid] = {}
         fitp = fit_path(run_dir, sid)

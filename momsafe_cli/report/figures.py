@@ -365,7 +365,7 @@ def _verdict_cell(c) -> str:
 
 
 def verdict_page(checks: list, subjects: list, counts: dict, part: str = "",
-                 failures: list = ()) -> Figure:
+                 failures: list | tuple = ()) -> Figure:
     """The table of checks (rows) by subject (columns): measured value with its unit,
     PASS/FAIL and the margin to the bound; then the failed checks with their reason, the
     pipeline items that failed (their subjects are not in the table) and what each check
@@ -389,7 +389,9 @@ def verdict_page(checks: list, subjects: list, counts: dict, part: str = "",
         bounds = {fmt(c["bound"]) for c in present}
         bound = (f"{OP_SYMBOLS[present[0]['op']]} {bounds.pop()}{_unit(present[0])}"
                  if len(bounds) == 1 else "per subject")
-        row, col, wgt = [present[0]["name"], bound], [None, None], [None, None]
+        row = [present[0]["name"], bound]
+        col: list[str | None] = [None, None]
+        wgt: list[str | None] = [None, None]
         for c in cs:
             if c is None:
                 row.append("—")
@@ -459,7 +461,7 @@ def tissue_page(subject: str, fit: dict, series: list) -> Figure:
         row = [name, unit(p["unit"]), num(p["value"]),
                f"[{num(p['ci95'][0])}, {num(p['ci95'][1])}]", fmt(p["table1"]),
                num(p["value"] / p["table1"])]
-        col = [None] * len(row)
+        col: list[str | None] = [None] * len(row)
         if synth:
             row += [num(p["truth"]), f"{signed(p['error_vs_truth_pct'])} %",
                     "yes" if p["truth_in_ci"] else "no"]
@@ -1070,8 +1072,9 @@ def strategy_page(rows: list, cases: list, l_index: float, part: str = "",
                       num(r["peak_contact_momentum_Ns"]), num(r["peak_estimated_momentum_Ns"]),
                       num(r.get("peak_estimated_force_N")), num(r["final_force_N"]),
                       "yes" if r["escaped"] else "no", when, num(r["final_position_mm"][0])])
-        colours.append([None] * 7 + [PASS_BG if r["escaped"] else FAIL_BG,
-                                     FAIL_BG if when == "not triggered" else None, None])
+        shade: list[str | None] = [None] * 7
+        colours.append(shade + [PASS_BG if r["escaped"] else FAIL_BG,
+                                FAIL_BG if when == "not triggered" else None, None])
     y = table(fig, LEFT, y, RIGHT - LEFT, header, cells, fontsize=6.8, colours=colours,
               col_widths=[0.75, 1.25, 0.85, 0.95, 0.95, 0.85, 0.9, 0.75, 1.05, 0.8])
     thr = "the threshold" if safe_stop_force_N is None else f"the {num(safe_stop_force_N)} N threshold"

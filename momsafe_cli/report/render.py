@@ -97,7 +97,7 @@ def _feed(h, obj) -> None:
     elif isinstance(obj, np.ndarray):
         a = np.ascontiguousarray(obj)
         h.update(f"nd:{a.dtype.str}:{a.shape};".encode())
-        h.update(memoryview(a).cast("B"))
+        h.update(a.data.cast("B"))
     elif isinstance(obj, np.generic):
         _feed(h, obj.item())
     elif isinstance(obj, dict):
