@@ -12,8 +12,8 @@ one-page PDF:
   pages and the pages that summarise every subject.  The cache is best effort: a folder that
   cannot be written only costs the speed-up; entries the build did not use are removed.
 * **parallel**: the other pages are drawn by the worker processes of a :class:`PagePool`
-  (forked; spawned where forking is unsafe), started before the run is read so that they
-  import matplotlib while the main process reads; :func:`~momsafe_cli.report.pdfjoin.join_pdfs`
+  (forked; spawned where forking is unsafe), the first started before the run is read so that
+  it imports matplotlib while the main process reads; :func:`~momsafe_cli.report.pdfjoin.join_pdfs`
   joins the results.  A PDF page depends only on its inputs, so the report is the same
   whatever the number of workers.
 """
@@ -224,39 +224,66 @@ def worker_count(workers: int | None, pages: int | None = None) -> int:
 
 
 class PagePool:
-    """The processes that draw pages, started before the run is read so that they import
-    matplotlib meanwhile (the main process then never needs it); without workers (one CPU,
-    ``workers=1``, a daemon process) pages are drawn in this process.  A context manager."""
+    """The processes that draw pages.  One is started at once, before the run is read, so that
+    it imports matplotlib meanwhile (the main process never needs it) and draws at once; the
+    others start when it is known how many pages must be drawn (none after a rebuild that
+    reuses every page but the cover).  Without workers (one CPU, ``workers=1``, a daemon
+    process) pages are drawn in this process.  A context manager."""
 
     def __init__(self, workers: int | None = None):
         self.workers = worker_count(workers)
-        self._pool = None
+        self._pools: list = []
         if self.workers > 1:
-            from concurrent.futures import ProcessPoolExecutor
+            # Decided now, while this process has one thread: the first pool's own manager
+            # thread (which holds nothing the workers use) must not turn later forks to spawns.
+            self._context = _context()
+            self._start(1)
 
-            self._pool = ProcessPoolExecutor(self.workers, mp_context=_context(),
-                                             initializer=_start_worker)
-            self._pool.submit(_ready)               # starts the workers now
+    def _start(self, n: int):
+        from concurrent.futures import ProcessPoolExecutor
+
+        pool = ProcessPoolExecutor(n, mp_context=self._context, initializer=_start_worker)
+        pool.submit(_ready)                         # starts its processes now
+        self._pools.append((pool, n))
 
     def __enter__(self):
         return self
 
     def __exit__(self, exc_type, *exc):
-        if self._pool is not None:                  # on an error, do not wait for imports
-            self._pool.shutdown(wait=exc_type is None, cancel_futures=True)
+        for pool, _ in self._pools:                 # on an error, do not wait for imports
+            pool.shutdown(wait=exc_type is None, cancel_futures=True)
         return False
 
-    def map(self, fn, items: list, done: Callable) -> None:
-        """``done(index, fn(item))`` for every item, as each finishes."""
-        if self._pool is None or len(items) < 2:
+    def map(self, fn, items: list, done: Callable) -> int:
+        """``done(index, fn(item))`` for every item, as each finishes; returns the number of
+        processes that drew them."""
+        if not self._pools:
             for i, item in enumerate(items):
                 done(i, fn(item))
-            return
-        from concurrent.futures import as_completed
+            return 1
+        from concurrent.futures import FIRST_COMPLETED, wait
 
-        futures = {self._pool.submit(fn, item): i for i, item in enumerate(items)}
-        for fut in as_completed(futures):
-            done(futures[fut], fut.result())
+        more = min(self.workers, len(items)) - sum(n for _, n in self._pools)
+        if more > 0:
+            self._start(more)
+        queue = list(enumerate(items))
+        running: dict = {}                          # future -> (its pool, item index)
+
+        def feed():
+            for pool, n in self._pools:             # keep every worker busy, page by page
+                busy = sum(1 for p, _ in running.values() if p is pool)
+                while queue and busy < n:
+                    i, item = queue.pop(0)
+                    running[pool.submit(fn, item)] = (pool, i)
+                    busy += 1
+
+        feed()
+        while running:
+            finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
+            for fut in finished:
+                done(running.pop(fut)[1], fut.result())
+            feed()
+        return sum(n for _, n in self._pools)
 
 
 def render_pages(jobs: list, *, pool: PagePool | None = None, cache_dir=None,
@@ -301,8 +328,8 @@ def render_pages(jobs: list, *, pool: PagePool | None = None, cache_dir=None,
         else:
             finished(i, data, False)
     pool = pool or PagePool(1)
-    pool.map(render_pdf, [jobs[i] for i in todo],
-             lambda k, data: finished(todo[k], data, True))
+    used = pool.map(render_pdf, [jobs[i] for i in todo],
+                    lambda k, data: finished(todo[k], data, True))
     _prune(cache, set(keys))
     return out, {"drawn": len(todo), "reused": len(jobs) - len(todo),
-                 "workers": pool.workers if len(todo) > 1 else 1}
+                 "workers": used if todo else 0}
