@@ -644,7 +644,9 @@ def build_report(run_dir, output, *, title: str | None = None, progress=None,
     )
 
     guard_not_raw(out)
-    with PagePool(workers) as pool:        # its workers import matplotlib while this reads
+    cache_dir = Path(run_dir) / CACHE_DIR if cache else None
+    cold = cache_dir is None or not any(cache_dir.glob("*.pdf"))    # every page to draw
+    with PagePool(workers, eager=cold) as pool:    # workers import matplotlib while this reads
         data = collect(run_dir)
         summary, extras = build_summary(data)
         summary["title"] = title or DEFAULT_TITLE
@@ -662,7 +664,6 @@ def build_report(run_dir, output, *, title: str | None = None, progress=None,
         footer = page_footer(summary)
         jobs = [PageJob(s, i + 1, total, footer) for i, s in
                 enumerate([PageSpec("Cover", "cover_page", (meta, contents))] + specs)]
-        cache_dir = Path(run_dir) / CACHE_DIR if cache else None
         pages, stats = render_pages(jobs, pool=pool, progress=progress, cache_dir=cache_dir)
     pdf = join_pdfs(pages, {
         "Title": summary["title"], "Author": "momsafe",

@@ -227,17 +227,17 @@ class PagePool:
     """The processes that draw pages.  One is started at once, before the run is read, so that
     it imports matplotlib meanwhile (the main process never needs it) and draws at once; the
     others start when it is known how many pages must be drawn (none after a rebuild that
-    reuses every page but the cover).  Without workers (one CPU, ``workers=1``, a daemon
+    reuses every page but the cover), or at once too when ``eager`` (no page cache to reuse).  Without workers (one CPU, ``workers=1``, a daemon
     process) pages are drawn in this process.  A context manager."""
 
-    def __init__(self, workers: int | None = None):
+    def __init__(self, workers: int | None = None, eager: bool = False):
         self.workers = worker_count(workers)
         self._pools: list = []
         if self.workers > 1:
             # Decided now, while this process has one thread: the first pool's own manager
             # thread (which holds nothing the workers use) must not turn later forks to spawns.
             self._context = _context()
-            self._start(1)
+            self._start(self.workers if eager else 1)
 
     def _start(self, n: int):
         from concurrent.futures import ProcessPoolExecutor
