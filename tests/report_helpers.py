@@ -164,8 +164,9 @@ def _is_number(text: str) -> bool:
 
 def layout_problems(fig) -> list:
     """Everything a reader would squint at on a page, as messages: texts overlapping one
-    another, leaving the figure, leaving their table cell or axes; legends on data; axes
-    whose numbers have no label or a label without a unit in brackets; another unit style."""
+    another, leaving the figure, leaving their table cell or axes, lying on another plot;
+    legends on data; axes whose numbers have no label or a label without a unit in brackets;
+    another unit style."""
     drawn, renderer = _drawn_texts(fig)
     problems = []
     page = fig.bbox
@@ -181,6 +182,17 @@ def layout_problems(fig) -> list:
         elif t.axes is not None and t in t.axes.texts and \
                 not _inside(bb, t.axes.get_window_extent(renderer)):
             problems.append(f"text leaves its axes: {_describe(t)}")
+    from matplotlib.text import Text
+
+    plots = [ax for ax in fig.axes if ax.axison and ax.get_visible()]
+    owner = {id(t): ax for ax in fig.axes for t in ax.findobj(Text)}   # insets: their parent
+    for t, bb in drawn:
+        for ax in plots:
+            if owner.get(id(t)) is ax:
+                continue                   # its own plot (or the plot its inset lies in)
+            if _overlap(bb, ax.bbox):
+                problems.append(f"text lies on another plot: {_describe(t)} on "
+                                f"{ax.get_title(loc='left') or 'axes'!r}")
     for i in range(len(drawn)):
         for j in range(i + 1, len(drawn)):
             if _overlap(drawn[i][1], drawn[j][1]):

@@ -295,11 +295,12 @@ def test_layout_checker_finds_problems():
         ax.set_xlabel("time")
         ax.set_ylabel("force (N*s)")
         ax.text(0.5, 5.0, "outside its axes")
+        fig.text(0.5, 0.3, "a caption on a plot")
         problems = layout_problems(fig)
     kinds = " | ".join(problems)
     for what in ("texts overlap", "text leaves the page", "legend covers the line",
                  "x label 'time' has no [unit]", "unit not in the report's style",
-                 "text leaves its axes"):
+                 "text leaves its axes", "text lies on another plot"):
         assert what in kinds, (what, problems)
 
 
@@ -321,12 +322,13 @@ def test_page_details(run_dir, failing_run, tmp_path):
 
     with F.style():
         plain = texts(F.tissue_page("S01", fit, extras["series"]["S01"]))
-        closed = texts(F.tissue_page("S01", dict(fit, model="closed-form"),
-                                     extras["series"]["S01"]))
-        measured = texts(F.tissue_page("M1", dict(fit, truth_available=False,
-                                                  trial_spread_cv={},
-                                                  warnings=["hold shorter than 5 s"]),
-                                       extras["series"]["S01"]))
+        figs = [F.tissue_page("S01", dict(fit, model="closed-form"), extras["series"]["S01"]),
+                F.tissue_page("M1", dict(fit, truth_available=False, trial_spread_cv={},
+                                         warnings=["hold shorter than 5 s"]),
+                              extras["series"]["S01"])]
+        closed, measured = (texts(f) for f in figs)
+        for f in figs:                       # the variants read as cleanly as the rest
+            assert layout_problems(f) == []
         momentum = F.closed_loop_momentum_page("S01", data.runs["S01"], 12.0)
     assert "rate form" in closed and "not expected to match" in closed
     assert "rate form" not in plain

@@ -473,7 +473,7 @@ def tissue_page(subject: str, fit: dict, series: list) -> Figure:
         colours.append(col)
     y = table(fig, LEFT, 0.92, RIGHT - LEFT, header, rows, fontsize=6.8, colours=colours,
               col_widths=[1.1, 0.85, 1.05, 2.35, 0.85, 0.8] + ([1.05, 1.05, 0.7] if synth else [])
-              + [0.8], spacing=1.4)
+              + [0.95], spacing=1.4)
     if closed and synth:
         y = caption(fig, y - 0.008,
                     "Closed-form fit against a rate-form truth: this subject is synthetic, "
@@ -496,7 +496,7 @@ def tissue_page(subject: str, fit: dict, series: list) -> Figure:
     ax = _ax(fig, [LEFT + 0.02, 0.475, w, top - 0.475], "", "contact force F [N]",
              "Force over each trial")
     axr = _ax(fig, [LEFT + 0.02, 0.355, w, 0.1], "time since contact [s]", "residual [N]")
-    axi = ax.inset_axes([0.33, 0.14, 0.36, 0.42])
+    axi = ax.inset_axes([0.33, 0.25, 0.36, 0.4])
     axi.set_title("ramp and peak, first 0.4 s", fontsize=7, loc="left")
     axi.set_xlabel("time since contact [s]", fontsize=6.5)
     axi.set_ylabel("F [N]", fontsize=6.5)
