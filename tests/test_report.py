@@ -412,11 +412,11 @@ def sweep_report(failing_run, tmp_path_factory):
     (rd / "pipeline.json").write_text(json.dumps({"name": "sweep_study"}))
     pdf = tmp / "b" / "r.pdf"
     return pdf, CliRunner().invoke(cli, ["report", str(rd), "-o", str(pdf), "--json",
-                                         "--title", "Tiny"])
+                                         "--title", "Tiny"]), rd
 
 
 def test_sweep_page_when_present(sweep_report):
-    pdf, r = sweep_report
+    pdf, r, rd = sweep_report
     assert r.exit_code == 0, r.output
     s = json.loads(r.output)
     assert "Parameter sweep" in s["pages"]
@@ -653,7 +653,7 @@ def test_cli_report(failing_run, failing_report, sweep_report, tmp_path):
     assert f"report written to {pdf}" in r.output
     assert (f"verdict: {v['passed']} of {v['n_checks']} checks passed, {v['failed']} failed"
             in r.output)
-    pdf, r = sweep_report  # momsafe report SWEEP_RUN -o .../b/r.pdf --json --title Tiny
+    pdf, r, _rd = sweep_report  # momsafe report SWEEP_RUN -o .../b/r.pdf --json --title Tiny
     assert r.exit_code == 0
     doc = json.loads(r.output)
     assert doc == json.loads((pdf.parent / "r.summary.json").read_text())

@@ -256,7 +256,8 @@ def _read_run(p: Path, hint: str) -> dict:
                     "config": json.loads(f.attrs["config"]), "success": bool(f.attrs["success"]),
                     "message": str(f.attrs["message"]), "t": f["t"][()],
                     "signals": {n: group[n][()] for n in REPORT_SIGNALS},
-                    "units": {n: str(group[n].attrs["unit"]) for n in REPORT_SIGNALS}}
+                    "units": {n: str(group[n].attrs.get("units", group[n].attrs.get("unit")))
+                              for n in REPORT_SIGNALS}}
     except InputError:
         raise
     except OSError as exc:

@@ -1015,6 +1015,11 @@ def _not_triggered(rows) -> list:
     return [r for r in rows if r["case"] == "safe-stop" and r["safe_stop_s"] is None]
 
 
+def _ratio(value, limit: float) -> float:
+    """value / limit, NaN for a figure that does not exist."""
+    return np.nan if value is None else value / limit
+
+
 def strategy_page(rows: list, cases: list, l_index: float, part: str = "",
                   chart: bool = True, safe_stop_force_N: float | None = None) -> Figure:
     """The four strategies: peak force, peak true and estimated momentum, the estimated force
@@ -1036,17 +1041,18 @@ def strategy_page(rows: list, cases: list, l_index: float, part: str = "",
         ax2.axhline(ESCAPE_FORCE_N, color="k", ls=":", lw=0.8)
         adj = [r for r in rows if r["case"] == "adjust"]
         xs = np.arange(len(adj))
-        true = [r["peak_contact_momentum_Ns"] / l_index for r in adj]
-        est = [r["peak_estimated_momentum_Ns"] / l_index for r in adj]
+        # a run without contact (e.g. one that diverged before it) has no peaks: NaN
+        true = [_ratio(r["peak_contact_momentum_Ns"], l_index) for r in adj]
+        est = [_ratio(r["peak_estimated_momentum_Ns"], l_index) for r in adj]
         ax3.axhline(1.0, color="k", ls=":", lw=0.8)
         ax3.plot(xs, true, "o", color=FAIL_FG, ms=4, label="true (delivered)")
         ax3.plot(xs, est, "s", color=CASE_COLORS["adjust"], ms=3.5, label="estimated")
-        vals = true + est + [1.0]
+        vals = [v for v in true + est + [1.0] if np.isfinite(v)]
         ax3.set_ylim(min(vals) - 0.04, max(vals) + 0.04)
         ax3.set_xlim(-0.6, len(adj) - 0.4)
         ax3.set_xticks(xs, [r["subject"] for r in adj])
         ax3.legend(loc="center", fontsize=6.5, handletextpad=0.3)
-        over = [t - 1 for t in true]
+        over = [t - 1 for t in true if np.isfinite(t)]
         y = caption(fig, y - h - 0.055,
                     "Bars: mean over subjects (no comp.: no compensator); dots: each subject; "
                     "dotted: L_index = "
