@@ -15,7 +15,8 @@ A run directory (RUN_DIR) is what ``momsafe report`` reads and ``momsafe run`` w
 A report ``reports/NAME.pdf`` has its numbers beside it in ``NAME.summary.json`` and
 ``NAME.summary.csv`` (so several reports can share one folder).
 
-A *case* names a strategy variant: ``adjust``, ``none``, ``no-compensator``, ``safe-stop``.
+A *case* names a strategy variant (``momsafe_cli.sim.config.CASES``): ``adjust``, ``none``,
+``no-compensator``, ``safe-stop``, ...
 """
 
 from __future__ import annotations
@@ -34,13 +35,6 @@ PIPELINE_RECORD = "pipeline.json"
 #: Items of the last ``momsafe run`` that failed or were skipped (the report lists them).
 FAILURES_RECORD = "failures.json"
 
-#: The strategy comparison every report shows: case -> (strategy, compensator on?).
-CASES = {
-    "adjust": ("adjust", True),
-    "none": ("none", True),
-    "no-compensator": ("none", False),  # MODEL.md §4: `none` without the compensator
-    "safe-stop": ("safe-stop", True),
-}
 
 
 def store_path(run_dir) -> Path:

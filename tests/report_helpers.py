@@ -20,8 +20,9 @@ def make_run_dir(run_dir, subjects=("S01",), *, region="upper_arm_elbow", contac
     so, as the batch runner writes it).
     """
     from momsafe_cli.criteria import criteria
-    from momsafe_cli.layout import CASES, criteria_path, fit_path, sim_path
+    from momsafe_cli.layout import criteria_path, fit_path, sim_path
     from momsafe_cli.sim import SimConfig, simulate
+    from momsafe_cli.sim.config import CASES
     from momsafe_cli.sim.scenario import paper_clamp
     from momsafe_cli.stages.fit import fit as run_fit
     from momsafe_cli.stages.ingest import ingest as run_ingest

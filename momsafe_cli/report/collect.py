@@ -26,7 +26,6 @@ from pathlib import Path
 from momsafe_cli import layout
 from momsafe_cli.errors import InputError, StageMissingError
 from momsafe_cli.layout import (
-    CASES,
     CRITERIA_NAME,
     FIT_NAME,
     FITS_DIR,
@@ -37,6 +36,7 @@ from momsafe_cli.layout import (
     sim_path,
     store_path,
 )
+from momsafe_cli.sim.config import CASES
 
 #: The case every subject must have: the controller under test.
 REQUIRED_CASE = "adjust"
@@ -79,7 +79,7 @@ class ReportData:
     criteria : dict
         The criteria.json record (``inputs`` included when the runner recorded them).
     runs : dict
-        subject -> case -> :class:`CaseRun` (cases in ``layout.CASES`` order).
+        subject -> case -> :class:`CaseRun` (cases in ``sim.config.CASES`` order).
     pipeline : dict or None
         pipeline.json, if present.
     failures : list of dict
@@ -103,7 +103,7 @@ class ReportData:
 
     @property
     def cases(self) -> list:
-        """Cases present for at least one subject, in ``layout.CASES`` order."""
+        """Cases present for at least one subject, in ``sim.config.CASES`` order."""
         return [c for c in CASES if any(c in self.runs[s] for s in self.subjects)]
 
     def input_hash(self) -> str:
