@@ -39,6 +39,11 @@ def study(tmp_path_factory):
     return spec, out
 
 
+#: Stage modules that import inside functions on purpose: the report builds its pages in
+#: worker processes, so its main process never imports matplotlib (docs/report.md).
+LAZY = {"momsafe_cli.report.build"}
+
+
 @pytest.mark.parametrize("module", STAGE_MODULES)
 def test_static_graph_is_what_importing_runs(module):
     """The statically computed reach equals the momsafe modules a fresh interpreter has loaded
@@ -47,7 +52,12 @@ def test_static_graph_is_what_importing_runs(module):
             "if m == 'momsafe_cli' or m.startswith('momsafe_cli.')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          cwd=REPO, check=True).stdout
-    assert set(eval(out)) == set(reached_modules(module))
+    loaded, reached = set(eval(out)), set(reached_modules(module))
+    if module in LAZY:
+        # imports inside its functions run only when called: the static reach is a superset
+        assert loaded < reached
+    else:
+        assert loaded == reached
 
 
 def test_relative_and_function_level_imports_count(tmp_path):
