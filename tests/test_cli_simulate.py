@@ -58,7 +58,7 @@ def test_simulate_default_json(tmp_path):
     assert s["L_index_Ns"] == [10.0, 10.0]
     assert s["peak_estimated_momentum_Ns"] <= 10.2
     with h5py.File(out) as f:
-        assert f["signals/L_hat"].attrs["unit"] == "N*s"
+        assert f["signals/L_hat"].attrs["units"] == "N*s"
         assert json.loads(f.attrs["summary"]) == s
         for name in ("t", "theta", "dtheta", "x", "x_d", "x_adj", "F_ext", "L_ext", "L_hat",
                      "F_hat", "tau"):
