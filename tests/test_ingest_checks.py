@@ -267,7 +267,7 @@ def test_unidentifiable_store_fit_exits_3_and_writes_nothing(tree, tmp_path, as_
         tr.force = np.zeros_like(tr.force)
     store = tmp_path / "out" / "store.h5"
     write_store([s], store)
-    args = ["fit", store, "-o", tmp_path / "out" / "fits"] + (["--json"] if as_json else [])
+    args = ["fit", store, "--out-dir", tmp_path / "out" / "fits"] + (["--json"] if as_json else [])
     r = run(*args)
     one_line_error(r, "subject S01: the fit does not identify the tissue parameters: the force "
                    "does not vary", code=3)
