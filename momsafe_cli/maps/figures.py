@@ -112,13 +112,18 @@ def _draw(ax, spec: MapSpec, values: np.ndarray, safe: np.ndarray, cmap, norm):
     return mesh
 
 
-def _page(spec: MapSpec, title: str, fill) -> tuple[Figure, np.ndarray, Any]:
-    """A page of panels; ``fill(ax, k)`` draws panel k and returns its mappable (or None)."""
+def _page(spec: MapSpec, title: str, fill, size=PAGE,
+          margin: float = 0.0) -> tuple[Figure, np.ndarray, Any]:
+    """A page of panels; ``fill(ax, k)`` draws panel k and returns its mappable (or None).
+    ``size`` [in]; ``margin``: the share of the page kept free at the top and the bottom (a
+    report's header and footer)."""
     panels = _panels(spec)
     n = len(panels)
-    cols = min(n, 3)
+    cols = min(n, 3 if size[0] > size[1] else 2)
     rows = int(np.ceil(n / cols))
-    fig = Figure(figsize=PAGE, layout="constrained")
+    fig = Figure(figsize=size, layout="constrained")
+    if margin:
+        fig.get_layout_engine().set(rect=(0.0, margin, 1.0, 1.0 - 2 * margin))
     axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False)).ravel()
     mappable = None
     for ax, (sub, k) in zip(axes, panels):
@@ -132,7 +137,8 @@ def _page(spec: MapSpec, title: str, fill) -> tuple[Figure, np.ndarray, Any]:
     return fig, axes[:n], mappable
 
 
-def metric_page(spec: MapSpec, frame: pd.DataFrame, strategy: str, metric: str) -> Figure:
+def metric_page(spec: MapSpec, frame: pd.DataFrame, strategy: str, metric: str,
+                **page) -> Figure:
     """Heat map of ``metric`` (:data:`METRICS`) for ``strategy``, the safe boundary in black."""
     part = frame[frame["strategy"] == strategy]
     title, label, centre = METRICS[metric]
@@ -151,14 +157,14 @@ def metric_page(spec: MapSpec, frame: pd.DataFrame, strategy: str, metric: str) 
             ax.set_ylabel(label)
         return m
 
-    fig, axes, mappable = _page(spec, f"{title} — {strategy} ({spec.scenario}); black line: "
-                                      "boundary of the safe region", fill)
+    fig, axes, mappable = _page(spec, f"{title} — {strategy} ({spec.scenario})\nblack line: "
+                                      "boundary of the safe region", fill, **page)
     if mappable is not None:
         fig.colorbar(mappable, ax=list(axes), label=label, shrink=0.85)
     return fig
 
 
-def outcome_page(spec: MapSpec, frame: pd.DataFrame, strategy: str) -> Figure:
+def outcome_page(spec: MapSpec, frame: pd.DataFrame, strategy: str, **page) -> Figure:
     """The outcome of every cell as categories (escaped, moving, clamped, diverged, failed)."""
     part = frame[frame["strategy"] == strategy]
     names = list(OUTCOME_COLOURS)
@@ -179,8 +185,8 @@ def outcome_page(spec: MapSpec, frame: pd.DataFrame, strategy: str) -> Figure:
             return None
         return _draw(ax, spec, vals, _slice(safe, k), cmap, norm)
 
-    fig, axes, mappable = _page(spec, f"Outcome — {strategy} ({spec.scenario}); black line: "
-                                      "boundary of the safe region", fill)
+    fig, axes, mappable = _page(spec, f"Outcome — {strategy} ({spec.scenario})\nblack line: "
+                                      "boundary of the safe region", fill, **page)
     if mappable is not None:
         bar = fig.colorbar(mappable, ax=list(axes), ticks=range(len(names)), shrink=0.85,
                            label="outcome")
@@ -188,7 +194,7 @@ def outcome_page(spec: MapSpec, frame: pd.DataFrame, strategy: str) -> Figure:
     return fig
 
 
-def difference_page(spec: MapSpec, frame: pd.DataFrame, a: str, b: str) -> Figure:
+def difference_page(spec: MapSpec, frame: pd.DataFrame, a: str, b: str, **page) -> Figure:
     """Delivered momentum / L_index of ``b`` minus that of ``a`` (negative: ``b`` delivers
     less)."""
     va = _grid(spec, frame[frame["strategy"] == a], "delivered_over_L_index")
@@ -208,36 +214,38 @@ def difference_page(spec: MapSpec, frame: pd.DataFrame, a: str, b: str) -> Figur
             ax.set_ylabel(label)
         return m
 
-    fig, axes, mappable = _page(spec, f"Difference: {b} − {a}, delivered momentum / L_index; "
-                                      f"black line: {b}'s safe region", fill)
+    fig, axes, mappable = _page(spec, f"Difference: {b} − {a}, delivered momentum / L_index\n"
+                                      f"black line: {b}'s safe region", fill, **page)
     if mappable is not None:
         fig.colorbar(mappable, ax=list(axes), label=label, shrink=0.85)
     return fig
 
 
-def summary_page(spec: MapSpec, frame: pd.DataFrame) -> Figure:
+def summary_page(spec: MapSpec, frame: pd.DataFrame, size=PAGE, margin: float = 0.0) -> Figure:
     """Cover: what was varied, the share of safe cells and the outcomes per strategy."""
-    fig = Figure(figsize=PAGE)
-    ax = fig.add_axes((0.06, 0.06, 0.88, 0.86))
+    fig = Figure(figsize=size)
+    ax = fig.add_axes((0.06, 0.06 + margin, 0.88, 0.86 - 2 * margin))
     ax.axis("off")
     lines = [f"Robustness map — scenario {spec.scenario}, {spec.n_cells:,} cells × "
              f"{len(spec.strategies)} strategies", ""]
     for a in spec.axes:
         vals = ", ".join(_value(a, i) for i in range(len(a.values)))
-        lines.append(f"axis {a.label}: {len(a.values)} values"
-                     f"{' (log)' if a.log else ''}: {vals[:110]}{'…' if len(vals) > 110 else ''}")
+        width = 70 if size[0] < size[1] else 110
+        lines.append(f"axis {a.label}: {len(a.values)} values{' (log)' if a.log else ''}:")
+        lines.append(f"    {vals[:width]}{'…' if len(vals) > width else ''}")
     lines.append("L_index: " + (f"{spec.l_index:g} N·s" if spec.l_index else
                                 f"from the body region ({spec.contact}), 2E/v_c"))
-    lines += ["", "A cell is safe when the delivered momentum is within L_index on every axis "
-              "and in norm,", "the peak force within the region's limit, and the human is not "
-              "left clamped and the loop did not diverge.", ""]
+    lines += ["", "A cell is safe when the delivered momentum is within", "L_index on every "
+              "axis and in norm, the peak force within", "the region's limit, and the human is "
+              "neither left clamped", "nor the loop diverged.", ""]
     for s in spec.strategies:
         part = frame[frame["strategy"] == s]
         counts = part["outcome"].value_counts()
         shares = ", ".join(f"{n} {counts.get(n, 0)}" for n in OUTCOME_COLOURS
                            if counts.get(n, 0))
         lines.append(f"{s:<16} safe {part['safe'].mean():6.1%}   ({shares})")
-    ax.text(0, 1, "\n".join(lines), va="top", family="monospace", fontsize=10)
+    ax.text(0, 1, "\n".join(lines), va="top", family="monospace",
+            fontsize=10 if size[0] > size[1] else 8)
     return fig
 
 

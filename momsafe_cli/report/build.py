@@ -405,10 +405,29 @@ def _pages(data, summary, extras) -> list:
                 "final_force_N")
         sweep = {c: np.asarray(data.sweep[c], float) for c in cols if c in data.sweep}
         pages.append(PageSpec("Parameter sweep", "sweep_page", (sweep,)))
+    if data.map is not None:
+        pages += _map_pages(data.map)
     for i, blocks in enumerate(_paginate(_appendix_blocks(data, summary))):
         part = str(i + 1) if i else ""
         pages.append(PageSpec("Appendix: configuration and software"
                               + (f" ({part})" if part else ""), "appendix_page", (blocks, part)))
+    return pages
+
+
+def _map_pages(m: dict) -> list:
+    """The robustness map's pages (momsafe_cli.maps.figures), one per strategy and metric."""
+    from momsafe_cli.report.render import PageSpec
+
+    strategies = m["spec"]["strategies"]
+    pages = [PageSpec("Robustness map", "map_page", (m, "summary"))]
+    for s in strategies:
+        pages += [PageSpec(f"Robustness map: delivered momentum — {s}", "map_page",
+                           (m, "delivered_over_L_index", s)),
+                  PageSpec(f"Robustness map: peak force — {s}", "map_page",
+                           (m, "force_over_limit", s)),
+                  PageSpec(f"Robustness map: outcome — {s}", "map_page", (m, "outcome", s))]
+    pages += [PageSpec(f"Robustness map: {s} − {strategies[0]}", "map_page",
+                       (m, "difference", s)) for s in strategies[1:]]
     return pages
 
 

@@ -87,6 +87,9 @@ class ReportData:
         subjects are missing from the report and the verdict says so.
     sweep : pandas.DataFrame or None
         sweep/summary.csv, if present.
+    map : dict or None
+        The robustness map (map/map.h5 and map.csv of a pipeline's ``[map]``), if present:
+        ``{"spec": MapSpec.to_dict(), "rows": [one dict per cell and strategy]}``.
     """
 
     run_dir: Path
@@ -98,6 +101,7 @@ class ReportData:
     runs: dict
     pipeline: dict | None = None
     sweep: object = None
+    map: dict | None = None
     failures: list = field(default_factory=list)
     notes: list = field(default_factory=list)
 
@@ -357,4 +361,22 @@ def collect(run_dir) -> ReportData:
     return ReportData(run_dir=run_dir, subjects=subjects, fits=fits,
                       trials={s: stored[s].trials for s in subjects}, store=store,
                       criteria=crit, runs=runs, pipeline=pipeline, sweep=sweep,
-                      failures=failures)
+                      map=_read_map(run_dir), failures=failures)
+
+
+def _read_map(run_dir: Path) -> dict | None:
+    """The robustness map of the run, if its ``[map]`` ran (map/map.h5 and map.csv)."""
+    import pandas as pd
+
+    from momsafe_cli.maps.output import read_h5
+
+    h5, csv = run_dir / layout.MAP_DIR / "map.h5", run_dir / layout.MAP_DIR / "map.csv"
+    if not h5.is_file():
+        return None
+    spec, _data = read_h5(h5)
+    try:
+        frame = pd.read_csv(csv, keep_default_na=False, na_values=[""])
+    except (OSError, ValueError) as exc:
+        raise InputError(f"cannot read the map: {exc}; re-run the map stage", path=csv) from None
+    rows = frame.astype(object).where(frame.notna(), None).to_dict("records")
+    return {"spec": spec.to_dict(), "rows": rows}

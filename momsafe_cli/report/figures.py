@@ -1105,6 +1105,26 @@ def strategy_page(rows: list, cases: list, l_index: float, part: str = "",
 
 # -------------------------------------------------------------------------------- sweep
 
+def map_page(m: dict, kind: str, strategy: str | None = None) -> Figure:
+    """A page of the robustness map (docs/maps.md) on an A4 page: ``kind`` is ``summary``,
+    ``delivered_over_L_index``, ``force_over_limit``, ``outcome`` or ``difference`` (of
+    ``strategy`` against the map's first strategy)."""
+    from momsafe_cli.maps import figures as MF
+    from momsafe_cli.maps.grid import MapSpec
+    from momsafe_cli.maps.output import map_frame
+
+    spec = MapSpec.from_dict(m["spec"])
+    frame = map_frame(spec, m["rows"])
+    page = {"size": A4, "margin": 0.03}
+    if kind == "summary":
+        return MF.summary_page(spec, frame, **page)
+    if kind == "outcome":
+        return MF.outcome_page(spec, frame, strategy, **page)
+    if kind == "difference":
+        return MF.difference_page(spec, frame, spec.strategies[0], strategy, **page)
+    return MF.metric_page(spec, frame, strategy, kind, **page)
+
+
 def sweep_page(df) -> Figure:
     """Peak momentum and final force over a parameter sweep (sweep/summary.csv columns)."""
     fig = page("Parameter sweep", "7  Strategy comparison")
