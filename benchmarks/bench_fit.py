@@ -90,7 +90,8 @@ def main():
     nfev = res.extras["optimizer"]["nfev"]
     print(f"global fit, compiled model : {t_global:8.3f} s per subject")
     print(f"global + 3 per-trial fits  : {t_full:8.3f} s per subject (target <= 1 s)")
-    print(f"global fit, Python model   : {t_py:8.3f} s per subject ({nfev} residual evaluations + FD Jacobians)")
+    print(f"global fit, Python model   : {t_py:8.3f} s per subject "
+          f"({nfev} residual evaluations + FD Jacobians)")
     print(f"speed-up                   : {t_py / t_global:8.1f} x")
 
 

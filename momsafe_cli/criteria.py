@@ -139,7 +139,8 @@ def criteria(energy: float | None = None, region: str | None = None,
         raise ParameterError("give exactly one of an energy [J] or a body region")
     if region is not None:
         e = region_energy(region, contact)
-        source = f"ISO/TS 15066 body model: {region}, {contact} (f_t = {TRANSIENT_FACTOR[contact]:g})"
+        source = (f"ISO/TS 15066 body model: {region}, {contact} "
+                  f"(f_t = {TRANSIENT_FACTOR[contact]:g})")
     else:
         assert energy is not None
         e = float(energy)

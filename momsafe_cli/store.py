@@ -19,7 +19,8 @@ Layout::
 
 The *fingerprint* lists every subject's subject.toml hash and every trial's source sha256.
 Re-ingesting sources with the same fingerprint leaves the file untouched (not even rewritten).
-Every write goes to a temporary file renamed onto the target (:func:`momsafe_cli.atomic.atomic_path`).
+Every write goes to a temporary file renamed onto the target
+(:func:`momsafe_cli.atomic.atomic_path`).
 """
 
 from __future__ import annotations

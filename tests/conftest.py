@@ -12,8 +12,8 @@ import os
 for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import pytest
-from study_helpers import make_study, run_study
+import pytest  # noqa: E402 (after the BLAS setting above)
+from study_helpers import make_study, run_study  # noqa: E402
 
 STUDY_TITLE = "Test study"
 

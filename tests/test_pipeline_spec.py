@@ -92,7 +92,8 @@ def test_cache_hit_miss_and_reasons(tmp_path):
     out.write_text("{}")
     cache.record("fit", "S01", inputs, options, [out])
     assert not cache.decide("fit", "S01", inputs, options, [out]).run
-    assert cache.decide("fit", "S01", inputs, options, [out], force=True).reason.startswith("forced")
+    forced = cache.decide("fit", "S01", inputs, options, [out], force=True)
+    assert forced.reason.startswith("forced")
     assert cache.decide("fit", "S01", {"raw/x.csv": "h2"}, options, [out]).reason == \
         "input raw/x.csv changed"
     assert "option model changed ('ode' -> 'closed-form')" == \

@@ -50,7 +50,8 @@ documents = st.dictionaries(
     max_size=5)
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=150, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(doc=documents, garbage=st.one_of(st.just(""), st.text(max_size=20)))
 def test_any_pipeline_file_loads_or_raises_config_error(tmp_path, doc, garbage):
     text = "".join(f"[{section}]\n" + "".join(f"{k} = {_toml_value(v)}\n" for k, v in table.items())

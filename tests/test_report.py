@@ -520,9 +520,9 @@ def test_page_keys_and_workers():
     a = np.arange(5.0)
     job = PageJob(PageSpec("T", "criteria_page", ({"x": a, "y": [1, "s", None]},)), 2, 9, "f")
     salt = code_salt()
-    assert page_key(job, salt) == page_key(PageJob(PageSpec("T", "criteria_page",
-                                                            ({"x": a.copy(), "y": [1, "s", None]},)),
-                                                   2, 9, "f"), salt)
+    same = PageJob(PageSpec("T", "criteria_page", ({"x": a.copy(), "y": [1, "s", None]},)), 2,
+                   9, "f")
+    assert page_key(job, salt) == page_key(same, salt)
     changed = a.copy()
     changed[3] += 1e-12
     for other in (PageJob(PageSpec("T", "criteria_page", ({"x": changed, "y": [1, "s", None]},)),

@@ -1,4 +1,5 @@
-"""The 2R arm model against Pinocchio (an independent rigid-body library) and energy conservation."""
+"""The 2R arm model against Pinocchio (an independent rigid-body library) and energy
+conservation."""
 
 import math
 
@@ -161,7 +162,8 @@ def test_unforced_arm_conserves_energy_second_order():
     for dt in (2e-3, 1e-3, 5e-4):
         e = free_energy_history(th[0], th[1], 1.0, -2.0, dt, round(T / dt), P)
         drifts.append(np.max(np.abs(e - e[0])))
-    assert drifts[-1] < 1e-4 * abs(free_energy_history(th[0], th[1], 1.0, -2.0, 1e-3, 1, P)[0]) + 1e-3
+    e0 = free_energy_history(th[0], th[1], 1.0, -2.0, 1e-3, 1, P)[0]
+    assert drifts[-1] < 1e-4 * abs(e0) + 1e-3
     r1, r2 = drifts[0] / drifts[1], drifts[1] / drifts[2]
     assert 3.0 < r1 < 5.5 and 3.0 < r2 < 5.5, drifts
 

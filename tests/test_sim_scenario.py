@@ -61,7 +61,8 @@ def _desired_by_search(t, sc):
             T = s.t1 - s.t0
             tau = (t - s.t0) / T
             if s.profile == "quintic":
-                sv, ds = tau ** 3 * (10 - 15 * tau + 6 * tau ** 2), 30 * tau ** 2 * (1 - tau) ** 2 / T
+                sv = tau ** 3 * (10 - 15 * tau + 6 * tau ** 2)
+                ds = 30 * tau ** 2 * (1 - tau) ** 2 / T
             else:
                 sv, ds = tau, 1.0 / T
             d = np.subtract(s.end, s.start)

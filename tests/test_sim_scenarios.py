@@ -55,7 +55,8 @@ def test_paper_clamp_unchanged():
     assert s["peak_estimated_momentum_Ns"] == pytest.approx(10.0056, abs=1e-4)
     assert s["adjust_engaged_s"] == pytest.approx(11.4624, abs=1e-9)
     assert s["outcome"] == "escaped" and not s["criterion_met"] and s["force_criterion_met"]
-    assert s["engaged_s"] == s["adjust_engaged_s"] and s["first_contact_s"] == pytest.approx(10.4001)
+    assert s["engaged_s"] == s["adjust_engaged_s"]
+    assert s["first_contact_s"] == pytest.approx(10.4001)
 
 
 def test_tissue_scale_3_makes_the_papers_law_diverge():

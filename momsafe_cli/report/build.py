@@ -4,8 +4,8 @@ Writes three files atomically (temporary files beside the targets, renamed only 
 are complete, so a failure never leaves a half-written PDF):
 
 * ``NAME.pdf`` — the report (matplotlib, Agg backend, A4 portrait pages);
-* ``NAME.summary.json`` beside ``NAME.pdf`` — every number the PDF shows (deterministic: the same inputs give a
-  byte-identical file; no wall-clock date or timing in it);
+* ``NAME.summary.json`` beside ``NAME.pdf`` — every number the PDF shows (deterministic: the
+  same inputs give a byte-identical file; no wall-clock date or timing in it);
 * ``NAME.summary.csv`` — the same numbers as a tidy table (section, subject, case, quantity,
   value, unit, bound, passed).
 """

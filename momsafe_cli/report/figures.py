@@ -373,7 +373,8 @@ def verdict_page(checks: list, subjects: list, counts: dict, part: str = "",
     fig = page("Verdict" + (f" ({part})" if part else ""), "2  Verdict")
     colour = PASS_FG if counts["all_passed"] else FAIL_FG
     if counts["failed"]:
-        msg = f"{counts['failed']} of {counts['n_checks']} checks FAILED; {counts['passed']} passed."
+        msg = (f"{counts['failed']} of {counts['n_checks']} checks FAILED; "
+               f"{counts['passed']} passed.")
     else:
         msg = f"All {counts['n_checks']} checks passed."
     if counts.get("pipeline_failures"):
@@ -620,10 +621,12 @@ PARAMS = {
     "l1": ("m", "link 1 length"), "l2": ("m", "link 2 length"),
     "m1": ("kg", "link 1 point mass"), "m2": ("kg", "link 2 point mass"),
     "r1": ("m", "link 1 centre-of-mass distance"), "r2": ("m", "link 2 centre-of-mass distance"),
-    "I1": ("kg·m²", "link 1 inertia about its CoM"), "I2": ("kg·m²", "link 2 inertia about its CoM"),
+    "I1": ("kg·m²", "link 1 inertia about its CoM"),
+    "I2": ("kg·m²", "link 2 inertia about its CoM"),
     "g": ("m/s²", "gravity"), "kp": ("1/s²", "integral gain on ∫e (eq. 19)"),
     "kd": ("1/s", "proportional gain on e"), "k1": ("1/s²", "observer integral gain (eq. 13)"),
-    "k2": ("1/s", "observer proportional gain"), "gc": ("rad/s", "pseudo-derivative cut-off (eq. 26)"),
+    "k2": ("1/s", "observer proportional gain"),
+    "gc": ("rad/s", "pseudo-derivative cut-off (eq. 26)"),
     "alpha": ("1/kg²", "regularisation threshold (eq. 27)"),
     "safe_stop_force": ("N", "|F̂| threshold of the safe stop"),
     "exponents": ("-", "stiffness exponents of δ (k1, k2, k3)"),
@@ -1083,7 +1086,8 @@ def strategy_page(rows: list, cases: list, l_index: float, part: str = "",
                                 FAIL_BG if when == "not triggered" else None, None])
     y = table(fig, LEFT, y, RIGHT - LEFT, header, cells, fontsize=6.8, colours=colours,
               col_widths=[0.75, 1.25, 0.85, 0.95, 0.95, 0.85, 0.9, 0.75, 1.05, 0.8])
-    thr = "the threshold" if safe_stop_force_N is None else f"the {num(safe_stop_force_N)} N threshold"
+    thr = ("the threshold" if safe_stop_force_N is None
+           else f"the {num(safe_stop_force_N)} N threshold")
     y = caption(fig, y - 0.012,
                 "Escaped: final force below the escape bound. Adjust at: first engagement of "
                 "eq. 18 (adjust); stop at: the instant the safe stop froze the setpoint "

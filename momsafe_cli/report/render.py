@@ -227,8 +227,9 @@ class PagePool:
     """The processes that draw pages.  One is started at once, before the run is read, so that
     it imports matplotlib meanwhile (the main process never needs it) and draws at once; the
     others start when it is known how many pages must be drawn (none after a rebuild that
-    reuses every page but the cover), or at once too when ``eager`` (no page cache to reuse).  Without workers (one CPU, ``workers=1``, a daemon
-    process) pages are drawn in this process.  A context manager."""
+    reuses every page but the cover), or at once too when ``eager`` (no page cache to reuse).
+    Without workers (one CPU, ``workers=1``, a daemon process) pages are drawn in this process.
+    A context manager."""
 
     def __init__(self, workers: int | None = None, eager: bool = False):
         self.workers = worker_count(workers)

@@ -230,7 +230,8 @@ def paper_clamp(approach_speed: float = 0.25, surface_x: float = 0.250,
     for name, v in (("approach speed (contact velocity v_c)", approach_speed),
                     ("compression", compression)):
         if not (math.isfinite(v) and v > 0):
-            raise ParameterError(f"{name} must be > 0 [m/s for the speed, m for the compression], got {v!r}")
+            raise ParameterError(f"{name} must be > 0 [m/s for the speed, m for the "
+                                 f"compression], got {v!r}")
     if not (math.isfinite(approach_start) and approach_start >= 7.0):
         raise ParameterError("approach_start must be >= 7 s (after M-II)")
     p0 = (0.0, -0.370)
