@@ -267,8 +267,9 @@ def test_disk_cache_depends_on_every_model_source():
     from momsafe_cli.sim import kernel
     # found by following the compiled functions the loop calls (none can be left out)
     assert {m.__name__ for m in kernel._dependencies()} == {
-        "momsafe_cli.control.adjustment", "momsafe_cli.control.controller",
-        "momsafe_cli.control.observer", "momsafe_cli.robot.arm", "momsafe_cli.sim.contact",
+        "momsafe_cli.control.adjustment", "momsafe_cli.control.bounded",
+        "momsafe_cli.control.controller", "momsafe_cli.control.observer",
+        "momsafe_cli.control.residual", "momsafe_cli.robot.arm", "momsafe_cli.sim.contact",
         "momsafe_cli.sim.environment", "momsafe_cli.sim.scenario", "momsafe_cli.tissue.model"}
     stamp = kernel.run_closed_loop._cache._cache_file._source_stamp
     h = hashlib.sha256()

@@ -3,7 +3,9 @@ is packed by name, the record and summaries are read by name."""
 
 import numpy as np
 
+from momsafe_cli.control.bounded import BoundedParams
 from momsafe_cli.control.controller import Gains
+from momsafe_cli.control.residual import ResidualParams
 from momsafe_cli.robot.arm import ARM_FIELDS, N_ARM, ArmParams
 from momsafe_cli.sim import SimConfig, simulate
 from momsafe_cli.sim import kernel as K
@@ -51,8 +53,13 @@ def test_packed_is_built_by_name():
                   gc=90.0, alpha=0.05, safe_stop_force=7.0)
     tissue = TissueParams(gamma1=1e-4, gamma2=2e-6, gamma3=3e-5, c2=0.5, c3=0.06)
     sc = paper_clamp(surface_x=0.26, duration=21.0)
+    residual = ResidualParams(gain=(90.0, 110.0), contact_on=0.4, contact_off=0.2,
+                              model_uncertainty=0.12, fit_window=1.5, damping=0.03)
+    bounded = BoundedParams(reaction_time=0.04, retreat_speed=0.2, clearance=0.025,
+                            brake_time=0.06, max_retreat=0.15)
     cfg = SimConfig(scenario=sc, arm=arm, gains=gains, tissue=tissue, exponents=(2.0, 3.5, 2.5),
-                    strategy="safe-stop", compensator=False, l_index=(8.0, 9.0))
+                    strategy="safe-stop", compensator=False, l_index=(8.0, 9.0),
+                    observer="residual", residual=residual, bounded=bounded)
     got = dict(zip(K.P_NAMES, cfg.packed()))
     expected = dict(zip(ARM_FIELDS, arm.as_array()))
     expected.update(kp_x=1500.0, kp_y=1400.0, kd_x=70.0, kd_y=60.0, k1_x=300.0, k1_y=350.0,
@@ -69,6 +76,10 @@ def test_packed_is_built_by_name():
                     env_c=0.0, human_free=0.0, human_mass=3.0, encoder_resolution=0.0,
                     friction_coulomb=0.0, friction_viscous=0.0, delay=0.0,
                     max_joint_speed=50.0, reach=0.55)
+    expected.update(observer=K.OBSERVER_CODES["residual"], ko_1=90.0, ko_2=110.0,
+                    contact_on=0.4, contact_off=0.2, model_uncertainty=0.12, fit_window=1.5,
+                    observer_damping=0.03, reaction_time=0.04, retreat_speed=0.2,
+                    retreat_clearance=0.025, retreat_brake_time=0.06, max_retreat=0.15)
     assert got == expected
     assert cfg.packed().shape == (K.N_P,)
 

@@ -85,8 +85,8 @@ def _summaries(config: SimConfig, summ: np.ndarray, status: int = OK):
     peak = g("peak_L")
     f_lim = force_limit(config)
     result = outcome(status, g("final_F"), g("final_speed"), g("final_joint_speed"))
-    engaged = (g("adjust_t") if config.strategy == "adjust"
-               else g("safe_stop_t") if config.strategy == "safe-stop" else None)
+    engaged = {"adjust": g("adjust_t"), "safe-stop": g("safe_stop_t"),
+               "bounded": g("bounded_t")}.get(config.strategy)
     summary = {
         "scenario": config.scenario.name,
         "strategy": config.strategy,
@@ -135,6 +135,12 @@ def _summaries(config: SimConfig, summ: np.ndarray, status: int = OK):
         "final_joint_speed_rad_s": g("final_joint_speed"),
         "peak_external_momentum_Ns": g("peak_L_ext"),
         "human_final_velocity_m_s": g("human_velocity"),
+        "observer": config.observer_name,
+        # the first contact the contact monitor detected (docs/model.md §9.1; null for the
+        # paper's observer with the paper's strategies, which run no monitor)
+        "contact_detected_s": g("detect_t"),
+        "bounded_triggered_s": g("bounded_t"),
+        "peak_momentum_bound_Ns": g("peak_bound"),
         "dt_s": config.dt,
         "steps": config.n_steps,
     }

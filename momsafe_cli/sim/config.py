@@ -8,7 +8,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from momsafe_cli.control.bounded import BOUNDED_DEFAULTS, BoundedParams
 from momsafe_cli.control.controller import PAPER_GAINS, Gains
+from momsafe_cli.control.residual import RESIDUAL_DEFAULTS, ResidualParams
 from momsafe_cli.criteria import get_region
 from momsafe_cli.errors import ParameterError
 from momsafe_cli.robot.arm import ARM_FIELDS, TABLE_II, ArmParams
@@ -23,7 +25,7 @@ from momsafe_cli.sim.environment import (
     TISSUE,
     linear_damping,
 )
-from momsafe_cli.sim.kernel import P_NAMES, STRATEGY_CODES
+from momsafe_cli.sim.kernel import OBSERVER_CODES, P_NAMES, STRATEGY_CODES
 from momsafe_cli.sim.scenario import ScenarioConfig, paper_clamp
 from momsafe_cli.tissue.model import (
     DEFAULT_EXPONENTS,
@@ -32,7 +34,13 @@ from momsafe_cli.tissue.model import (
     TissueParams,
 )
 
-STRATEGIES = ("adjust", "none", "safe-stop")
+STRATEGIES = ("adjust", "none", "safe-stop", "bounded")
+#: Observers of the external contact (docs/model.md §4 and §9.1).
+OBSERVERS = tuple(OBSERVER_CODES)
+#: The observer a strategy runs with unless one is chosen: the paper's for the paper's
+#: strategies, the residual observer for ``bounded`` (docs/model.md §9).
+DEFAULT_OBSERVER = {"adjust": "paper", "none": "paper", "safe-stop": "paper",
+                    "bounded": "residual"}
 
 #: The strategy comparison every report shows: case -> (strategy, compensator on?).
 CASES = {
@@ -40,6 +48,8 @@ CASES = {
     "none": ("none", True),
     "no-compensator": ("none", False),  # MODEL.md §4: `none` without the compensator
     "safe-stop": ("safe-stop", True),
+    # docs/model.md §9: the compensator acts until the first detected contact, then is off
+    "bounded": ("bounded", True),
 }
 
 #: Default integration / control step [s] (the paper's 0.1 ms).
@@ -172,7 +182,7 @@ class SimConfig:
         Where the tissue came from (``"table1"`` or a fit file's name).
     exponents : (float, float, float)
         Tissue stiffness exponents [-].
-    strategy : {"adjust", "none", "safe-stop"}
+    strategy : {"adjust", "none", "safe-stop", "bounded"}
         Safety strategy.
     compensator : bool
         External-momentum compensator on (p_ref = M̄ v_ref − L̂_ext) or off.
@@ -192,6 +202,14 @@ class SimConfig:
         and the force limit F_max (default: the upper arm; the stages pass the criterion's).
     nonideal : NonIdeal
         Sensor, actuator and model non-idealities (default: none).
+    observer : {"paper", "residual"} or None
+        Observer of the contact: the paper's (eqs. 13–15) or the generalized-momentum residual
+        (docs/model.md §9.1); None: the strategy's default (:data:`DEFAULT_OBSERVER`, see
+        :attr:`observer_name`).
+    residual : ResidualParams
+        Residual observer and contact monitor parameters.
+    bounded : BoundedParams
+        Parameters of the ``bounded`` strategy.
     """
 
     scenario: ScenarioConfig = field(default_factory=paper_clamp)
@@ -209,6 +227,9 @@ class SimConfig:
     tissue_scale: float = 1.0
     body_region: str | None = None
     nonideal: NonIdeal = NonIdeal()
+    observer: str | None = None
+    residual: ResidualParams = RESIDUAL_DEFAULTS
+    bounded: BoundedParams = BOUNDED_DEFAULTS
 
     def __post_init__(self):
         if not (isinstance(self.tissue_scale, (int, float)) and math.isfinite(self.tissue_scale)
@@ -228,6 +249,9 @@ class SimConfig:
         if self.strategy not in STRATEGIES:
             raise ParameterError(f"unknown strategy {self.strategy!r}; valid: "
                                  f"{', '.join(STRATEGIES)}")
+        if self.observer is not None and self.observer not in OBSERVERS:
+            raise ParameterError(f"unknown observer {self.observer!r}; valid: "
+                                 f"{', '.join(OBSERVERS)}")
         li = np.broadcast_to(np.asarray(self.l_index, dtype=float), (2,))
         if not np.all(np.isfinite(li)) or np.any(li <= 0):
             raise ParameterError(f"L_index must be finite and > 0 [N*s], got {self.l_index!r}")
@@ -238,6 +262,8 @@ class SimConfig:
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ParameterError(f"{name} must be a finite number > 0 [s], got {v!r}")
         rate = self.gains.max_rate()
+        if self.observer_name == "residual":
+            rate = max(rate, self.residual.max_rate())
         if self.dt * rate > MAX_STEP_RATE:
             raise ParameterError(
                 f"step dt = {self.dt:g} s is too large for stability: the fastest loop rate is "
@@ -258,6 +284,11 @@ class SimConfig:
                                          f"outside the arm's workspace")
         if len(self.exponents) != 3 or not all(math.isfinite(e) and e >= 0 for e in self.exponents):
             raise ParameterError("tissue exponents must be three finite numbers >= 0")
+
+    @property
+    def observer_name(self) -> str:
+        """The observer the run uses: the one given, else the strategy's default."""
+        return self.observer or DEFAULT_OBSERVER[self.strategy]
 
     @property
     def region(self) -> str:
@@ -298,7 +329,8 @@ class SimConfig:
                 "L_index_Ns": list(self.l_index), "dt_s": self.dt,
                 "record_dt_s": self.record_dt, "criteria": self.criteria,
                 "tissue_scale": self.tissue_scale, "body_region": self.region,
-                "nonideal": self.nonideal.to_dict()}
+                "nonideal": self.nonideal.to_dict(), "observer": self.observer_name,
+                "residual": self.residual.to_dict(), "bounded": self.bounded.to_dict()}
 
     @classmethod
     def from_dict(cls, d: dict) -> SimConfig:
@@ -311,7 +343,12 @@ class SimConfig:
                    compensator=d["compensator"], l_index=tuple(d["L_index_Ns"]),
                    dt=d["dt_s"], record_dt=d["record_dt_s"], criteria=d.get("criteria"),
                    tissue_scale=d.get("tissue_scale", 1.0), body_region=d.get("body_region"),
-                   nonideal=NonIdeal.from_dict(d.get("nonideal")))
+                   nonideal=NonIdeal.from_dict(d.get("nonideal")),
+                   # the strategy's default is stored by name: read back as "the default"
+                   observer=(None if d.get("observer", DEFAULT_OBSERVER.get(d["strategy"]))
+                             == DEFAULT_OBSERVER.get(d["strategy"]) else d["observer"]),
+                   residual=ResidualParams.from_dict(d.get("residual")),
+                   bounded=BoundedParams.from_dict(d.get("bounded")))
 
     def packed(self) -> np.ndarray:
         """The packed parameter vector of the compiled core, in ``kernel.P_NAMES`` order."""
@@ -345,4 +382,13 @@ class SimConfig:
             friction_coulomb=ni.friction[0], friction_viscous=ni.friction[1],
             delay=float(ni.delay), max_joint_speed=MAX_JOINT_SPEED,
             reach=self.arm.l1 + self.arm.l2)
+        rp, bp = self.residual, self.bounded
+        values.update(
+            observer=OBSERVER_CODES[self.observer_name], ko_1=rp.gain[0], ko_2=rp.gain[1],
+            contact_on=rp.contact_on, contact_off=rp.contact_off,
+            model_uncertainty=rp.model_uncertainty, fit_window=rp.fit_window,
+            observer_damping=rp.damping,
+            reaction_time=bp.reaction_time, retreat_speed=bp.retreat_speed,
+            retreat_clearance=bp.clearance, retreat_brake_time=bp.brake_time,
+            max_retreat=bp.max_retreat)
         return np.array([values[n] for n in P_NAMES], dtype=float)

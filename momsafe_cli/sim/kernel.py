@@ -28,6 +28,13 @@ from numba import njit
 from numba.core.registry import CPUDispatcher
 
 from momsafe_cli.control.adjustment import adjustment_rate
+from momsafe_cli.control.bounded import (
+    momentum_bound,
+    retreat_direction,
+    retreat_goal,
+    retreat_length,
+    retreat_rate,
+)
 from momsafe_cli.control.controller import (
     compensator_torque,
     momentum_reference,
@@ -36,6 +43,19 @@ from momsafe_cli.control.controller import (
     tracking_error,
 )
 from momsafe_cli.control.observer import observer_outputs, observer_rates
+from momsafe_cli.control.residual import (
+    contact_monitor,
+    damped_transpose_gain,
+    FIT_FLOOR,
+    damped_transpose_solve,
+    generalized_momentum,
+    lag_free_impulse,
+    model_scale,
+    model_scale_rates,
+    residual_output,
+    residual_rate,
+    torque_filter_rate,
+)
 from momsafe_cli.robot.arm import (
     ARM_FIELDS,
     N_ARM,
@@ -59,8 +79,9 @@ from momsafe_cli.tissue.model import PARAM_NAMES as TISSUE_FIELDS
 #: Layout of the packed parameter vector: the arm (:data:`ARM_FIELDS`, first, so the arm's
 #: functions get a slice), the gains, the limits, the tissue, the scenario and the strategy,
 #: then the controller's model of the arm (``ctrl_*``: the plant's unless ``--model-error``),
-#: the contact geometry, the environment, the human side, the non-idealities and the bounds
-#: of divergence.
+#: the contact geometry, the environment, the human side, the non-idealities, the bounds
+#: of divergence, the observer (the paper's or the residual one, docs/model.md §9.1) and the
+#: ``bounded`` strategy's parameters (§9.4).
 P_NAMES = ARM_FIELDS + (
     "kp_x", "kp_y", "kd_x", "kd_y", "k1_x", "k1_y", "k2_x", "k2_y", "gc", "alpha",
     "L_index_x", "L_index_y") + tuple(f"tissue_{n}" for n in TISSUE_FIELDS) + (
@@ -70,7 +91,9 @@ P_NAMES = ARM_FIELDS + (
     "ctrl_exact", "geometry", "surface_y", "normal_x", "normal_y", "limb_cx", "limb_cy",
     "limb_r", "environment", "env_k", "env_c", "human_free", "human_mass",
     "encoder_resolution", "friction_coulomb", "friction_viscous", "delay", "max_joint_speed",
-    "reach")
+    "reach", "observer", "ko_1", "ko_2", "contact_on", "contact_off", "model_uncertainty",
+    "fit_window", "observer_damping", "reaction_time", "retreat_speed", "retreat_clearance",
+    "retreat_brake_time", "max_retreat")
 P_INDEX = {n: i for i, n in enumerate(P_NAMES)}
 N_P = len(P_NAMES)
 P_ARM = P_INDEX[ARM_FIELDS[0]]
@@ -122,10 +145,27 @@ P_FRICTION_VISCOUS = P_INDEX["friction_viscous"]
 P_DELAY = P_INDEX["delay"]
 P_MAX_JOINT_SPEED = P_INDEX["max_joint_speed"]
 P_REACH = P_INDEX["reach"]
+P_OBSERVER = P_INDEX["observer"]
+P_KO_1 = P_INDEX["ko_1"]
+P_KO_2 = P_INDEX["ko_2"]
+P_CONTACT_ON = P_INDEX["contact_on"]
+P_CONTACT_OFF = P_INDEX["contact_off"]
+P_MODEL_UNCERTAINTY = P_INDEX["model_uncertainty"]
+P_FIT_WINDOW = P_INDEX["fit_window"]
+P_OBSERVER_DAMPING = P_INDEX["observer_damping"]
+P_REACTION_TIME = P_INDEX["reaction_time"]
+P_RETREAT_SPEED = P_INDEX["retreat_speed"]
+P_RETREAT_CLEARANCE = P_INDEX["retreat_clearance"]
+P_RETREAT_BRAKE_TIME = P_INDEX["retreat_brake_time"]
+P_MAX_RETREAT = P_INDEX["max_retreat"]
 
-STRATEGY_CODES = {"none": 0, "adjust": 1, "safe-stop": 2}
+STRATEGY_CODES = {"none": 0, "adjust": 1, "safe-stop": 2, "bounded": 3}
 _ADJUST = STRATEGY_CODES["adjust"]
 _SAFE_STOP = STRATEGY_CODES["safe-stop"]
+_BOUNDED = STRATEGY_CODES["bounded"]
+#: Observer codes: the paper's (eqs. 13–15) and the generalized-momentum residual (§9.1).
+OBSERVER_CODES = {"paper": 0, "residual": 1}
+_RESIDUAL = OBSERVER_CODES["residual"]
 
 #: Recorded signals: (name, width, unit, description).
 SIGNALS = (
@@ -149,6 +189,10 @@ SIGNALS = (
     ("tau_ext", 2, "N*m", "joint torque of the contact force, J_cᵀ F_contact"),
     ("L_contact", 2, "N*s", "∫F_contact dt: minus the momentum delivered to the human"),
     ("human_shift", 1, "m", "displacement of a free human along the contact normal"),
+    ("tau_hat", 2, "N*m", "joint-space estimate of τ_ext: the residual r (residual observer) "
+                          "or Jᵀ F̂ (the paper's)"),
+    ("L_bound", 1, "N*s", "the bounded strategy's bound Λ on the momentum delivered by the "
+                          "end of unloading (NaN for the other strategies)"),
 )
 #: name -> (first row, width) of ``rec``.
 SIGNAL_COLS = {}
@@ -177,6 +221,8 @@ R_F_CONTACT = SIGNAL_COLS["F_contact"][0]
 R_TAU_EXT = SIGNAL_COLS["tau_ext"][0]
 R_L_CONTACT = SIGNAL_COLS["L_contact"][0]
 R_HUMAN_SHIFT = SIGNAL_COLS["human_shift"][0]
+R_TAU_HAT = SIGNAL_COLS["tau_hat"][0]
+R_L_BOUND = SIGNAL_COLS["L_bound"][0]
 
 #: Summary slots written by the kernel (read by name in ``closed_loop._summaries``).
 S_NAMES = ("free_rms_mm", "free_max_mm", "peak_L", "peak_Lhat_contact", "adjust_t",
@@ -184,7 +230,7 @@ S_NAMES = ("free_rms_mm", "free_max_mm", "peak_L", "peak_Lhat_contact", "adjust_
            "steady_err_mm", "first_contact_t", "safe_stop_t", "obs_peak", "peak_ratio",
            "final_speed", "peak_Lhat", "free_peak_Fhat", "peak_L_ext", "peak_Lc_x",
            "peak_Lc_y", "max_retreat_mm", "final_joint_speed", "diverge_reason", "end_t",
-           "human_velocity")
+           "human_velocity", "bounded_t", "detect_t", "peak_bound")
 S_INDEX = {n: i for i, n in enumerate(S_NAMES)}
 N_S = len(S_NAMES)
 S_FREE_RMS_MM = S_INDEX["free_rms_mm"]
@@ -214,6 +260,9 @@ S_FINAL_JOINT_SPEED = S_INDEX["final_joint_speed"]
 S_DIVERGE_REASON = S_INDEX["diverge_reason"]
 S_END_T = S_INDEX["end_t"]
 S_HUMAN_VELOCITY = S_INDEX["human_velocity"]
+S_BOUNDED_T = S_INDEX["bounded_t"]
+S_DETECT_T = S_INDEX["detect_t"]
+S_PEAK_BOUND = S_INDEX["peak_bound"]
 
 OK = 0
 DIVERGED = 1
@@ -320,6 +369,16 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_nois
     delay = int(P[P_DELAY])
     wmax, reach2 = P[P_MAX_JOINT_SPEED], P[P_REACH] * P[P_REACH]
     tau_buf = np.zeros((delay + 1, 2))
+    residual = int(P[P_OBSERVER]) == _RESIDUAL
+    bounded = strategy == _BOUNDED
+    ko1, ko2 = P[P_KO_1], P[P_KO_2]
+    c_on, c_off, lam = P[P_CONTACT_ON], P[P_CONTACT_OFF], P[P_OBSERVER_DAMPING]
+    m_eps, fit_window = P[P_MODEL_UNCERTAINTY], P[P_FIT_WINDOW]
+    t_react, v_ret = P[P_REACTION_TIME], P[P_RETREAT_SPEED]
+    clearance, t_brake = P[P_RETREAT_CLEARANCE], P[P_RETREAT_BRAKE_TIME]
+    r_cap = P[P_MAX_RETREAT]
+    monitor = residual or bounded
+    l_lim = min(lix, liy)
     th1, th2 = P[P_THETA1_0], P[P_THETA2_0]
     w1 = 0.0
     w2 = 0.0
@@ -339,6 +398,41 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_nois
     f3 = 0.0
     shift = 0.0                     # free human: displacement and velocity along (ux, uy)
     vh = 0.0
+    p01 = 0.0                       # residual observer: generalized momentum at the start,
+    p02 = 0.0
+    oi1 = 0.0                       # its state I = ∫(τ + ∂K/∂θ − G + r) dt,
+    oi2 = 0.0
+    hh1 = 0.0                       # ∫r dt while a contact is detected
+    hh2 = 0.0
+    rr1 = 0.0                       # joint-space τ_ext estimate and lag-free impulse
+    rr2 = 0.0
+    hx1 = 0.0
+    hx2 = 0.0
+    tf1 = 0.0                       # commanded torque through the observer's lag
+    tf2 = 0.0
+    fs1 = 0.0                       # free-motion fit r ≈ ε̂ τ_f: its weighted sums
+    fs2 = 0.0
+    xq = 0.0                        # end effector where the monitor last saw no contact
+    yq = 0.0
+    xqd = 0.0                       # ... frozen at the latest detection
+    yqd = 0.0
+    detected = False                # contact monitor and the bounded strategy (§9)
+    was_detected = False
+    detected_ever = False
+    triggered = False
+    xdet = 0.0                      # end effector at the latest detection, its velocity
+    ydet = 0.0
+    vdx = 0.0
+    vdy = 0.0
+    xtr = 0.0                       # the retreat: start, direction, arc length, goal
+    ytr = 0.0
+    wx = 0.0
+    wy = 0.0
+    sr = 0.0
+    dsr = 0.0
+    goal = 0.0
+    bound = np.nan
+    horizon = 0.0
     pen, link, s_on, qx, qy, nx, ny = _contact(geometry, x, y, s1, c1, s2, c2, C, sx, sy, ux,
                                                uy, lcx, lcy, lr, shift)
     # the environment at rest at the start penetration: relaxed branches
@@ -376,6 +470,9 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_nois
     fny = uy
     retreat = 0.0
     stop_t = np.nan
+    bounded_t = np.nan
+    detect_t = np.nan
+    peak_bound = 0.0
     peak_ratio = 0.0
     in_contact_seen = False
     status = OK
@@ -409,6 +506,7 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_nois
         if exact_view:
             xm, ym, jm11, jm12, jm21, jm22 = x, y, j11, j12, j21, j22
             mn11, mn12, mn22, hm, gm1, gm2 = n11, n12, n22, h, gr1, gr2
+            mm11, mm12, mm22 = m11, m12, m22
         else:
             t1m, t2m = th1, th2
             if noisy_angles:
@@ -429,20 +527,77 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_nois
             last = k
             break
         l11, l12, l22 = inverse_sym2(a11, a12, a22)                  # M̄
-        # observer outputs (eq. 15) and the adjustment loop (eq. 18)
-        lhx, lhy, fhx, fhy = observer_outputs(l11, l12, l22, xm, ym, xh, yh, ix, iy, k1x, k1y)
+        # observer outputs: the paper's (eq. 15) or the residual observer's (§9.1)
+        if residual:
+            pg1, pg2 = generalized_momentum(mm11, mm12, mm22, w1, w2)
+            if k == 0:
+                p01 = pg1
+                p02 = pg2
+            ro1, ro2 = residual_output(pg1, pg2, p01, p02, oi1, oi2, ko1, ko2)
+            eh = model_scale(fs1, fs2, m_eps, FIT_FLOOR)
+            rr1 = ro1 - eh * tf1                  # the model-error part ε̂ τ_f removed
+            rr2 = ro2 - eh * tf2
+            was_detected = detected
+            detected = contact_monitor(detected, rr1, rr2, c_on, c_off)
+            hx1, hx2 = lag_free_impulse(hh1, hh2, rr1, rr2, ko1, ko2, detected)
+            lhx, lhy = damped_transpose_solve(jm11, jm12, jm21, jm22, lam, hx1, hx2)
+            fhx, fhy = damped_transpose_solve(jm11, jm12, jm21, jm22, lam, rr1, rr2)
+        else:
+            lhx, lhy, fhx, fhy = observer_outputs(l11, l12, l22, xm, ym, xh, yh, ix, iy, k1x,
+                                                  k1y)
+            if bounded:   # the paper's estimates in joint space, lag-corrected by eq. 17
+                rr1, rr2 = jacobian_transpose_apply(jm11, jm12, jm21, jm22, fhx, fhy)
+                hx1, hx2 = jacobian_transpose_apply(jm11, jm12, jm21, jm22,
+                                                    lhx + k2x / k1x * fhx,
+                                                    lhy + k2y / k1y * fhy)
+                was_detected = detected
+                detected = contact_monitor(detected, rr1, rr2, c_on, c_off)
+        if monitor and not detected and rr1 * rr1 + rr2 * rr2 < c_off * c_off:
+            xq = xm
+            yq = ym
+        if monitor and detected and not was_detected:
+            xdet = xm
+            ydet = ym
+            xqd = xq
+            yqd = yq
+            vdx, vdy = jacobian_apply(jm11, jm12, jm21, jm22, w1, w2)
+            if not detected_ever:
+                detected_ever = True
+                detect_t = t
+        # the strategy: the adjustment loop (eq. 18) or the bounded trigger (§9.2)
         rax = 0.0
         ray = 0.0
         engaged = False
+        comp_on = compensate
         if strategy == _ADJUST:
             rax, ray, engaged = adjustment_rate(a11, a12, a22, lhx, lhy, lix, liy)
+        elif bounded:
+            comp_on = compensate and not detected_ever
+            depth = (math.sqrt((xm - xqd) * (xm - xqd) + (ym - yqd) * (ym - yqd))
+                     if detected_ever else 0.0)
+            bound, horizon = momentum_bound(
+                damped_transpose_gain(jm11, jm12, jm21, jm22, lam), hx1, hx2, rr1, rr2,
+                depth, t_react, v_ret)
+            if detected and not triggered and bound >= l_lim:
+                triggered = True
+                bounded_t = t
+                gx, gy = damped_transpose_solve(jm11, jm12, jm21, jm22, lam,
+                                                hx1 + horizon * rr1, hx2 + horizon * rr2)
+                wx, wy = retreat_direction(vdx, vdy, gx, gy)
+                xtr = xm                          # the setpoint restarts at the arm; ∫e is
+                ytr = ym                          # kept: it holds the absorbed momentum
+                goal = retreat_length(xm, ym, xqd, yqd, wx, wy, clearance, r_cap)
         if frozen:
             xd, yd, vxd, vyd = fzx, fzy, 0.0, 0.0
+        elif triggered:                           # the bounded retreat (§9.3)
+            goal = retreat_goal(sr, goal, detected, clearance, r_cap)
+            dsr = retreat_rate(sr, goal, v_ret, t_brake)
+            xd, yd, vxd, vyd = xtr + wx * sr, ytr + wy * sr, wx * dsr, wy * dsr
         else:
             xd, yd, vxd, vyd, iseg = desired_from(t, seg, iseg)
         ex, ey = tracking_error(xd, yd, xadj, yadj, xm, ym)
         vrx, vry = reference_velocity(vxd, vyd, rax, ray, ex, ey, iex, iey, kdx, kdy, kpx, kpy)
-        px, py = momentum_reference(l11, l12, l22, vrx, vry, lhx, lhy, compensate)
+        px, py = momentum_reference(l11, l12, l22, vrx, vry, lhx, lhy, comp_on)
         u1, u2 = jacobian_transpose_apply(jm11, jm12, jm21, jm22, px, py)   # Jᵀ p_ref
         if k == 0:
             z1 = u1                               # τ_ref(0) = 0
@@ -450,6 +605,8 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_nois
         tr1, tr2 = pseudo_derivative(u1, u2, z1, z2, gc)
         dk1, dk2 = dkinetic_dtheta_sc(hm, w1, w2)
         tau1, tau2 = compensator_torque(tr1, tr2, dk1, dk2, gm1, gm2)
+        tc1 = tau1                                # commanded (what the residual observer uses)
+        tc2 = tau2
         # the torque that reaches the joints: `delay` steps late, with actuator noise
         if delay > 0:
             tau_buf[k % (delay + 1), 0] = tau1
@@ -511,6 +668,8 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_nois
         if engaged and not engaged_seen:
             engaged_seen = True
             adjust_t = t
+        if bounded:
+            peak_bound = max(peak_bound, bound)
         obs_ss, obs_peak = _accumulate_error(obs_ss, obs_peak, lhx - Lx, lhy - Ly)
         if k == next_rec:
             next_rec += stride
@@ -548,6 +707,14 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_nois
             rec[R_L_CONTACT, row] = Lcx
             rec[R_L_CONTACT + 1, row] = Lcy
             rec[R_HUMAN_SHIFT, row] = shift
+            if residual or bounded:
+                rec[R_TAU_HAT, row] = rr1
+                rec[R_TAU_HAT + 1, row] = rr2
+            else:
+                th_1, th_2 = jacobian_transpose_apply(jm11, jm12, jm21, jm22, fhx, fhy)
+                rec[R_TAU_HAT, row] = th_1
+                rec[R_TAU_HAT + 1, row] = th_2
+            rec[R_L_BOUND, row] = bound
         if k == n:
             break
         # safe-stop baseline: freeze the setpoint where the robot is (MODEL.md §4)
@@ -590,12 +757,30 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_nois
         elif abs(s2) > ELBOW_FLIP_SIN:
             flip_armed = True
             flip_sign = 1.0 if s2 > 0.0 else -1.0
-        xhd, yhd, exo, eyo = observer_rates(a11, a12, a22, px, py, xm, ym, xh, yh, ix, iy,
-                                            k1x, k1y, k2x, k2y)
-        xh += dt * xhd
-        yh += dt * yhd
-        ix += dt * exo
-        iy += dt * eyo
+        if monitor:
+            ft1, ft2 = torque_filter_rate(tf1, tf2, tc1, tc2, ko1, ko2)
+            tf1 += dt * ft1
+            tf2 += dt * ft2
+            if triggered:
+                sr += dt * dsr
+        if residual:
+            oq1, oq2 = residual_rate(tc1, tc2, dk1, dk2, gm1, gm2, ro1, ro2)
+            oi1 += dt * oq1
+            oi2 += dt * oq2
+            if not detected:                      # the free-motion fit r ≈ ε̂ τ_f
+                fq1, fq2 = model_scale_rates(fs1, fs2, ro1, ro2, tf1, tf2, fit_window)
+                fs1 += dt * fq1
+                fs2 += dt * fq2
+            if detected:                          # integrate only in contact (§9.1)
+                hh1 += dt * rr1
+                hh2 += dt * rr2
+        else:
+            xhd, yhd, exo, eyo = observer_rates(a11, a12, a22, px, py, xm, ym, xh, yh, ix, iy,
+                                                k1x, k1y, k2x, k2y)
+            xh += dt * xhd
+            yh += dt * yhd
+            ix += dt * exo
+            iy += dt * eyo
         z1 += dt * tr1
         z2 += dt * tr2
         iex += dt * ex
@@ -645,6 +830,9 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_nois
     summ[S_DIVERGE_REASON] = reason
     summ[S_END_T] = last * dt
     summ[S_HUMAN_VELOCITY] = vh
+    summ[S_BOUNDED_T] = bounded_t
+    summ[S_DETECT_T] = detect_t
+    summ[S_PEAK_BOUND] = peak_bound if bounded else np.nan
     return status, last
 
 
