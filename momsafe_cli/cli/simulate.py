@@ -108,8 +108,12 @@ def _list_scenarios(as_json: bool) -> None:
               help="List the scenarios with a one-line description and exit.")
 @click.option("--tissue", "tissue_spec", default="table1", show_default=True,
               help="Tissue: 'table1' (paper Table I) or a fit.json from `momsafe fit`.")
-@click.option("--strategy", type=click.Choice(["adjust", "none", "safe-stop"]),
-              default="adjust", show_default=True, help="Safety strategy.")
+@click.option("--strategy", type=click.Choice(["adjust", "none", "safe-stop", "bounded"]),
+              default="adjust", show_default=True,
+              help="Safety strategy (bounded: bounds the delivered momentum, docs/model.md §9).")
+@click.option("--observer", type=click.Choice(["paper", "residual"]), default=None,
+              help="Contact observer: the paper's (eqs. 13-15) or the generalized-momentum "
+                   "residual (docs/model.md §9.1) [default: paper; residual for bounded].")
 @click.option("--no-compensator", is_flag=True,
               help="Switch off the external-momentum compensator (p_ref = M̄ v_ref).")
 @click.option("--l-index", "l_index", default=None,
@@ -156,8 +160,8 @@ def _list_scenarios(as_json: bool) -> None:
               help="Seed of the noise.")
 @click.option("--strict", is_flag=True, help="Exit 1 if the run diverges.")
 @click.option("--json", "as_json", is_flag=True, help="Print the JSON summary.")
-def simulate(scenario, list_scenarios, tissue_spec, strategy, no_compensator, l_index, energy,
-             region, tissue_scale, contact, velocity, duration, dt, record_dt, out, plot,
+def simulate(scenario, list_scenarios, tissue_spec, strategy, observer, no_compensator, l_index,
+             energy, region, tissue_scale, contact, velocity, duration, dt, record_dt, out, plot,
              check_step, encoder_resolution, encoder_noise, torque_noise, friction,
              model_error, delay, seed, strict, as_json):
     """Simulate the 2-DOF arm clamping a human upper arm under the momentum controller.
@@ -177,6 +181,7 @@ def simulate(scenario, list_scenarios, tissue_spec, strategy, no_compensator, l_
       momsafe simulate --scenario rigid-clamp --strategy none --no-compensator --check-step
       momsafe simulate --tissue-scale 3 --strict      # exit 1: the paper's law diverges
       momsafe simulate --scenario link-clamp --encoder-noise 1e-5 --delay 1 --seed 7
+      momsafe simulate --scenario rigid-clamp --strategy bounded --json
 
     A run that diverges is reported (outcome "diverged", its time and reason) and exits 0;
     --strict makes it exit 1.
@@ -215,6 +220,8 @@ def simulate(scenario, list_scenarios, tissue_spec, strategy, no_compensator, l_
                      strategy=strategy, compensator=not no_compensator, velocity=velocity,
                      duration=duration, dt=dt, record_dt=record_dt, tissue_scale=tissue_scale,
                      body_region=region, nonideal=nonideal)
+    if observer is not None:
+        cfg = cfg.replace(observer=observer)
     res = simulate_stage(cfg, check_step=check_step)
     if plot:  # before the run file: a plot that cannot be written leaves no run file behind
         from momsafe_cli.report.figures import run_figure, save_figure, style

@@ -55,7 +55,7 @@ class BoundedParams:
         Longest retreat [m] (against a contact that follows the arm).
     """
 
-    reaction_time: float = 0.03
+    reaction_time: float = 0.01
     retreat_speed: float = 0.25
     clearance: float = 0.03
     brake_time: float = 0.05
@@ -122,31 +122,32 @@ APPROACH_SPEED_MIN = 0.01
 
 
 @njit(cache=True)
-def retreat_direction(vx, vy, lx, ly):
-    """Unit direction [-] of the retreat.
+def retreat_direction(vx, vy, fx, fy):
+    """Unit direction [-] of the retreat, chosen when the contact is detected.
 
     Back along the approach, −x'/|x'| with x' = (vx, vy) [m/s] the end effector's velocity
-    when the contact was detected: for the planar 2R arm on one elbow branch the pose is a
-    function of the end effector's position, so retracing its path retraces every link and
-    unloads a contact wherever it is on the arm.  When the arm was (nearly) at rest, the
-    human moving into it, along the end-effector equivalent (lx, ly) [N*s] of the impulse
-    the environment gave the arm instead (away from a contact at the end effector).  (0, 0)
-    if both vanish.
+    at detection: for the planar 2R arm on one elbow branch the pose is a function of the
+    end effector's position, so retracing its path retraces every link and unloads a contact
+    wherever it is on the arm.  When the arm was (nearly) at rest (the human moving into it),
+    along the end-effector equivalent (fx, fy) [N] of the estimated contact force instead
+    (away from a contact at the end effector).  (0, 0) if both vanish.
     """
     v = math.sqrt(vx * vx + vy * vy)
     if v >= APPROACH_SPEED_MIN:
         return -vx / v, -vy / v
-    n = math.sqrt(lx * lx + ly * ly)
+    n = math.sqrt(fx * fx + fy * fy)
     if n > 0.0:
-        return lx / n, ly / n
+        return fx / n, fy / n
     return 0.0, 0.0
 
 
 @njit(cache=True)
 def retreat_length(x, y, xq, yq, wx, wy, clearance, cap):
-    """Arc length [m] of the retreat planned at the trigger, from the end effector at (x, y)
-    [m] along the unit direction (wx, wy) [-]: back to where the contact monitor last saw no
-    contact, (xq, yq) [m], and ``clearance`` [m] further; at most ``cap`` [m]."""
+    """Arc length [m] of a retreat from the end effector at (x, y) [m] along the unit
+    direction (wx, wy) [-]: back to where the contact monitor last saw no contact before the
+    detection, (xq, yq) [m], and ``clearance`` [m] further; at most ``cap`` [m].  With no
+    clearance it is the depth d of the momentum bound: the travel into the contact along the
+    approach (sliding along the contact does not count)."""
     return min(cap, clearance + max(0.0, (xq - x) * wx + (yq - y) * wy))
 
 

@@ -420,9 +420,7 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_nois
     was_detected = False
     detected_ever = False
     triggered = False
-    xdet = 0.0                      # end effector at the latest detection, its velocity
-    ydet = 0.0
-    vdx = 0.0
+    vdx = 0.0                       # end-effector velocity at the latest detection
     vdy = 0.0
     xtr = 0.0                       # the retreat: start, direction, arc length, goal
     ytr = 0.0
@@ -556,11 +554,10 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_nois
             xq = xm
             yq = ym
         if monitor and detected and not was_detected:
-            xdet = xm
-            ydet = ym
             xqd = xq
             yqd = yq
             vdx, vdy = jacobian_apply(jm11, jm12, jm21, jm22, w1, w2)
+            wx, wy = retreat_direction(vdx, vdy, fhx, fhy)
             if not detected_ever:
                 detected_ever = True
                 detect_t = t
@@ -573,17 +570,13 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_nois
             rax, ray, engaged = adjustment_rate(a11, a12, a22, lhx, lhy, lix, liy)
         elif bounded:
             comp_on = compensate and not detected_ever
-            depth = (math.sqrt((xm - xqd) * (xm - xqd) + (ym - yqd) * (ym - yqd))
-                     if detected_ever else 0.0)
+            depth = retreat_length(xm, ym, xqd, yqd, wx, wy, 0.0, r_cap)
             bound, horizon = momentum_bound(
                 damped_transpose_gain(jm11, jm12, jm21, jm22, lam), hx1, hx2, rr1, rr2,
                 depth, t_react, v_ret)
             if detected and not triggered and bound >= l_lim:
                 triggered = True
                 bounded_t = t
-                gx, gy = damped_transpose_solve(jm11, jm12, jm21, jm22, lam,
-                                                hx1 + horizon * rr1, hx2 + horizon * rr2)
-                wx, wy = retreat_direction(vdx, vdy, gx, gy)
                 xtr = xm                          # the setpoint restarts at the arm; ∫e is
                 ytr = ym                          # kept: it holds the absorbed momentum
                 goal = retreat_length(xm, ym, xqd, yqd, wx, wy, clearance, r_cap)
