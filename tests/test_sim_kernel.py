@@ -54,7 +54,7 @@ def test_packed_is_built_by_name():
     tissue = TissueParams(gamma1=1e-4, gamma2=2e-6, gamma3=3e-5, c2=0.5, c3=0.06)
     sc = paper_clamp(surface_x=0.26, duration=21.0)
     residual = ResidualParams(gain=(90.0, 110.0), contact_on=0.4, contact_off=0.2,
-                              model_uncertainty=0.12, fit_window=1.5, damping=0.03)
+                              model_uncertainty=0.12, fit_window=1.5, singular_floor=0.03)
     bounded = BoundedParams(reaction_time=0.04, retreat_speed=0.2, clearance=0.025,
                             brake_time=0.06, max_retreat=0.15)
     cfg = SimConfig(scenario=sc, arm=arm, gains=gains, tissue=tissue, exponents=(2.0, 3.5, 2.5),
@@ -78,7 +78,7 @@ def test_packed_is_built_by_name():
                     max_joint_speed=50.0, reach=0.55)
     expected.update(observer=K.OBSERVER_CODES["residual"], ko_1=90.0, ko_2=110.0,
                     contact_on=0.4, contact_off=0.2, model_uncertainty=0.12, fit_window=1.5,
-                    observer_damping=0.03, reaction_time=0.04, retreat_speed=0.2,
+                    singular_floor=0.03, reaction_time=0.04, retreat_speed=0.2,
                     retreat_clearance=0.025, retreat_brake_time=0.06, max_retreat=0.15)
     assert got == expected
     assert cfg.packed().shape == (K.N_P,)

@@ -95,7 +95,7 @@ def momentum_bound(gain, h1, h2, r1, r2, depth, reaction, speed):
     Parameters
     ----------
     gain : float
-        ‖J_λ⁻ᵀ‖ (:func:`~momsafe_cli.control.residual.damped_transpose_gain`) [1/m].
+        ‖J_λ⁻ᵀ‖ (:func:`~momsafe_cli.control.residual.inverse_transpose_bound`) [1/m].
     h1, h2 : float
         Lag-free joint impulse ĥ of the contact [N*m*s].
     r1, r2 : float

@@ -54,8 +54,9 @@ class ResidualParams:
         fit r ≈ ε̂ τ_f may explain [-] (:func:`model_scale_rates`).
     fit_window : float
         Forgetting time constant of that fit [s].
-    damping : float
-        Damping λ of the end-effector map (J Jᵀ + λ² I)⁻¹ J [m].
+    singular_floor : float
+        λ: the smallest singular value of J the end-effector maps trust [m]
+        (:func:`floored_transpose_solve`, :func:`inverse_transpose_bound`).
     """
 
     gain: tuple = (100.0, 100.0)
@@ -63,7 +64,7 @@ class ResidualParams:
     contact_off: float = 0.15
     model_uncertainty: float = 0.2
     fit_window: float = 1.0
-    damping: float = 0.02
+    singular_floor: float = 0.02
 
     def __post_init__(self):
         g = np.broadcast_to(np.asarray(self.gain, dtype=float), (2,))
@@ -71,7 +72,7 @@ class ResidualParams:
             raise ParameterError(f"residual observer gain K_O must be finite and > 0 [1/s], "
                                  f"got {self.gain!r}")
         object.__setattr__(self, "gain", (float(g[0]), float(g[1])))
-        for name, unit in (("contact_on", "N*m"), ("contact_off", "N*m"), ("damping", "m"),
+        for name, unit in (("contact_on", "N*m"), ("contact_off", "N*m"), ("singular_floor", "m"),
                            ("model_uncertainty", "-"), ("fit_window", "s")):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 or (
@@ -91,7 +92,7 @@ class ResidualParams:
         return {"gain": list(self.gain), "contact_on_Nm": self.contact_on,
                 "contact_off_Nm": self.contact_off,
                 "model_uncertainty": self.model_uncertainty, "fit_window_s": self.fit_window,
-                "damping_m": self.damping}
+                "singular_floor_m": self.singular_floor}
 
     @classmethod
     def from_dict(cls, d: dict | None) -> ResidualParams:
@@ -100,7 +101,7 @@ class ResidualParams:
         return cls(gain=tuple(d["gain"]), contact_on=d["contact_on_Nm"],
                    contact_off=d["contact_off_Nm"],
                    model_uncertainty=d["model_uncertainty"], fit_window=d["fit_window_s"],
-                   damping=d["damping_m"])
+                   singular_floor=d["singular_floor_m"])
 
 
 #: The residual observer's default parameters (docs/model.md §9.4).
@@ -231,47 +232,67 @@ def lag_free_impulse(h1, h2, r1, r2, ko1, ko2, detected):
 
 
 @njit(cache=True)
-def damped_transpose_solve(j11, j12, j21, j22, lam, v1, v2):
-    """f = (J Jᵀ + λ² I)⁻¹ J v: the damped least-squares solution of Jᵀ f = v.
+def floored_transpose_solve(j11, j12, j21, j22, lam, v1, v2):
+    """f = (J Jᵀ)_λ⁻¹ J v: the end-effector equivalent of a joint vector, Jᵀ f = v, with the
+    singular values σ of J floored at λ.
 
-    The end-effector equivalent [N or N*s] of a joint torque or impulse v [N*m or N*m*s]:
-    J⁻ᵀ v away from singularities, bounded by |v| / (2 λ) near them (J⁻ᵀ itself blows up at
-    the paper's singular start).
+    (J Jᵀ)_λ is J Jᵀ with its eigenvalues σ² raised to at least λ².  Where σ_min(J) ≥ λ this is
+    J⁻ᵀ v exactly; near a singular pose (the paper's start) the weak direction's gain is
+    σ/λ² ≤ 1/λ instead of 1/σ → ∞.  Its norm never exceeds
+    :func:`inverse_transpose_bound`.
 
     Parameters
     ----------
     j11, j12, j21, j22 : float
         End-effector Jacobian J [m/rad].
     lam : float
-        Damping λ [m], > 0.
+        Floor λ of the singular values [m], > 0.
     v1, v2 : float
-        Joint-space vector [N*m or N*m*s].
+        Joint-space vector: a torque [N*m] (f a force [N]) or an impulse [N*m*s] (f [N*s]).
     """
-    a11 = j11 * j11 + j12 * j12 + lam * lam          # J Jᵀ + λ² I
+    a11 = j11 * j11 + j12 * j12                       # J Jᵀ
     a12 = j11 * j21 + j12 * j22
-    a22 = j21 * j21 + j22 * j22 + lam * lam
+    a22 = j21 * j21 + j22 * j22
     b1 = j11 * v1 + j12 * v2                          # J v
     b2 = j21 * v1 + j22 * v2
+    half = 0.5 * (a11 + a22)
+    disc = math.sqrt(0.25 * (a11 - a22) * (a11 - a22) + a12 * a12)
+    e1 = half + disc                                  # eigenvalues e1 >= e2
+    e2 = half - disc
+    floor = lam * lam
+    if e2 < floor:
+        if a12 != 0.0:                                # eigenvector of e2
+            u1, u2 = a12, e2 - a11
+            n = math.sqrt(u1 * u1 + u2 * u2)
+            u1 /= n
+            u2 /= n
+        elif a11 <= a22:
+            u1, u2 = 1.0, 0.0
+        else:
+            u1, u2 = 0.0, 1.0
+        d2 = floor - e2                               # raise e2 to λ² along u
+        a11 += d2 * u1 * u1
+        a12 += d2 * u1 * u2
+        a22 += d2 * u2 * u2
+        if e1 < floor:                                # and e1 along the other axis
+            d1 = floor - e1
+            a11 += d1 * u2 * u2
+            a12 -= d1 * u1 * u2
+            a22 += d1 * u1 * u1
     idet = 1.0 / (a11 * a22 - a12 * a12)
     return (a22 * b1 - a12 * b2) * idet, (a11 * b2 - a12 * b1) * idet
 
 
 @njit(cache=True)
-def damped_transpose_gain(j11, j12, j21, j22, lam):
-    """Spectral norm of the map of :func:`damped_transpose_solve` [1/m].
+def inverse_transpose_bound(j11, j12, j21, j22, lam):
+    """1 / max(σ_min(J), λ) [1/m]: the largest end-effector force (momentum) a unit joint
+    torque (impulse) can stand for, over every direction: |J⁻ᵀ v| ≤ |v| / σ_min(J).
 
-    With σ the singular values of J, the map has singular values σ / (σ² + λ²); its norm is
-    the largest, at σ_min when σ_min ≥ λ (≈ 1/σ_min: the largest end-effector force a unit
-    joint torque can stand for), at most 1/(2λ).
+    σ_min is floored at λ [m] so the bound stays finite near singular poses
+    (where it is conservative: 1/λ).  ``j11 .. j22`` is J [m/rad].
     """
     fro = j11 * j11 + j12 * j12 + j21 * j21 + j22 * j22
     det = j11 * j22 - j12 * j21
     disc = math.sqrt(max(fro * fro - 4.0 * det * det, 0.0))
-    smin2 = max(0.5 * (fro - disc), 0.0)
-    smin = math.sqrt(smin2)
-    if smin >= lam:
-        return smin / (smin2 + lam * lam)
-    smax2 = 0.5 * (fro + disc)
-    if smax2 <= lam * lam:                             # every σ below λ: the largest wins
-        return math.sqrt(smax2) / (smax2 + lam * lam)
-    return 0.5 / lam
+    smin = math.sqrt(max(0.5 * (fro - disc), 0.0))
+    return 1.0 / max(smin, lam)

@@ -6,7 +6,6 @@ The loop itself is :func:`momsafe_cli.sim.kernel.run_closed_loop` (numba, cached
 
 from __future__ import annotations
 
-import math
 import os
 import time
 from concurrent.futures import ThreadPoolExecutor

@@ -279,7 +279,8 @@ class SimConfig:
         reach = self.arm.l1 + self.arm.l2
         for s in self.scenario.segments:
             for p in (s.start, s.end):
-                if math.hypot(*p) > reach + 1e-12 or math.hypot(*p) < abs(self.arm.l1 - self.arm.l2):
+                r = math.hypot(*p)
+                if r > reach + 1e-12 or r < abs(self.arm.l1 - self.arm.l2):
                     raise ParameterError(f"scenario point {p} m of {s.name or 'a segment'} is "
                                          f"outside the arm's workspace")
         if len(self.exponents) != 3 or not all(math.isfinite(e) and e >= 0 for e in self.exponents):
@@ -387,7 +388,7 @@ class SimConfig:
             observer=OBSERVER_CODES[self.observer_name], ko_1=rp.gain[0], ko_2=rp.gain[1],
             contact_on=rp.contact_on, contact_off=rp.contact_off,
             model_uncertainty=rp.model_uncertainty, fit_window=rp.fit_window,
-            observer_damping=rp.damping,
+            singular_floor=rp.singular_floor,
             reaction_time=bp.reaction_time, retreat_speed=bp.retreat_speed,
             retreat_clearance=bp.clearance, retreat_brake_time=bp.brake_time,
             max_retreat=bp.max_retreat)

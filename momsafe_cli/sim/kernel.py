@@ -44,11 +44,11 @@ from momsafe_cli.control.controller import (
 )
 from momsafe_cli.control.observer import observer_outputs, observer_rates
 from momsafe_cli.control.residual import (
-    contact_monitor,
-    damped_transpose_gain,
     FIT_FLOOR,
-    damped_transpose_solve,
+    contact_monitor,
+    floored_transpose_solve,
     generalized_momentum,
+    inverse_transpose_bound,
     lag_free_impulse,
     model_scale,
     model_scale_rates,
@@ -60,13 +60,13 @@ from momsafe_cli.robot.arm import (
     ARM_FIELDS,
     N_ARM,
     arm_constants,
-    point_jacobian_sc,
     dkinetic_dtheta_sc,
     heun_step_sc,
     inverse_sym2,
     jacobian_apply,
     jacobian_transpose_apply,
     joint_acceleration_pose,
+    point_jacobian_sc,
     pose_sc,
     project_inverse_inertia,
     regularise,
@@ -92,7 +92,7 @@ P_NAMES = ARM_FIELDS + (
     "limb_r", "environment", "env_k", "env_c", "human_free", "human_mass",
     "encoder_resolution", "friction_coulomb", "friction_viscous", "delay", "max_joint_speed",
     "reach", "observer", "ko_1", "ko_2", "contact_on", "contact_off", "model_uncertainty",
-    "fit_window", "observer_damping", "reaction_time", "retreat_speed", "retreat_clearance",
+    "fit_window", "singular_floor", "reaction_time", "retreat_speed", "retreat_clearance",
     "retreat_brake_time", "max_retreat")
 P_INDEX = {n: i for i, n in enumerate(P_NAMES)}
 N_P = len(P_NAMES)
@@ -152,7 +152,7 @@ P_CONTACT_ON = P_INDEX["contact_on"]
 P_CONTACT_OFF = P_INDEX["contact_off"]
 P_MODEL_UNCERTAINTY = P_INDEX["model_uncertainty"]
 P_FIT_WINDOW = P_INDEX["fit_window"]
-P_OBSERVER_DAMPING = P_INDEX["observer_damping"]
+P_SINGULAR_FLOOR = P_INDEX["singular_floor"]
 P_REACTION_TIME = P_INDEX["reaction_time"]
 P_RETREAT_SPEED = P_INDEX["retreat_speed"]
 P_RETREAT_CLEARANCE = P_INDEX["retreat_clearance"]
@@ -372,7 +372,7 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_nois
     residual = int(P[P_OBSERVER]) == _RESIDUAL
     bounded = strategy == _BOUNDED
     ko1, ko2 = P[P_KO_1], P[P_KO_2]
-    c_on, c_off, lam = P[P_CONTACT_ON], P[P_CONTACT_OFF], P[P_OBSERVER_DAMPING]
+    c_on, c_off, lam = P[P_CONTACT_ON], P[P_CONTACT_OFF], P[P_SINGULAR_FLOOR]
     m_eps, fit_window = P[P_MODEL_UNCERTAINTY], P[P_FIT_WINDOW]
     t_react, v_ret = P[P_REACTION_TIME], P[P_RETREAT_SPEED]
     clearance, t_brake = P[P_RETREAT_CLEARANCE], P[P_RETREAT_BRAKE_TIME]
@@ -538,8 +538,8 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_nois
             was_detected = detected
             detected = contact_monitor(detected, rr1, rr2, c_on, c_off)
             hx1, hx2 = lag_free_impulse(hh1, hh2, rr1, rr2, ko1, ko2, detected)
-            lhx, lhy = damped_transpose_solve(jm11, jm12, jm21, jm22, lam, hx1, hx2)
-            fhx, fhy = damped_transpose_solve(jm11, jm12, jm21, jm22, lam, rr1, rr2)
+            lhx, lhy = floored_transpose_solve(jm11, jm12, jm21, jm22, lam, hx1, hx2)
+            fhx, fhy = floored_transpose_solve(jm11, jm12, jm21, jm22, lam, rr1, rr2)
         else:
             lhx, lhy, fhx, fhy = observer_outputs(l11, l12, l22, xm, ym, xh, yh, ix, iy, k1x,
                                                   k1y)
@@ -572,7 +572,7 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_nois
             comp_on = compensate and not detected_ever
             depth = retreat_length(xm, ym, xqd, yqd, wx, wy, 0.0, r_cap)
             bound, horizon = momentum_bound(
-                damped_transpose_gain(jm11, jm12, jm21, jm22, lam), hx1, hx2, rr1, rr2,
+                inverse_transpose_bound(jm11, jm12, jm21, jm22, lam), hx1, hx2, rr1, rr2,
                 depth, t_react, v_ret)
             if detected and not triggered and bound >= l_lim:
                 triggered = True
