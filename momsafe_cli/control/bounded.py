@@ -116,6 +116,30 @@ def momentum_bound(gain, h1, h2, r1, r2, depth, reaction, speed):
     return gain * (math.sqrt(h1 * h1 + h2 * h2) + horizon * math.sqrt(r1 * r1 + r2 * r2)), horizon
 
 
+@njit(cache=True)
+def integral_handover(iex, iey, ex, ey, kdx, kdy, kpx, kpy):
+    """∫e [m*s] after the trigger: it takes over the proportional term, ∫e + K_p⁻¹ K_d e.
+
+    The setpoint restarts at the arm (e → 0); with this the commanded momentum
+    p_ref = M̄ (x_d' + K_d e + K_p ∫e) keeps what the contact has absorbed (M̄x' ≈ p_ref +
+    L_ext: in a blocked contact p_ref ≈ −L_ext) and changes only by the retreat's own
+    M̄ v_r.  Clearing ∫e, or dropping K_d e (≈ 4 N·s against a wall, where e reaches the
+    32 mm the path goes beyond it), would fling the arm back with that momentum.
+
+    Parameters
+    ----------
+    iex, iey : float
+        ∫e before the trigger [m*s].
+    ex, ey : float
+        e = x_d − x_adj − x on the path at the trigger [m].
+    kdx, kdy : float
+        K_d [1/s].
+    kpx, kpy : float
+        K_p [1/s^2].
+    """
+    return iex + kdx / kpx * ex, iey + kdy / kpy * ey
+
+
 #: End-effector speed at detection below which the approach direction is undefined and the
 #: retreat follows the estimated impulse instead [m/s].
 APPROACH_SPEED_MIN = 0.01

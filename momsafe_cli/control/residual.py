@@ -63,7 +63,7 @@ class ResidualParams:
     contact_on: float = 0.3
     contact_off: float = 0.15
     model_uncertainty: float = 0.2
-    fit_window: float = 1.0
+    fit_window: float = 3.0
     singular_floor: float = 0.02
 
     def __post_init__(self):
@@ -155,6 +155,16 @@ def torque_filter_rate(tf1, tf2, tau1, tau2, ko1, ko2):
     """Rate [N*m/s] of τ_f = K_O/(s + K_O) τ: the commanded torque τ [N*m] through the
     observer's lag (state τ_f [N*m], gain K_O [1/s])."""
     return ko1 * (tau1 - tf1), ko2 * (tau2 - tf2)
+
+
+@njit(cache=True)
+def fit_weight(r1, r2, on, off):
+    """Weight [-] of the present sample in the fit r ≈ ε̂ τ_f: 1 while the compensated residual
+    (r1, r2) [N*m] is below the release threshold ``off`` [N*m], falling linearly to 0 at the
+    detection threshold ``on`` [N*m], so a contact building up below ``on`` is not learnt as
+    a model error (fitted away) before it is detected."""
+    n = math.sqrt(r1 * r1 + r2 * r2)
+    return max(0.0, min(1.0, (on - n) / (on - off)))
 
 
 @njit(cache=True)

@@ -29,6 +29,7 @@ from numba.core.registry import CPUDispatcher
 
 from momsafe_cli.control.adjustment import adjustment_rate
 from momsafe_cli.control.bounded import (
+    integral_handover,
     momentum_bound,
     retreat_direction,
     retreat_goal,
@@ -46,6 +47,7 @@ from momsafe_cli.control.observer import observer_outputs, observer_rates
 from momsafe_cli.control.residual import (
     FIT_FLOOR,
     contact_monitor,
+    fit_weight,
     floored_transpose_solve,
     generalized_momentum,
     inverse_transpose_bound,
@@ -577,8 +579,11 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_nois
             if detected and not triggered and bound >= l_lim:
                 triggered = True
                 bounded_t = t
-                xtr = xm                          # the setpoint restarts at the arm; ∫e is
-                ytr = ym                          # kept: it holds the absorbed momentum
+                xtr = xm                          # the setpoint restarts at the arm, ∫e
+                ytr = ym                          # takes over K_d e (p_ref continuous)
+                xo, yo, _vo, _wo, _io = desired_from(t, seg, iseg)
+                eox, eoy = tracking_error(xo, yo, xadj, yadj, xm, ym)
+                iex, iey = integral_handover(iex, iey, eox, eoy, kdx, kdy, kpx, kpy)
                 goal = retreat_length(xm, ym, xqd, yqd, wx, wy, clearance, r_cap)
         if frozen:
             xd, yd, vxd, vyd = fzx, fzy, 0.0, 0.0
@@ -761,9 +766,10 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_nois
             oi1 += dt * oq1
             oi2 += dt * oq2
             if not detected:                      # the free-motion fit r ≈ ε̂ τ_f
+                fw = dt * fit_weight(rr1, rr2, c_on, c_off)
                 fq1, fq2 = model_scale_rates(fs1, fs2, ro1, ro2, tf1, tf2, fit_window)
-                fs1 += dt * fq1
-                fs2 += dt * fq2
+                fs1 += fw * fq1
+                fs2 += fw * fq2
             if detected:                          # integrate only in contact (§9.1)
                 hh1 += dt * rr1
                 hh2 += dt * rr2
