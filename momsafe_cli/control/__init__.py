@@ -3,7 +3,10 @@
 Each block is a small numba-compiled function with the paper's equation numbers:
 :mod:`.controller` (momentum reference, pseudo-derivative, compensator C_ff),
 :mod:`.observer` (external-momentum observer), :mod:`.adjustment` (adjustment loop).
-:class:`Gains` holds their parameters.
+:class:`Gains` holds their parameters.  Not in the paper (docs/model.md §9):
+:mod:`.residual` (generalized-momentum residual observer and contact monitor,
+:class:`~.residual.ResidualParams`) and :mod:`.bounded` (the ``bounded`` strategy,
+:class:`~.bounded.BoundedParams`).
 """
 
 from momsafe_cli.control.controller import PAPER_GAINS, Gains  # noqa: F401

@@ -1,28 +1,29 @@
-"""The ``bounded`` strategy: a trigger on the delivered momentum and a shaped retreat
-(docs/model.md §9; not in the paper).
+"""The ``bounded`` strategy: a trigger on the delivered momentum and a retreat the arm can
+follow (docs/model.md §9.2–9.4; not in the paper).
 
 The paper's adjustment (eq. 18) bounds the observer's estimate L̂, which lags the delivered
 momentum by K2 K1⁻¹ F (eq. 17), and commands a retreat velocity M̄⁻¹ L̂ the arm cannot follow
-against a stiff contact.  ``bounded`` instead
+against a stiff contact.  ``bounded``, on the residual observer of :mod:`.residual`:
 
-1. detects the contact in joint space (:func:`~momsafe_cli.control.residual.contact_monitor`
-   on the residual r ≈ τ_ext) and from then on switches the external-momentum compensator off
+1. switches the external-momentum compensator off from the first detected contact on
    (latched: it destabilises stiff contacts, MODEL.md §7);
 2. bounds the momentum the human will have received once the contact is unloaded, for an
-   unknown contact point (:func:`momentum_bound`)::
+   unknown contact point (:func:`momentum_bound`, §9.2)::
 
-       Λ = ‖J_λ⁻ᵀ‖ ( |ĥ| + |r| (T_r + d / (2 v_r)) )
+       Λ = ( |ĥ| + |r| (T_r + d / (2 v_r)) ) / max(σ_min(J), λ)
 
-   ĥ the lag-free joint impulse of the contact (∫r dt + r/K_O), ‖J_λ⁻ᵀ‖ the largest
-   end-effector momentum a unit joint impulse can stand for (≈ 1/σ_min(J)), T_r the time
-   the force persists after the trigger, d/(2 v_r) the impulse of unloading a penetration d
-   (the end effector's travel since the detection) at the retreat speed v_r under a force
-   falling linearly to 0 (a stiffening tissue falls faster);
-3. triggers when Λ ≥ min(L_index) — once: the trigger latches;
-4. retreats: the setpoint restarts at the arm's position, the controller's integral ∫e is
-   cleared (it holds the push), and the setpoint backs off along the direction of the
-   estimated impulse of the environment on the arm, at v_r, to ``clearance`` behind the point
-   of detection, braking exponentially (:func:`retreat_profile`), and holds there.
+   ĥ the lag-free joint impulse of the contact, 1/max(σ_min, λ) the largest end-effector
+   momentum a unit joint impulse can stand for in any direction, T_r the time the force
+   persists after the trigger (1/g_c), d/(2 v_r) the impulse of unloading the penetration d
+   (the travel into the contact along the approach) at the retreat speed v_r under a force
+   falling linearly to 0;
+3. triggers once, when Λ ≥ min(L_index) while a contact is detected: the trigger latches;
+4. retreats (§9.3): the setpoint restarts at the arm and backs off along the approach
+   (:func:`retreat_direction`) at v_r, braking exponentially (:func:`retreat_rate`), to
+   ``clearance`` beyond where the monitor last saw no contact and for as long as the contact
+   is still detected (:func:`retreat_length`, :func:`retreat_goal`); the controller's
+   integral takes over its proportional term (:func:`integral_handover`) so the commanded
+   momentum stays continuous; then it holds.
 """
 
 from __future__ import annotations

@@ -18,9 +18,19 @@ the measured angles, the true joint velocities), τ the torque the controller co
 
 The momentum residual itself, q = p − p(0) − ∫(τ + ∂K/∂θ − G) dt = ∫τ_ext dt, is the joint
 impulse with no lag at all; r/K_O is the part of it the integral ∫r dt has not caught up
-with yet (q = ∫r dt + r/K_O exactly).  :mod:`.bounded` integrates r only while a contact is
-detected and adds r/K_O: a lag-free impulse that does not accumulate a constant model-error
-residual in free motion.
+with yet (q = ∫r dt + r/K_O exactly).
+
+Around it (all in joint space, composed by the compiled loop):
+
+* a free-motion least-squares fit r ≈ ε̂ τ_f of a relative mass error of the model
+  (:func:`model_scale_rates`, :func:`model_scale`, :func:`fit_weight`); downstream everything
+  uses the compensated residual r_c = r − ε̂ τ_f;
+* a contact monitor with hysteresis on |r_c| (:func:`contact_monitor`);
+* the gated, lag-free impulse ĥ = ∫_contact r_c dt + r_c/K_O (:func:`lag_free_impulse`):
+  integrated only while a contact is detected, so a constant model-error residual never
+  accumulates in free motion;
+* the end-effector equivalents through J's singular values floored at λ
+  (:func:`floored_transpose_solve`) and the bound on them (:func:`inverse_transpose_bound`).
 
 States: the integral I = ∫(τ + ∂K/∂θ − G + r) dt (I(0) = 0), advanced by the caller with the
 same forward step as the controller's states; p(0) the momentum at the start (0 at rest).
