@@ -153,7 +153,8 @@ def test_summary_files_hold_the_numbers(built, built_texts):
     assert js["verdict"] == summary["verdict"]
     assert js["checks"] == summary["checks"]
     assert set(js["fits"]) == {"S01", "S02"}
-    assert set(js["strategies"]["S01"]) == {"adjust", "none", "no-compensator", "safe-stop"}
+    assert set(js["strategies"]["S01"]) == {"adjust", "none", "no-compensator", "safe-stop",
+                                            "bounded"}
     for key in ("rms_error_Ns", "contact_eq16_rms_Ns", "lag_measured_s", "lag_eq16_s"):
         assert key in js["observer"]["S01"]["adjust"]
     assert "outputs" not in js and "render_s" not in js

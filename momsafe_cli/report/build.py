@@ -149,6 +149,7 @@ def _strategy_entry(sid, case, run) -> dict:
             "peak_estimated_momentum_Ns": s.get("peak_estimated_momentum_Ns"),
             "final_force_N": ff, "escaped": ff is not None and ff < ESCAPE_FORCE_N,
             "adjust_engaged_s": s.get("adjust_engaged_s"), "safe_stop_s": d.get("safe_stop_s"),
+            "engaged_s": s.get("engaged_s"),
             "first_contact_s": d.get("first_contact_s"),
             "final_position_mm": s.get("final_position_mm"),
             "free_motion_rms_error_mm": s.get("free_motion_rms_error_mm"),
@@ -419,16 +420,15 @@ def _map_pages(m: dict) -> list:
     from momsafe_cli.report.render import PageSpec
 
     strategies = m["spec"]["strategies"]
-    pages = [PageSpec("Robustness map", "map_page", (m, "summary"))]
+    pages = [("Robustness map", ("summary", None))]
     for s in strategies:
-        pages += [PageSpec(f"Robustness map: delivered momentum — {s}", "map_page",
-                           (m, "delivered_over_L_index", s)),
-                  PageSpec(f"Robustness map: peak force — {s}", "map_page",
-                           (m, "force_over_limit", s)),
-                  PageSpec(f"Robustness map: outcome — {s}", "map_page", (m, "outcome", s))]
-    pages += [PageSpec(f"Robustness map: {s} − {strategies[0]}", "map_page",
-                       (m, "difference", s)) for s in strategies[1:]]
-    return pages
+        pages += [(f"Robustness map: delivered momentum — {s}", ("delivered_over_L_index", s)),
+                  (f"Robustness map: peak force — {s}", ("force_over_limit", s)),
+                  (f"Robustness map: outcome — {s}", ("outcome", s))]
+    pages += [(f"Robustness map: {s} − {strategies[0]}", ("difference", s))
+              for s in strategies[1:]]
+    return [PageSpec(title, "map_page", (m, kind, s), {"title": title})
+            for title, (kind, s) in pages]
 
 
 # ----------------------------------------------------------------------------- the appendix

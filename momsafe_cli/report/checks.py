@@ -59,6 +59,10 @@ CHECKS = {
     "fit_r2": ("Fit quality: R²", "—"),
     "fit_ci": ("Fit quality: max CI extent / value", "—"),
     "convergence": ("Numerical convergence: Δ peak |L_c| at dt/2", "—"),
+    "outcome": ("Outcome escaped (adjust): 1 = yes", "—"),
+    "force_criterion": ("Peak contact force (adjust) vs F_max", "N"),
+    "bounded_peak_true": ("Peak true |L_c| (bounded)", "N·s"),
+    "bounded_outcome": ("Outcome escaped (bounded): 1 = yes", "—"),
 }
 
 #: Why each bound: one line per check (shown under the verdict table, docs/report.md).
@@ -82,6 +86,13 @@ RATIONALE = {
               "(the rule by which the fit flags a parameter poorly identified)",
     "convergence": "halving the control step changes the peak true contact momentum by less "
                    "than 1 % (MODEL.md §6): the numbers are not an artefact of the step",
+    "outcome": "the run ends escaped (final force < 0.5 N, the arm at rest), not clamped, "
+               "moving or diverged (docs/model.md §5.6)",
+    "force_criterion": "the peak contact force stays within the body region's F_max (ISO/TS "
+                       "15066; 2 F_max for a free limb)",
+    "bounded_peak_true": "the strategy built to bound the delivered momentum (docs/model.md §9) "
+                         "keeps ∫F dt within L_index",
+    "bounded_outcome": "and lets the subject escape",
 }
 
 OP_SYMBOLS = {"<=": "≤", "<": "<", ">=": "≥"}
@@ -187,6 +198,19 @@ def subject_checks(subject: str, fit_doc: dict, runs: dict) -> list:
     worst = max(ext, key=lambda n: ext[n])
     out.append(_check("fit_ci", subject, ext[worst], FIT_CI_EXTENT_MAX, "<=",
                       note=f"widest: {worst}", case="fit"))
+    if "outcome" in s:  # run files of this version (docs/model.md §5.6)
+        out.append(_check("outcome", subject, 1.0 if s["outcome"] == "escaped" else 0.0, 1.0,
+                          ">=", note=s["outcome"]))
+        out.append(_check("force_criterion", subject, s["peak_force_N"], s["force_limit_N"],
+                          "<=", note=f"{s['body_region']} ({s['scenario']})"))
+    if "bounded" in runs:
+        b = runs["bounded"].summary
+        out.append(_check("bounded_peak_true", subject, b["peak_contact_momentum_Ns"],
+                          PEAK_TRUE_FACTOR * li, "<=", note="docs/model.md §9",
+                          case="bounded"))
+        out.append(_check("bounded_outcome", subject,
+                          1.0 if b.get("outcome") == "escaped" else 0.0, 1.0, ">=",
+                          note=str(b.get("outcome")), case="bounded"))
     sh = d.get("step_halving")
     if sh is not None:  # recorded by `momsafe run` / `simulate --check-step`
         out.append(_check("convergence", subject, sh["relative_change"], STEP_HALVING_MAX,

@@ -47,9 +47,9 @@ STYLE = {
 }
 #: One colour per strategy case, everywhere.
 CASE_COLORS = {"adjust": "#1b7837", "none": "#b2182b", "no-compensator": "#e08214",
-               "safe-stop": "#2166ac"}
+               "safe-stop": "#2166ac", "bounded": "#762a83"}
 CASE_LABELS = {"adjust": "adjust (eq. 18)", "none": "none", "no-compensator": "no compensator",
-               "safe-stop": "safe stop"}
+               "safe-stop": "safe stop", "bounded": "bounded"}
 PASS_BG, FAIL_BG, HEAD_BG, NA_BG, WARN_BG = "#d9f0d3", "#f4a6a6", "#e0e0e0", "#f5f5f5", "#fde0c5"
 FAIL_FG, PASS_FG, WARN_FG = "#b2182b", "#1b7837", "#8c510a"
 LEFT, RIGHT = 0.09, 0.95
@@ -1001,7 +1001,7 @@ def observer_table_page(rows: list, part: str = "") -> Figure:
 
 #: Case names under the bar charts (CASE_LABELS, short enough to stand side by side).
 CASE_TICKS = {"adjust": "adjust", "none": "none", "no-compensator": "no\ncomp.",
-              "safe-stop": "safe\nstop"}
+              "safe-stop": "safe\nstop", "bounded": "bounded"}
 
 
 def _bar_chart(ax, rows, cases, key):
@@ -1075,6 +1075,8 @@ def strategy_page(rows: list, cases: list, l_index: float, part: str = "",
             when = num(r["adjust_engaged_s"])
         elif r["case"] == "safe-stop":
             when = num(r["safe_stop_s"]) if r["safe_stop_s"] is not None else "not triggered"
+        elif r["case"] == "bounded":
+            when = num(r.get("engaged_s")) if r.get("engaged_s") is not None else "not triggered"
         else:
             when = "—"
         cells.append([r["subject"], r["case"], num(r["peak_force_N"]),
@@ -1109,7 +1111,7 @@ def strategy_page(rows: list, cases: list, l_index: float, part: str = "",
 
 # -------------------------------------------------------------------------------- sweep
 
-def map_page(m: dict, kind: str, strategy: str | None = None) -> Figure:
+def map_page(m: dict, kind: str, strategy: str | None = None, title: str = "") -> Figure:
     """A page of the robustness map (docs/maps.md) on an A4 page: ``kind`` is ``summary``,
     ``delivered_over_L_index``, ``force_over_limit``, ``outcome`` or ``difference`` (of
     ``strategy`` against the map's first strategy)."""
@@ -1123,10 +1125,15 @@ def map_page(m: dict, kind: str, strategy: str | None = None) -> Figure:
     if kind == "summary":
         return MF.summary_page(spec, frame, **page)
     if kind == "outcome":
-        return MF.outcome_page(spec, frame, strategy, **page)
-    if kind == "difference":
-        return MF.difference_page(spec, frame, spec.strategies[0], strategy, **page)
-    return MF.metric_page(spec, frame, strategy, kind, **page)
+        fig = MF.outcome_page(spec, frame, strategy, **page)
+    elif kind == "difference":
+        fig = MF.difference_page(spec, frame, spec.strategies[0], strategy, **page)
+    else:
+        fig = MF.metric_page(spec, frame, strategy, kind, **page)
+    if title:  # the contents' title on the page (the report's verify looks for it)
+        fig.suptitle(f"{title}\n{spec.scenario}; black line: boundary of the safe region",
+                     fontsize=11)
+    return fig
 
 
 def sweep_page(df) -> Figure:
