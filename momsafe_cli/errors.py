@@ -8,6 +8,8 @@ Each class also subclasses the matching built-in so library callers can catch ei
 
 from __future__ import annotations
 
+import errno
+
 
 class MomsafeError(Exception):
     """Base class of all momsafe errors."""
@@ -67,6 +69,30 @@ class SimulationError(MomsafeError, RuntimeError):
 
 class StageMissingError(InputError):
     """A directory lacks the output of a stage that must run first (names the stage)."""
+
+
+class OutputError(MomsafeError, OSError):
+    """An output that cannot be written where it was asked to go. Exit code 1."""
+
+    exit_code = 1
+
+
+class DiskFullError(OutputError):
+    """No space left on the device (or over quota) while writing an output.
+
+    A run stops at once (every later item would fail the same way) and keeps everything it
+    finished; the same command resumes once space is freed.  ``errno`` is ``ENOSPC``.
+    """
+
+    def __init__(self, message: str, **where):
+        super().__init__(message, **where)
+        self.errno = errno.ENOSPC
+
+
+class RunLockedError(MomsafeError):
+    """Another ``momsafe run`` holds the output folder's lock (``--no-wait``). Exit code 1."""
+
+    exit_code = 1
 
 
 class PipelineFailed(MomsafeError):

@@ -19,13 +19,13 @@ Layout::
 
 The *fingerprint* lists every subject's subject.toml hash and every trial's source sha256.
 Re-ingesting sources with the same fingerprint leaves the file untouched (not even rewritten).
-Every write goes to a temporary file renamed onto the target (:func:`momsafe_cli.atomic.atomic_path`).
+Every write goes to a temporary file renamed onto the target
+(:func:`momsafe_cli.atomic.atomic_path`).
 """
 
 from __future__ import annotations
 
 import json
-import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -177,7 +177,7 @@ def stored_fingerprint(path) -> str | None:
         return str(h5.attrs.get("fingerprint", ""))
 
 
-def write_store(subjects, path, source: str = "") -> str:
+def write_store(subjects, path, source: str = "", *, overwrite: bool = False) -> str:
     """Write validated subjects to an HDF5 store, atomically.
 
     Parameters
@@ -188,6 +188,10 @@ def write_store(subjects, path, source: str = "") -> str:
         Store file (must not be under data/raw).
     source : str
         Where the subjects came from (recorded as an attribute).
+    overwrite : bool
+        Replace ``path`` even when it is not a momsafe store: only for a file the caller knows
+        momsafe wrote (a run folder's store, listed in its stamp) and that is now damaged.
+        Otherwise an existing file that is not a momsafe store is refused, never replaced.
 
     Returns
     -------
@@ -197,7 +201,8 @@ def write_store(subjects, path, source: str = "") -> str:
     """
     guard_not_raw(path)
     p = Path(path)
-    if p.exists() and (not p.is_file() or (_store_format(p) or (None,))[0] != STORE_FORMAT):
+    if p.exists() and not overwrite and \
+            (not p.is_file() or (_store_format(p) or (None,))[0] != STORE_FORMAT):
         raise IngestError("exists and is not a momsafe store; refusing to overwrite it "
                           "(choose another -o)", path=path)
     fp = fingerprint(subjects)

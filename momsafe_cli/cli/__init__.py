@@ -61,7 +61,10 @@ class LazyGroup(click.Group):
 
     def invoke(self, ctx):
         from momsafe_cli.errors import MomsafeError
+        from momsafe_cli.pipeline.executor import pin_numeric_threads
 
+        # Before any command imports numpy: results must not depend on the BLAS thread count.
+        pin_numeric_threads()
         try:
             return super().invoke(ctx)
         except MomsafeError as exc:
@@ -69,6 +72,23 @@ class LazyGroup(click.Group):
         except KeyboardInterrupt:
             raise _CleanError("interrupted; finished work is kept (outputs are written "
                               "atomically): run the same command again to resume", 130) from None
+        except OSError as exc:  # one the library did not name (e.g. an unreadable input)
+            raise _CleanError(*_os_error(exc)) from None
+
+
+def _os_error(exc: OSError) -> tuple[str, int]:
+    """One line and an exit code for an OSError: 2 for what the user gave (a path that cannot
+    be read or is missing), else 1."""
+    from momsafe_cli.atomic import is_disk_full
+
+    reason = "no space left on device" if is_disk_full(exc) else exc.strerror
+    if reason:
+        reason = reason[:1].lower() + reason[1:]
+        text = f"{exc.filename}: {reason}" if exc.filename else reason
+    else:
+        text = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+    user = (PermissionError, FileNotFoundError, IsADirectoryError, NotADirectoryError)
+    return text, 2 if isinstance(exc, user) else 1
 
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})

@@ -94,13 +94,18 @@ def _progress_factory():
               help="Exit 1 when a check of the report fails (default: exit 0 and print the "
                    "verdict).")
 @click.option("--json", "as_json", is_flag=True, help="Print the run record as JSON.")
+@click.option("--no-wait", is_flag=True,
+              help="Exit 1 at once if another run is using the output folder (default: wait "
+                   "for it, saying who it is).")
 def run(pipeline, out_dir, report_file, workers, executor, scheduler, force, dry_run, strict,
-        as_json):
+        as_json, no_wait):
     """Run a pipeline: ingest, fit, criteria, simulate (and sweep), report; print the verdict.
 
     Stages whose inputs, options and momsafe version are unchanged are reused; every rerun
     says why.  A failing subject or sweep point does not stop the others: the run ends with
-    the list of failures and exit code 1.  Killed runs resume where they stopped.  The report
+    the list of failures and exit code 1.  Killed runs, and runs stopped by a full disk, resume
+    where they stopped; a second run on the same output folder waits for the first (--no-wait:
+    exit 1 at once).  The report
     goes into the output folder as <pipeline name>.pdf unless [report] output or --report says
     otherwise; the last line is what its checks found.  Without PIPELINE, the project's
     pipelines/upper_arm_validation.toml (found from any folder inside the project).
@@ -128,7 +133,8 @@ def run(pipeline, out_dir, report_file, workers, executor, scheduler, force, dry
         click.echo(json.dumps(report.to_dict(), indent=1) if as_json else _status_table(report))
         return
     with Executor(executor, workers, scheduler) as ex:
-        report = runner.run(spec, out, ex, force=force, progress=_progress_factory())
+        report = runner.run(spec, out, ex, force=force, progress=_progress_factory(),
+                            wait=not no_wait)
     # The summary beside the PDF, whether the report ran now or was reused.
     summary = read_summary(report.report_path) if report.report_path else None
     if as_json:

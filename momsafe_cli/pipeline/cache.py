@@ -56,11 +56,18 @@ def make_key(inputs: dict, options: dict, version: str = __version__) -> str:
 
 @dataclass(frozen=True)
 class Decision:
-    """Whether a stage item must run, and why (a human-readable reason)."""
+    """Whether a stage item must run, and why (a human-readable reason).
+
+    ``stale``: the item's recorded outputs are known not to be those of its current inputs
+    (an input, option, code or version changed), so they must go if the item cannot run now.
+    Outputs that are merely missing, edited or forced to rerun are not stale.  ``key`` is None
+    when an input cannot be read (the key is then unknown).
+    """
 
     run: bool
     reason: str
-    key: str
+    key: str | None
+    stale: bool = False
 
 
 def _output_fingerprint(path: Path) -> dict | None:
@@ -114,21 +121,25 @@ class Cache:
     def decide(self, stage: str, item: str, inputs: dict, options: dict, outputs,
                force: bool = False) -> Decision:
         """Decide whether ``stage/item`` must run; ``outputs`` are the files it writes."""
-        key = make_key(inputs, options)
+        found = self._compare(stage, item, inputs, options, outputs)
         if force:
-            return Decision(True, "forced (--force)", key)
+            return Decision(True, "forced (--force)", found.key, found.stale)
+        return found
+
+    def _compare(self, stage: str, item: str, inputs: dict, options: dict, outputs) -> Decision:
+        key = make_key(inputs, options)
         stamp = self.read(stage, item)
         if stamp is None:
             return Decision(True, "no previous run", key)
         if stamp.get("version") != __version__:
             return Decision(True, f"momsafe version changed ({stamp.get('version')} -> "
-                                  f"{__version__})", key)
+                                  f"{__version__})", key, stale=True)
         reason = (_diff(stamp.get("inputs", {}), inputs, "input")
                   or _diff(stamp.get("options", {}), options, "option"))
         if reason:
-            return Decision(True, reason, key)
+            return Decision(True, reason, key, stale=True)
         if stamp.get("key") != key:
-            return Decision(True, "cache key changed", key)
+            return Decision(True, "cache key changed", key, stale=True)
         recorded = stamp.get("outputs", {})
         for out in outputs:
             rel = self._rel(out)
@@ -138,6 +149,14 @@ class Cache:
             if recorded.get(rel) != now:
                 return Decision(True, f"output {rel} changed since it was written", key)
         return Decision(False, "up to date", key)
+
+    def written(self, stage: str, item: str) -> list[Path]:
+        """The outputs the stamp of ``stage/item`` records: files momsafe wrote there."""
+        stamp = self.read(stage, item) or {}
+        outputs = stamp.get("outputs")
+        if not isinstance(outputs, dict):
+            return []
+        return [p if p.is_absolute() else self.out_dir / p for p in map(Path, outputs)]
 
     def record(self, stage: str, item: str, inputs: dict, options: dict, outputs) -> str:
         """Write the stamp of a finished item (after its outputs are in place); return its key."""

@@ -3,47 +3,170 @@
 A task is a top-level function and its arguments (picklable).  Every task is wrapped so that an
 exception becomes a failed :class:`Outcome` instead of stopping the batch; results come back in
 submission order whatever the executor, so outputs do not depend on how the work was spread.
+
+Every process that runs a task computes with one thread in the numeric libraries' pools
+(:func:`pin_numeric_threads`): a multithreaded BLAS sums in an order that depends on its thread
+count, which moves the fitted parameters at 1e-6 relative, so results would otherwise depend on
+the executor and the machine.  Parallelism comes from ``--workers``.  The local pool's workers
+exit when the process that started them dies (:func:`_worker_init`), and a worker that dies
+fails only the items it took down with it.
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import logging
+import os
+import signal
+import sys
+import threading
+import time
 import traceback
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from typing import Any
 
-from momsafe_cli.errors import ConfigError, MomsafeError
+from momsafe_cli.atomic import is_disk_full
+from momsafe_cli.errors import ConfigError, DiskFullError, MomsafeError
 
 log = logging.getLogger(__name__)
 
 EXECUTORS = ("local", "dask")
 
+#: Environment variables that size the numeric libraries' thread pools when they load.
+THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+#: The error of an item whose worker process died under it (or while it waited in the pool).
+WORKER_DIED = ("a worker process died (killed, or crashed in native code) before this item "
+               "finished; run again to retry it")
+
 
 @dataclass
 class Outcome:
-    """The result of one task: ``ok`` with ``value``, or not ok with a one-line ``error``."""
+    """The result of one task: ``ok`` with ``value``, or not ok with a one-line ``error``.
+
+    ``disk_full``: the task failed for lack of space, so the run stops (every other item would
+    fail the same way).
+    """
 
     ok: bool
     value: Any = None
     error: str | None = None
+    disk_full: bool = False
 
 
-def _ignore_sigint() -> None:
-    import signal
+_pinned_pid: int | None = None
 
+
+def pin_numeric_threads() -> None:
+    """One thread for BLAS/OpenMP/MKL in this process and the processes it starts.
+
+    Sets :data:`THREAD_VARS` (read when a library loads: the workers this process starts, and
+    numpy here if not imported yet) and limits the pools of libraries already loaded, through
+    threadpoolctl when installed, else by calling OpenBLAS, MKL and OpenMP directly.  Done once
+    per process.
+    """
+    global _pinned_pid
+    if _pinned_pid == os.getpid():
+        return
+    for var in THREAD_VARS:
+        os.environ[var] = "1"
+    if any(m in sys.modules for m in ("numpy", "scipy")):
+        try:
+            from threadpoolctl import threadpool_limits
+        except ImportError:
+            _limit_loaded_pools()
+        else:
+            threadpool_limits(1)
+    _pinned_pid = os.getpid()
+
+
+#: Shared-library name fragment -> functions that set its thread count (one argument).
+_THREAD_SETTERS = {
+    "openblas": ("openblas_set_num_threads", "openblas_set_num_threads64_",
+                 "scipy_openblas_set_num_threads", "scipy_openblas_set_num_threads64_"),
+    "mkl_rt": ("MKL_Set_Num_Threads",),
+    "gomp": ("omp_set_num_threads",),
+    "libomp": ("omp_set_num_threads",),
+    "iomp": ("omp_set_num_threads",),
+}
+
+
+def _limit_loaded_pools() -> None:
+    """Without threadpoolctl: one thread for the pools of the libraries loaded in this process
+    (found in /proc/self/maps; elsewhere the environment variables must do)."""
+    try:
+        with open("/proc/self/maps", encoding="utf-8", errors="replace") as fh:
+            libs = {line.split(None, 5)[5].strip() for line in fh if len(line.split(None, 5)) == 6}
+    except OSError:
+        return
+    for lib in sorted(libs):
+        base = os.path.basename(lib).lower()
+        names = [n for key, ns in _THREAD_SETTERS.items() if key in base for n in ns]
+        if not names or ".so" not in base:
+            continue
+        try:
+            handle = ctypes.CDLL(lib)
+        except OSError:
+            continue
+        for name in names:
+            setter = getattr(handle, name, None)
+            if setter is not None:
+                setter(ctypes.c_int(1))
+
+
+def _worker_init(parent_pid: int) -> None:
+    """Initializer of the local pool's workers: ignore Ctrl-C (the main process stops the run
+    between items), one numeric thread, and exit when the main process dies."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    pin_numeric_threads()
+    if not _die_with_parent():
+        threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True,
+                         name="momsafe-parent-watch").start()
+    if os.getppid() != parent_pid:  # it died before the request took effect
+        os._exit(1)
+
+
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> bool:
+    """Ask Linux to kill this process when its parent dies (``prctl(PR_SET_PDEATHSIG)``);
+    False where that is not available."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def _watch_parent(parent_pid: int, every: float = 1.0) -> None:
+    """Exit this worker once its parent is gone (it is then adopted: another parent PID)."""
+    while True:
+        time.sleep(every)
+        if os.getppid() != parent_pid:
+            os._exit(1)
 
 
 def _guarded(fn: Callable, args: tuple) -> Outcome:
+    pin_numeric_threads()
     try:
         return Outcome(True, fn(*args))
+    except DiskFullError as exc:
+        return Outcome(False, error=str(exc), disk_full=True)
     except MomsafeError as exc:
         return Outcome(False, error=str(exc))
     except Exception as exc:  # a bug or an unforeseen failure: keep the batch going
         log.debug("task failed:\n%s", traceback.format_exc())
+        if is_disk_full(exc):  # a write outside momsafe's atomic outputs
+            filename = getattr(exc, "filename", None)
+            where = f"{filename}: " if filename else ""
+            return Outcome(False, error=f"{where}no space left on device", disk_full=True)
         return Outcome(False, error=f"{type(exc).__name__}: {exc}")
 
 
@@ -58,11 +181,13 @@ class Executor:
         if scheduler and kind != "dask":
             raise ConfigError("--scheduler goes with --executor dask")
         self.kind, self.workers, self.scheduler = kind, workers, scheduler
-        self._pool = None
-        self._client = None
+        self._pool: ProcessPoolExecutor | None = None
+        self._client: Any = None
         self._stack = contextlib.ExitStack()
 
     def __enter__(self):
+        # Before any worker starts: they inherit the environment.
+        pin_numeric_threads()
         if self.kind == "dask":
             # Dask's INFO chatter only with -vv (momsafe's own logger at DEBUG).
             quiet = not logging.getLogger("momsafe_cli").isEnabledFor(logging.DEBUG)
@@ -86,10 +211,13 @@ class Executor:
                     silence_logs=logging.WARNING if quiet else logging.INFO))
                 self._client = self._stack.enter_context(Client(cluster))
         elif self.workers > 1:
-            # Workers ignore Ctrl-C: the main process stops the run between items.
-            self._pool = self._stack.enter_context(
-                ProcessPoolExecutor(self.workers, initializer=_ignore_sigint))
+            self._start_pool()
         return self
+
+    def _start_pool(self) -> None:
+        self._pool = self._stack.enter_context(
+            ProcessPoolExecutor(self.workers, initializer=_worker_init,
+                                initargs=(os.getpid(),)))
 
     def __exit__(self, *exc):
         self._stack.close()
@@ -99,7 +227,8 @@ class Executor:
         """Run ``fn(*args)`` for each args tuple, results in submission order.
 
         ``on_done(index, outcome)`` is called in this process as each task finishes (so that
-        finished work can be recorded at once, not at the end of the batch).
+        finished work can be recorded at once, not at the end of the batch).  If it raises,
+        the tasks not yet started are cancelled and the exception propagates.
         """
         def tick(i):
             if on_done is not None:
@@ -111,14 +240,32 @@ class Executor:
 
             futures = {self._client.submit(_guarded, fn, args, pure=False): i
                        for i, args in enumerate(arg_list)}
-            for fut in dask_completed(futures):
-                results[futures[fut]] = fut.result()
-                tick(futures[fut])
+            try:
+                for fut in dask_completed(futures):
+                    results[futures[fut]] = fut.result()
+                    tick(futures[fut])
+            except BaseException:
+                self._client.cancel(list(futures))
+                raise
         elif self._pool is not None:
             futures = {self._pool.submit(_guarded, fn, args): i for i, args in enumerate(arg_list)}
-            for fut in as_completed(futures):
-                results[futures[fut]] = fut.result()
-                tick(futures[fut])
+            broken = False
+            try:
+                for fut in as_completed(futures):
+                    try:
+                        results[futures[fut]] = fut.result()
+                    except BrokenProcessPool:
+                        broken = True
+                        results[futures[fut]] = Outcome(False, error=WORKER_DIED)
+                    tick(futures[fut])
+            except BaseException:
+                for fut in futures:
+                    fut.cancel()
+                raise
+            finally:
+                if broken:  # unusable from now on: the next batch gets a new pool
+                    log.warning("a worker process died; starting new workers")
+                    self._start_pool()
         else:
             for i, args in enumerate(arg_list):
                 results[i] = _guarded(fn, args)

@@ -6,9 +6,13 @@ upstream keys as inputs, so ``--dry-run`` can say exactly what would run and why
 run in order; the independent items of a stage go to the executor (process pool or Dask).
 
 Failure isolation: an item that fails (a bad subject, a diverging sweep point) is reported and its
-downstream items are skipped; the others go on.  Stale outputs of a failed or skipped item are
-removed so the report never shows results from an older input.  Outputs are written atomically
-and an item's stamp only after its outputs, so a run killed at any moment resumes cleanly.
+downstream items that would have to run are skipped; the others go on, and a downstream item
+whose outputs are up to date keeps them.  The stale outputs of a failed or skipped item (written
+by momsafe, for older inputs) are removed so the report never shows results from an older input;
+good outputs are never removed because something else failed.  Outputs are written atomically
+and an item's stamp only after its outputs, so a run killed at any moment resumes cleanly.  A
+full disk stops the run at once, keeping what finished.  One run at a time holds an output
+folder (:mod:`momsafe_cli.pipeline.lock`).
 """
 
 from __future__ import annotations
@@ -27,14 +31,21 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from momsafe_cli import layout
-from momsafe_cli.atomic import guard_not_raw, sha256_file, write_text_atomic
-from momsafe_cli.errors import ConfigError, InputError
+from momsafe_cli.atomic import (
+    guard_not_raw,
+    is_disk_full,
+    remove_temp_files,
+    sha256_file,
+    write_text_atomic,
+)
+from momsafe_cli.errors import ConfigError, DiskFullError, InputError
 from momsafe_cli.maps.grid import MapSpec
-from momsafe_cli.pipeline.cache import Cache, Decision, canonical_hash
-from momsafe_cli.pipeline.executor import Executor
+from momsafe_cli.pipeline.cache import STAMPS_DIR, Cache, Decision, canonical_hash
+from momsafe_cli.pipeline.executor import Executor, pin_numeric_threads
+from momsafe_cli.pipeline.lock import run_lock
 from momsafe_cli.pipeline.sources import fingerprint, reached_modules
 from momsafe_cli.pipeline.spec import PipelineSpec
-from momsafe_cli.rawdata import subject_dirs
+from momsafe_cli.rawdata import SUBJECT_FILE, subject_dirs, trial_files
 from momsafe_cli.report.build import build_report
 from momsafe_cli.stages.criteria import criteria as criteria_stage
 from momsafe_cli.stages.fit import fit_task
@@ -110,7 +121,12 @@ class RunReport:
 
 def select_subjects(spec: PipelineSpec) -> list[Path]:
     """Subject folders under the raw root whose names match the spec's glob."""
-    dirs = [d for d in subject_dirs(spec.raw) if fnmatch.fnmatch(d.name, spec.subjects)]
+    try:
+        found = subject_dirs(spec.raw)
+    except OSError as exc:
+        raise ConfigError(f"cannot read the raw data folder: {exc.strerror}",
+                          path=exc.filename or spec.raw) from None
+    dirs = [d for d in found if fnmatch.fnmatch(d.name, spec.subjects)]
     if not dirs:
         raise ConfigError(f"no subject folder under {spec.raw} matches {spec.subjects!r}",
                           path=spec.path)
@@ -118,10 +134,25 @@ def select_subjects(spec: PipelineSpec) -> list[Path]:
 
 
 def subject_hashes(folder: Path) -> dict:
-    """sha256 of every file the ingest reads in a subject folder (subject.toml, *.csv)."""
-    files = sorted(p for p in folder.iterdir()
-                   if p.is_file() and (p.name == "subject.toml" or p.suffix.lower() == ".csv"))
-    return {f"{folder.name}/{p.name}": sha256_file(p) for p in files}
+    """sha256 of every file the ingest reads in a subject folder (subject.toml and the trial
+    files, :func:`momsafe_cli.rawdata.trial_files`).
+
+    A file that cannot be read (or a folder that cannot be listed: ``<folder>/``) hashes to
+    None: the items that read it cannot be decided (:func:`_decide`), so they neither run nor
+    lose their outputs while it stays unreadable; the ingest rejects the subject and says why.
+    """
+    try:
+        toml = folder / SUBJECT_FILE
+        files = sorted([*([toml] if toml.is_file() else []), *trial_files(folder)])
+    except OSError:
+        return {f"{folder.name}/": None}
+    out: dict = {}
+    for p in files:
+        try:
+            out[f"{folder.name}/{p.name}"] = sha256_file(p)
+        except OSError:
+            out[f"{folder.name}/{p.name}"] = None
+    return out
 
 
 def _mc_seed(base: int, subject: str, index: int) -> int:
@@ -267,21 +298,35 @@ def _plan_map(spec: PipelineSpec, out: Path, items: list[Item]) -> None:
 
 
 def _decide(items: list[Item], cache: Cache, force: bool) -> None:
-    """Fill each item's decision; downstream inputs are the upstream keys (known in advance)."""
-    keys = {}
+    """Fill each item's decision; downstream inputs are the upstream keys (known in advance).
+
+    An input that could not be read (None) makes the item's key unknown (None), and so its
+    downstream items' keys: they must run, but nothing says their outputs are stale.
+    """
+    keys: dict[str, str | None] = {}
     for it in items:
         for dep in it.deps:
             it.inputs[dep] = keys[dep]
-        it.decision = cache.decide(it.stage, it.name.replace("/", "__"), it.inputs, it.options,
-                                   it.outputs, force=force)
+        unknown = sorted(k for k, v in it.inputs.items() if v is None)
+        if unknown:
+            what = unknown[0]
+            it.decision = Decision(True, f"input {what} cannot be read" if what not in keys
+                                   else f"input {what} unknown (its input cannot be read)", None)
+        else:
+            it.decision = cache.decide(it.stage, it.name.replace("/", "__"), it.inputs,
+                                       it.options, it.outputs, force=force)
         keys[it.id] = it.decision.key
         it.status = "would run" if it.decision.run else "up to date"
 
 
 def _remove_stale(it: Item, cache: Cache) -> None:
-    """Remove a failed or skipped item's old outputs (and folders left empty) and its stamp."""
+    """Remove a failed or skipped item's stale outputs (the files its stamp says momsafe wrote;
+    never a file momsafe did not write), folders left empty, and its stamp."""
+    ours = set(cache.written(it.stage, it.name.replace("/", "__")))
     for out in it.outputs:
         path = Path(out)
+        if path not in ours:
+            continue
         try:
             path.unlink(missing_ok=True)
             parent = path.parent
@@ -293,14 +338,41 @@ def _remove_stale(it: Item, cache: Cache) -> None:
     cache.forget(it.stage, it.name.replace("/", "__"))
 
 
-def _clean_temp_files(out: Path) -> int:
-    """Remove temporary files a killed run left behind (``.<name>.<random>.tmp``)."""
-    n = 0
-    if out.is_dir():
-        for p in out.rglob(".*.tmp"):
-            p.unlink(missing_ok=True)
-            n += 1
-    return n
+def _clean_temp_files(out: Path, items: list[Item]) -> int:
+    """Remove the temporary files a killed run left behind (:func:`momsafe_cli.atomic.
+    is_temp_name`), only where this run writes: in the run's own subfolders (``fits/``,
+    ``sims/``, ``.momsafe/``, ...) those of any output; in the output folder itself and outside
+    it (the report's folder) only those of this run's outputs' names."""
+    by_folder: dict[Path, set | None] = {out / STAMPS_DIR.parts[0]: None}
+    outputs = [Path(o) for it in items for o in it.outputs]
+    for path in [*outputs, out / layout.PIPELINE_RECORD, out / layout.FAILURES_RECORD]:
+        parent = path.parent
+        if out in parent.parents:  # a subfolder of the run: momsafe's own (layout)
+            by_folder[out / parent.relative_to(out).parts[0]] = None
+        elif by_folder.get(parent, set()) is not None:
+            by_folder.setdefault(parent, set()).add(path.name)  # type: ignore[union-attr]
+    return sum(remove_temp_files(folder, names, recursive=names is None)
+               for folder, names in by_folder.items() if folder.is_dir())
+
+
+def _check_out_dir(spec: PipelineSpec, out: Path) -> None:
+    """Refuse an output folder inside, equal to or above the raw tree, or a report inside it:
+    the run writes and cleans up there, and raw data is read-only (whatever its folder's
+    name; :func:`momsafe_cli.atomic.guard_not_raw` knows only ``data/raw``)."""
+    raw = spec.raw.resolve()
+    out = out.resolve()
+    named = (f" (the default out/<name> of [pipeline] name = {spec.name!r})"
+             if out == spec.default_out.resolve() else "")
+    if out == raw or raw in out.parents:
+        raise InputError(f"the output folder{named} is inside the raw data {raw}; choose one "
+                         "outside it", path=out)
+    if out in raw.parents:
+        raise InputError(f"the output folder{named} contains the raw data {raw}; choose a "
+                         "folder that does not (e.g. --out-dir out/NAME)", path=out)
+    report = spec.report_path(out)
+    if report is not None and raw in Path(report).resolve().parents:
+        raise InputError(f"the report would be written inside the raw data {raw}; choose "
+                         "another [report] output or --report", path=report)
 
 
 def status(spec: PipelineSpec, out_dir, force: bool = False, read_source=None) -> RunReport:
@@ -309,13 +381,14 @@ def status(spec: PipelineSpec, out_dir, force: bool = False, read_source=None) -
     ``read_source`` is passed to :func:`plan` (tests edit modules in memory).
     """
     out = Path(out_dir)
+    _check_out_dir(spec, out)
     items = plan(spec, out, read_source)
     _decide(items, Cache(out), force)
     return RunReport(out, items, spec.report_path(out))
 
 
 def run(spec: PipelineSpec, out_dir, executor, force: bool = False,
-        progress: Callable | None = None) -> RunReport:
+        progress: Callable | None = None, wait: bool = True) -> RunReport:
     """Run the pipeline; returns the report (failures are in it, not raised).
 
     Parameters
@@ -323,26 +396,48 @@ def run(spec: PipelineSpec, out_dir, executor, force: bool = False,
     spec : PipelineSpec
         The validated pipeline.
     out_dir : path-like
-        Output directory (never under data/raw).
+        Output directory (never under data/raw, never holding or inside the raw tree).
     executor : momsafe_cli.pipeline.executor.Executor
         An entered executor.
     force : bool
         Recompute everything.
     progress : callable, optional
         ``progress(stage, total)`` returns a context manager with an ``update(n)`` method.
+    wait : bool
+        Wait while another run holds ``out_dir``; False raises
+        :class:`~momsafe_cli.errors.RunLockedError` at once.
+
+    Raises
+    ------
+    DiskFullError
+        No space left: the run stopped; every finished item is kept and the same call resumes.
     """
     out = guard_not_raw(out_dir)
+    _check_out_dir(spec, out)
+    pin_numeric_threads()  # the fits and simulations run in this process too
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
+        if is_disk_full(exc):
+            raise DiskFullError("no space left on device", path=out_dir) from None
         raise InputError(f"cannot create the output directory: {exc.strerror}",
                          path=out_dir) from None
-    removed = _clean_temp_files(out)
+    try:
+        with run_lock(out, wait=wait):
+            return _run_locked(spec, out, executor, force, progress)
+    except DiskFullError as exc:
+        raise DiskFullError(f"{exc.message}; free some space and run again: finished items "
+                            "are kept and the run resumes", path=exc.path) from None
+
+
+def _run_locked(spec, out, executor, force, progress) -> RunReport:
+    cache = Cache(out)
+    items = plan(spec, out)  # after taking the lock: a run that held it has stamped its work
+    _decide(items, cache, force)
+    removed = _clean_temp_files(out, items)
     if removed:
         log.info("removed %d temporary files left by an interrupted run", removed)
-    cache = Cache(out)
-    items = plan(spec, out)
-    _decide(items, cache, force)
+    _allow_store_rebuild(items, cache)
     write_text_atomic(out / layout.PIPELINE_RECORD, json.dumps(
         {"name": spec.name, "pipeline_file": spec.path.name, "raw": spec.raw.name,
          "subjects": spec.subjects, "fit": {"model": spec.fit_model,
@@ -352,6 +447,15 @@ def run(spec: PipelineSpec, out_dir, executor, force: bool = False,
         sort_keys=True))
     with _interrupt_guard() as interrupted:
         return _run_stages(spec, out, items, cache, executor, force, progress, interrupted)
+
+
+def _allow_store_rebuild(items: list[Item], cache: Cache) -> None:
+    """The ingest replaces a store momsafe wrote (its stamp says so) even when it is no longer
+    a momsafe store (damaged); a file it did not write stays refused."""
+    it = next(it for it in items if it.stage == "ingest")
+    store = Path(it.outputs[0])
+    if it.decision is not None and it.decision.run and store in cache.written(it.stage, it.name):
+        it.task = functools.partial(ingest_stage, overwrite=True)
 
 
 @contextlib.contextmanager
@@ -393,14 +497,18 @@ def _run_stages(spec, out, items, cache, executor, force, progress, interrupted)
         todo = []
         for it in stage_items:
             bad = [d for d in it.deps + it.after if by_id[d].status in ("failed", "skipped")]
-            if stage == "fit" and it.name in failed_ingest(by_id):
-                bad.append(f"ingest of {it.name}: {failed_ingest(by_id)[it.name]}")
+            rejected = stage == "fit" and it.name in failed_ingest(by_id)
+            if rejected:
+                bad.insert(0, f"ingest of {it.name}: {failed_ingest(by_id)[it.name]}")
             if stage == "report":
                 _record_failures(items, out)
                 _redecide_report(it, by_id, cache, force)
-            elif bad:
+            elif rejected or (bad and it.decision.run):
+                # Up-to-date outputs of a failed upstream's key stay valid: only a rejected
+                # subject, or an item that had to run, is skipped.
                 it.status, it.message = "skipped", f"upstream failed: {bad[0]}"
-                _remove_stale(it, cache)
+                if it.decision.stale:
+                    _remove_stale(it, cache)
                 continue
             if not it.decision.run:
                 it.status = "reused"
@@ -443,7 +551,10 @@ def _finish(it: Item, outcome, cache: Cache) -> None:
     else:
         it.status, it.message = "failed", outcome.error
         log.info("%s: failed: %s", it.id, outcome.error)
-        _remove_stale(it, cache)
+        if outcome.disk_full:  # stop the run; the item's outputs are untouched (atomic)
+            raise DiskFullError(str(outcome.error))
+        if it.decision is not None and it.decision.stale:
+            _remove_stale(it, cache)
 
 
 def _wrote(it: Item) -> str:

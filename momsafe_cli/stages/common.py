@@ -5,7 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from momsafe_cli.errors import FitError, InputError
+from momsafe_cli.errors import FitError, IngestError, InputError
+from momsafe_cli.rawdata import SUBJECT_FILE, read_subject_dirs, trial_files
 
 
 @dataclass
@@ -41,3 +42,23 @@ class StageReport:
         if all(isinstance(exc, FitError) for _, exc in self.failures):
             raise FitError(msg)
         raise InputError(msg)
+
+
+def read_subjects(dirs) -> tuple[list, list]:
+    """:func:`momsafe_cli.rawdata.read_subject_dirs`, with a folder that cannot be listed or a
+    file that cannot be opened (permissions) rejecting its subject, not stopping them all."""
+    readable, failures = [], []
+    for d in map(Path, dirs):
+        try:
+            for p in [d / SUBJECT_FILE, *trial_files(d)]:
+                with open(p, "rb"):
+                    pass
+        except FileNotFoundError:
+            readable.append(d)  # the reader says what is missing
+        except OSError as exc:
+            why = (exc.strerror or str(exc)).lower()
+            failures.append((str(d), IngestError(f"cannot read: {why}", path=exc.filename or d)))
+        else:
+            readable.append(d)
+    subjects, more = read_subject_dirs(readable)
+    return subjects, failures + more

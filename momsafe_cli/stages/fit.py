@@ -16,8 +16,8 @@ import h5py
 from momsafe_cli.atomic import guard_not_raw, write_text_atomic
 from momsafe_cli.errors import InputError, MomsafeError
 from momsafe_cli.layout import FIT_NAME, FITS_DIR
-from momsafe_cli.rawdata import is_store, scan_subjects
-from momsafe_cli.stages.common import StageReport
+from momsafe_cli.rawdata import is_store, subject_dirs
+from momsafe_cli.stages.common import StageReport, read_subjects
 from momsafe_cli.store import read_store
 from momsafe_cli.tissue.fit import MODELS, fit_subject
 
@@ -78,12 +78,15 @@ def fit(source, out_dir=None, *, folder: str | None = None, model: str = "ode",
     out_dir = Path(out_dir) if out_dir is not None else default_fits_dir(source)
     if write:
         guard_not_raw(out_dir)
+    failures: list = []
     if folder is not None:
         if not is_store(source):
             raise InputError("selecting a subject by folder needs a store", path=source)
-        subjects, failures = _store_subject_by_folder(source, folder), []
+        subjects = _store_subject_by_folder(source, folder)
+    elif is_store(source):
+        subjects = read_store(source)
     else:
-        subjects, failures = scan_subjects(source)
+        subjects, failures = read_subjects(subject_dirs(source))
     report = StageReport(failures=list(failures))
     log.info("read %d subject(s) from %s%s; fitting model %s with %s", len(subjects), source,
              f" ({len(failures)} unreadable)" if failures else "", model,

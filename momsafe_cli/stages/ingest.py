@@ -8,8 +8,8 @@ from pathlib import Path
 
 from momsafe_cli.atomic import guard_not_raw
 from momsafe_cli.errors import InputError
-from momsafe_cli.rawdata import is_store, read_subject_dirs, subject_dirs
-from momsafe_cli.stages.common import StageReport
+from momsafe_cli.rawdata import is_store, subject_dirs
+from momsafe_cli.stages.common import StageReport, read_subjects
 from momsafe_cli.store import write_store
 
 #: Default store when ``ingest`` gets no output.
@@ -18,7 +18,7 @@ DEFAULT_STORE = Path("out") / "store.h5"
 log = logging.getLogger(__name__)
 
 
-def ingest(raw, out=None, *, check: bool = False) -> StageReport:
+def ingest(raw, out=None, *, check: bool = False, overwrite: bool = False) -> StageReport:
     """Validate raw subjects and write them to an HDF5 store.
 
     Over several subjects a bad one does not stop the others: the good ones are written and the
@@ -33,6 +33,9 @@ def ingest(raw, out=None, *, check: bool = False) -> StageReport:
         Store path (default ``out/store.h5``); never inside the raw data it reads.
     check : bool
         Validate only; write nothing.
+    overwrite : bool
+        Replace ``out`` even if it is not a momsafe store (the runner, for a store its stamp
+        says momsafe wrote, now damaged); see :func:`momsafe_cli.store.write_store`.
 
     Returns
     -------
@@ -48,7 +51,7 @@ def ingest(raw, out=None, *, check: bool = False) -> StageReport:
             raise InputError("ingest reads raw data (subject folders), not a store", path=raw)
         dirs, root = subject_dirs(raw), Path(raw)
     started = time.perf_counter()
-    subjects, failures = read_subject_dirs(dirs)
+    subjects, failures = read_subjects(dirs)
     log.info("read %d subject(s), %d trial(s) from %s%s in %.2f s", len(subjects),
              sum(len(s.trials) for s in subjects), root,
              f" ({len(failures)} rejected)" if failures else "", time.perf_counter() - started)
@@ -66,7 +69,7 @@ def ingest(raw, out=None, *, check: bool = False) -> StageReport:
         raise InputError("the store would be written inside the raw data it reads; choose an "
                          "output outside it", path=target)
     started = time.perf_counter()
-    report.status = write_store(subjects, target, source=str(root))
+    report.status = write_store(subjects, target, source=str(root), overwrite=overwrite)
     report.written.append(target)
     log.info("store %s %s in %.2f s", target,
              "left unchanged (same inputs)" if report.status == "unchanged" else "written",
