@@ -105,7 +105,8 @@ def test_warm_rerun_recomputes_nothing(small):
     again = _run(spec, out)
     assert set(_statuses(again).values()) == {"reused"}
     after = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()}
-    changed = [p for p in after if before.get(p) != after[p] and p.name != "pipeline.json"]
+    bookkeeping = {"pipeline.json", "lock"}  # the run's record and its lock (.momsafe/lock)
+    changed = [p for p in after if before.get(p) != after[p] and p.name not in bookkeeping]
     assert changed == []
 
 
