@@ -116,7 +116,8 @@ def test_warm_rerun_recomputes_nothing(study):
     spec, out = study.spec, study.out
     before = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()}
     again = _run(spec, out)
-    assert set(_statuses(again).values()) == {"reused"}
+    assert set(_statuses(again).values()) == {"reused"}, \
+        {it.id: it.decision.reason for it in again.items if it.status != "reused"}
     after = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()}
     bookkeeping = {"pipeline.json", "lock"}  # the run's record and its lock (.momsafe/lock)
     changed = [p for p in after if before.get(p) != after[p] and p.name not in bookkeeping]

@@ -10,6 +10,7 @@ from momsafe_cli.errors import ConfigError
 from momsafe_cli.pipeline.cache import Cache
 from momsafe_cli.pipeline.executor import Executor
 from momsafe_cli.pipeline.spec import load_spec
+from momsafe_cli.sim.config import CASES
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -26,7 +27,7 @@ def test_minimal_spec_defaults(tmp_path):
     spec = load_spec(_write(tmp_path, "[pipeline]\nname = 'x'\n"))
     assert spec.root == tmp_path.resolve()
     assert spec.raw == (tmp_path / "data/raw").resolve()
-    assert spec.cases == ("adjust", "none", "no-compensator", "safe-stop")
+    assert spec.cases == tuple(CASES)   # every case, bounded included
     assert spec.criteria["body_region"] == "upper_arm_elbow"
     assert spec.report_path(tmp_path / "out") == (tmp_path / "out/x.pdf").resolve()
     assert not spec.has_sweep and spec.sweep_points() == []

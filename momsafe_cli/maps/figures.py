@@ -16,6 +16,7 @@ import pandas as pd  # noqa: E402
 from matplotlib.backends.backend_pdf import PdfPages  # noqa: E402
 from matplotlib.colors import BoundaryNorm, ListedColormap, TwoSlopeNorm  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.layout_engine import ConstrainedLayoutEngine  # noqa: E402
 
 from momsafe_cli.atomic import atomic_path  # noqa: E402
 from momsafe_cli.maps.axes import Axis  # noqa: E402
@@ -121,9 +122,8 @@ def _page(spec: MapSpec, title: str, fill, size=PAGE,
     n = len(panels)
     cols = min(n, 3 if size[0] > size[1] else 2)
     rows = int(np.ceil(n / cols))
-    fig = Figure(figsize=size, layout="constrained")
-    if margin:
-        fig.get_layout_engine().set(rect=(0.0, margin, 1.0, 1.0 - 2 * margin))
+    engine = ConstrainedLayoutEngine(rect=(0.0, margin, 1.0, 1.0 - 2 * margin))
+    fig = Figure(figsize=size, layout=engine)
     axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False)).ravel()
     mappable = None
     for ax, (sub, k) in zip(axes, panels):

@@ -420,7 +420,7 @@ def _map_pages(m: dict) -> list:
     from momsafe_cli.report.render import PageSpec
 
     strategies = m["spec"]["strategies"]
-    pages = [("Robustness map", ("summary", None))]
+    pages = [("Robustness map", ("summary", ""))]
     for s in strategies:
         pages += [(f"Robustness map: delivered momentum — {s}", ("delivered_over_L_index", s)),
                   (f"Robustness map: peak force — {s}", ("force_over_limit", s)),

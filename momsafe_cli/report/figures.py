@@ -1111,7 +1111,7 @@ def strategy_page(rows: list, cases: list, l_index: float, part: str = "",
 
 # -------------------------------------------------------------------------------- sweep
 
-def map_page(m: dict, kind: str, strategy: str | None = None, title: str = "") -> Figure:
+def map_page(m: dict, kind: str, strategy: str = "", title: str = "") -> Figure:
     """A page of the robustness map (docs/maps.md) on an A4 page: ``kind`` is ``summary``,
     ``delivered_over_L_index``, ``force_over_limit``, ``outcome`` or ``difference`` (of
     ``strategy`` against the map's first strategy)."""
@@ -1121,15 +1121,16 @@ def map_page(m: dict, kind: str, strategy: str | None = None, title: str = "") -
 
     spec = MapSpec.from_dict(m["spec"])
     frame = map_frame(spec, m["rows"])
-    page = {"size": A4, "margin": 0.03}
+    margin = 0.03
     if kind == "summary":
-        return MF.summary_page(spec, frame, **page)
+        return MF.summary_page(spec, frame, size=A4, margin=margin)
     if kind == "outcome":
-        fig = MF.outcome_page(spec, frame, strategy, **page)
+        fig = MF.outcome_page(spec, frame, strategy, size=A4, margin=margin)
     elif kind == "difference":
-        fig = MF.difference_page(spec, frame, spec.strategies[0], strategy, **page)
+        fig = MF.difference_page(spec, frame, spec.strategies[0], strategy, size=A4,
+                                 margin=margin)
     else:
-        fig = MF.metric_page(spec, frame, strategy, kind, **page)
+        fig = MF.metric_page(spec, frame, strategy, kind, size=A4, margin=margin)
     if title:  # the contents' title on the page (the report's verify looks for it)
         fig.suptitle(f"{title}\n{spec.scenario}; black line: boundary of the safe region",
                      fontsize=11)
