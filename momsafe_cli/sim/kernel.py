@@ -755,12 +755,6 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_nois
         elif abs(s2) > ELBOW_FLIP_SIN:
             flip_armed = True
             flip_sign = 1.0 if s2 > 0.0 else -1.0
-        if monitor:
-            ft1, ft2 = torque_filter_rate(tf1, tf2, tc1, tc2, ko1, ko2)
-            tf1 += dt * ft1
-            tf2 += dt * ft2
-            if triggered:
-                sr += dt * dsr
         if residual:
             oq1, oq2 = residual_rate(tc1, tc2, dk1, dk2, gm1, gm2, ro1, ro2)
             oi1 += dt * oq1
@@ -780,6 +774,12 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_nois
             yh += dt * yhd
             ix += dt * exo
             iy += dt * eyo
+        if monitor:                               # after the fit: it pairs r and τ_f at t_k
+            ft1, ft2 = torque_filter_rate(tf1, tf2, tc1, tc2, ko1, ko2)
+            tf1 += dt * ft1
+            tf2 += dt * ft2
+            if triggered:
+                sr += dt * dsr
         z1 += dt * tr1
         z2 += dt * tr2
         iex += dt * ex
