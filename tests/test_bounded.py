@@ -54,7 +54,17 @@ def _meets(res, limit):
     assert s["final_force_N"] < 0.5
     assert s["max_retreat_mm"] <= 50.0
     assert s["engaged_s"] is None or s["engaged_s"] >= s["first_contact_s"]
-    assert d["contact_detected_s"] >= s["first_contact_s"]
+    # (a gentle bump may stay below the detection threshold: never detected, never clamped)
+    assert d["contact_detected_s"] is None or d["contact_detected_s"] >= s["first_contact_s"]
+
+
+def test_a_clamp_below_the_detection_threshold_is_not_seen():
+    """The limit of docs/model.md §9.5: Table I × 0.1 holds 1.1 N, below `contact_on` (about
+    2.5 N at the end effector): never detected, the momentum grows past L_index."""
+    res = _run("paper-clamp", 0.1)
+    assert res.diagnostics["contact_detected_s"] is None
+    assert res.summary["outcome"] == "clamped"
+    assert res.summary["peak_contact_momentum_Ns"] > L_INDEX
 
 
 # --------------------------------------------------------------------- the target table
