@@ -447,3 +447,27 @@ def test_pinocchio_is_in_the_verify_extra_only():
     assert any(d.startswith("pin") for d in extras["verify"])
     assert "pip install --quiet '.[test,verify]'" in (REPO / ".ci" / "run").read_text()
     assert "pip install '.[test]' && python -m pytest" in (REPO / "README.md").read_text()
+
+
+def test_report_progress_counts_pages():
+    """The report is one item of many pages: its bar counts the pages as they are drawn."""
+    from momsafe_cli.pipeline.runner import PageProgress
+
+    seen = []
+
+    class Bar:
+        def update(self, n):
+            seen.append(n)
+
+    opened = []
+
+    def factory(name, total):
+        import contextlib
+
+        opened.append((name, total))
+        return contextlib.nullcontext(Bar())
+
+    p = PageProgress(factory)
+    for done in range(1, 5):
+        p(done, 4)
+    assert opened == [("pages", 4)] and seen == [1, 1, 1, 1]

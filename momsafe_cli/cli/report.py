@@ -46,7 +46,7 @@ def report(run_dir, out, title, as_json, strict):
     if out is None:
         out = str(default_report_path(run_dir))
     log.info("report: reading the run in %s", run_dir)
-    summary = build_report(run_dir, out, title=title)
+    summary = build_report(run_dir, out, title=title, progress=_page_bar())
     o = summary["outputs"]
     log.info("report: %d subjects, %d checks; wrote %s, %s and %s in %.1f s",
              len(summary["subjects"]), len(summary["checks"]), o["pdf"], o["summary_json"],
@@ -61,3 +61,21 @@ def report(run_dir, out, title, as_json, strict):
         click.echo(f"verdict: {verdict_line(summary)}")
     if strict and not all_passed(summary):
         raise SystemExit(1)
+
+
+def _page_bar():
+    """A progress bar of the pages drawn (on a terminal; none with -q)."""
+    import contextlib
+
+    from tqdm import tqdm
+
+    from momsafe_cli.cli.options import progress_kwargs
+    from momsafe_cli.pipeline.runner import PageProgress
+
+    @contextlib.contextmanager
+    def bar(name, total):
+        with tqdm(total=total, desc=name, unit="page", **progress_kwargs()) as b:
+            yield b
+
+    return PageProgress(bar)
+

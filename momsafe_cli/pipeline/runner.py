@@ -29,6 +29,7 @@ import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from momsafe_cli import layout
 from momsafe_cli.atomic import (
@@ -519,6 +520,9 @@ def _run_stages(spec, out, items, cache, executor, force, progress, interrupted)
             log.info("%s: running %d of %d", stage, len(todo), len(stage_items))
             local = [it for it in todo if it.local]
             remote = [it for it in todo if not it.local]
+            if stage == "report" and progress is not None:
+                for it in todo:  # one item of many pages: the bar counts the pages
+                    it.task = functools.partial(it.task, progress=PageProgress(progress))
             bar_cm = progress(stage, len(todo)) if progress else contextlib.nullcontext()
             with bar_cm as bar:
                 for batch, ex in ((local, Executor("local", 1)), (remote, executor)):
@@ -526,6 +530,28 @@ def _run_stages(spec, out, items, cache, executor, force, progress, interrupted)
                            functools.partial(_finished, batch, cache, bar, interrupted))
         seconds[stage] = round(time.perf_counter() - started, 3)
     return RunReport(out, items, spec.report_path(out), seconds)
+
+
+class PageProgress:
+    """``progress(done, total)`` of :func:`~momsafe_cli.report.build.build_report` shown as a
+    bar of pages (``factory(name, total)`` as for stages), opened at the first page."""
+
+    def __init__(self, factory: Callable, name: str = "pages"):
+        self.factory, self.name = factory, name
+        self._cm: Any = None
+        self._bar: Any = None
+        self._done = 0
+
+    def __call__(self, done: int, total: int) -> None:
+        if self._bar is None:
+            self._cm = self.factory(self.name, total)
+            self._bar = self._cm.__enter__()
+        self._bar.update(done - self._done)
+        self._done = done
+        if done >= total:
+            self._cm.__exit__(None, None, None)
+            self._bar = None
+            self._done = 0
 
 
 def _finished(batch: list, cache: Cache, bar, interrupted, index: int, outcome) -> None:
