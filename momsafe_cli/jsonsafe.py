@@ -25,8 +25,12 @@ def json_ready(v):
     dict keys -> str, recursively (what ``json.dumps(..., allow_nan=False)`` accepts)."""
     if isinstance(v, dict):
         return {str(k): json_ready(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple, np.ndarray)):
+    if isinstance(v, np.ndarray):
+        return json_ready(v.tolist())
+    if isinstance(v, (list, tuple)):
         return [json_ready(x) for x in v]
+    if isinstance(v, np.generic) and not isinstance(v, (np.bool_, np.integer, np.floating)):
+        return v.item()  # numpy strings and the like
     if isinstance(v, (bool, np.bool_)):
         return bool(v)
     if isinstance(v, (int, np.integer)):

@@ -23,12 +23,10 @@ import math
 
 import numpy as np
 
+from momsafe_cli.jsonsafe import finite_or_none
+
 #: Longest lag searched [s].
 MAX_LAG_S = 0.5
-
-
-def _finite(v):
-    return None if v is None or not math.isfinite(float(v)) else float(v)
 
 
 @functools.lru_cache(maxsize=16)    # one gain pair and record step per study: compute it once
@@ -172,8 +170,8 @@ def observer_metrics(run) -> tuple[dict, np.ndarray]:
     eq16 = eq16_prediction(t, l_ext, k1, k2)
     t_c = run.diagnostics.get("first_contact_s")
     out = {
-        "rms_error_Ns": _finite(run.summary.get("observer_rms_error_Ns")),
-        "peak_error_Ns": _finite(run.diagnostics.get("observer_peak_error_Ns")),
+        "rms_error_Ns": finite_or_none(run.summary.get("observer_rms_error_Ns")),
+        "peak_error_Ns": finite_or_none(run.diagnostics.get("observer_peak_error_Ns")),
         "contact_rms_error_Ns": None, "contact_peak_error_Ns": None,
         "contact_eq16_rms_Ns": None, "contact_eq16_peak_Ns": None,
         "lag_measured_s": None, "lag_eq16_s": float(k2[0]) / float(k1[0]),

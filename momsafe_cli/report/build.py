@@ -26,6 +26,7 @@ import numpy as np
 
 from momsafe_cli import __version__
 from momsafe_cli.errors import InputError
+from momsafe_cli.jsonsafe import json_ready
 
 REPORT_FORMAT = "momsafe-report/1"
 DEFAULT_TITLE = "momsafe validation report"
@@ -75,18 +76,6 @@ def software_versions() -> dict:
         except md.PackageNotFoundError:
             out[name] = "not installed"
     return out
-
-
-def _clean(v):
-    if isinstance(v, dict):
-        return {str(k): _clean(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_clean(x) for x in v]
-    if hasattr(v, "item") and not isinstance(v, (str, bytes)):
-        v = v.item()
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v
 
 
 # --------------------------------------------------------------------------- summary pieces
@@ -270,7 +259,7 @@ def build_summary(data) -> tuple[dict, dict]:
             "final_force_N": {"min": float(df["final_force_N"].min()),
                               "max": float(df["final_force_N"].max())}
             if "final_force_N" in df else None}
-    return _clean(summary), {"series": series, "eq16": eq16}
+    return json_ready(summary), {"series": series, "eq16": eq16}
 
 
 def summary_csv(summary: dict) -> str:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -11,6 +10,7 @@ import numpy as np
 
 from momsafe_cli.atomic import atomic_path, write_text_atomic
 from momsafe_cli.errors import InputError
+from momsafe_cli.jsonsafe import json_ready  # noqa: F401  (re-exported: sim.result.json_ready)
 from momsafe_cli.sim.kernel import SIGNALS
 
 #: Version of the run-file layout.
@@ -26,21 +26,6 @@ SUMMARY_KEYS = ("scenario", "strategy", "compensator", "L_index_Ns",
                 "peak_contact_momentum_per_axis_Ns", "criterion_met", "force_limit_N",
                 "force_criterion_met", "max_retreat_mm", "environment", "tissue_scale",
                 "body_region")
-
-
-def json_ready(v):
-    """NaN -> None, numpy scalars -> Python (JSON-ready)."""
-    if isinstance(v, (list, tuple)):
-        return [json_ready(x) for x in v]
-    if isinstance(v, dict):
-        return {k: json_ready(x) for k, x in v.items()}
-    if isinstance(v, (np.floating, float)):
-        return None if math.isnan(v) else float(v)
-    if isinstance(v, np.integer):
-        return int(v)
-    if isinstance(v, np.bool_):
-        return bool(v)
-    return v
 
 
 @dataclass

@@ -34,6 +34,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from momsafe_cli.errors import ConfigError, FitError, InputError
+from momsafe_cli.jsonsafe import json_ready
 from momsafe_cli.tissue.model import (
     DEFAULT_EXPONENTS,
     PARAM_NAMES,
@@ -203,17 +204,7 @@ class FitResult:
 
     def to_json(self) -> str:
         """fit.json text (strict JSON: a non-finite number is written as null)."""
-        return json.dumps(_finite_or_none(self.to_dict()), indent=2, allow_nan=False) + "\n"
-
-
-def _finite_or_none(obj):
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite_or_none(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite_or_none(v) for v in obj]
-    return obj
+        return json.dumps(json_ready(self.to_dict()), indent=2, allow_nan=False) + "\n"
 
 
 def _ci_from_log(x: np.ndarray, se: np.ndarray) -> dict:
