@@ -13,17 +13,17 @@ RAW = Path(__file__).resolve().parents[1] / "data" / "raw"
 
 
 def make_run_dir(run_dir, subjects=("S01",), *, region="upper_arm_elbow", contact="transient",
-                 velocity=0.25, l_index=None, cases=None, duration=None):
+                 velocity=0.25, l_index=None, cases=None, duration=None, scenario=None):
     """Write RUN_DIR/{store.h5, fits/, criteria.json, sims/} for ``subjects`` of the bundled data.
 
     ``l_index`` (N*s) replaces the criterion derived from the body region (the record then says
-    so, as the batch runner writes it).
+    so, as the batch runner writes it).  ``scenario`` names another scenario than the paper's.
     """
     from momsafe_cli.criteria import criteria
     from momsafe_cli.layout import criteria_path, fit_path, sim_path
     from momsafe_cli.sim import SimConfig, simulate
     from momsafe_cli.sim.config import CASES
-    from momsafe_cli.sim.scenario import paper_clamp
+    from momsafe_cli.sim.scenario import get_scenario, paper_clamp
     from momsafe_cli.stages.fit import fit as run_fit
     from momsafe_cli.stages.ingest import ingest as run_ingest
     from momsafe_cli.tissue.fit import load_fit_json
@@ -44,7 +44,8 @@ def make_run_dir(run_dir, subjects=("S01",), *, region="upper_arm_elbow", contac
                 "source": "L_index given directly", "inputs": {"l_index_Ns": list(li)}}
     criteria_path(run_dir).write_text(json.dumps(crit, indent=2) + "\n")
     kw = {} if duration is None else {"duration": duration}
-    sc = paper_clamp(approach_speed=velocity, **kw)
+    sc = (paper_clamp(approach_speed=velocity, **kw) if scenario is None
+          else get_scenario(scenario, approach_speed=velocity, **kw))
     for s in subjects:
         params, _doc = load_fit_json(fit_path(run_dir, s))
         base = SimConfig(scenario=sc, tissue=params, tissue_source=f"fit:{s}", l_index=li,

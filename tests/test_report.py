@@ -694,3 +694,18 @@ def test_git_commit_unknown_outside_a_checkout(monkeypatch, tmp_path):
 
     monkeypatch.setattr(subprocess, "run", no_git)
     assert build.git_commit() == "unknown"
+
+
+def test_a_scenario_beyond_the_paper_gets_its_page(tmp_path):
+    """A run on another scenario (here the rigid obstacle) has a page naming it, with the
+    outcome of every case (the paper's adjust diverges there) and the two criteria."""
+    from momsafe_cli.report import build_report
+
+    rd = make_run_dir(tmp_path / "rigid", ("S01",), l_index=10.0, cases=("adjust", "bounded"),
+                      scenario="rigid-clamp")
+    s = build_report(rd, tmp_path / "r.pdf", workers=1)
+    assert "Scenario: rigid-clamp" in s["pages"]
+    text = _norm(_pages_text(tmp_path / "r.pdf")[s["pages"].index("Scenario: rigid-clamp")])
+    assert "rigid" in text and "diverged" in text and "escaped" in text
+    pages = dict(_report_pages(rd))
+    assert layout_problems(pages["Scenario: rigid-clamp"]) == []

@@ -395,6 +395,15 @@ def _pages(data, summary, extras) -> list:
                 "final_force_N")
         sweep = {c: np.asarray(data.sweep[c], float) for c in cols if c in data.sweep}
         pages.append(PageSpec("Parameter sweep", "sweep_page", (sweep,)))
+    scenario = _scenario_of(data)
+    if scenario is not None and scenario.get("name") != "paper-clamp":
+        rows = [{"subject": sid, "case": case,
+                 **{k: run.summary.get(k) for k in (
+                     "outcome", "peak_contact_momentum_Ns", "peak_force_N", "force_limit_N",
+                     "criterion_met", "force_criterion_met")}}
+                for sid in data.subjects for case, run in data.runs[sid].items()]
+        pages.append(PageSpec(f"Scenario: {scenario['name']}", "scenario_page",
+                              (scenario, rows)))
     if data.map is not None:
         pages += _map_pages(data.map)
     for i, blocks in enumerate(_paginate(_appendix_blocks(data, summary))):
@@ -402,6 +411,14 @@ def _pages(data, summary, extras) -> list:
         pages.append(PageSpec("Appendix: configuration and software"
                               + (f" ({part})" if part else ""), "appendix_page", (blocks, part)))
     return pages
+
+
+def _scenario_of(data) -> dict | None:
+    """The scenario of the run's simulations (the configuration of the first run file)."""
+    for sid in data.subjects:
+        for run in data.runs[sid].values():
+            return run.config.get("scenario")
+    return None
 
 
 def _map_pages(m: dict) -> list:

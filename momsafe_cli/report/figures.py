@@ -1111,6 +1111,38 @@ def strategy_page(rows: list, cases: list, l_index: float, part: str = "",
 
 # -------------------------------------------------------------------------------- sweep
 
+def scenario_page(scenario: dict, rows: list) -> Figure:
+    """A scenario beyond the paper's clamp (docs/model.md §5.1–5.6): what the arm touches and
+    how, and per subject and case the outcome, the delivered momentum and the force."""
+    name = scenario.get("name", "?")
+    fig = page(f"Scenario: {name}", "Scenario")
+    geo = (f"limb cross-section, centre {fmt(1000 * scenario['limb_center_m'][0])}, "
+           f"{fmt(1000 * scenario['limb_center_m'][1])} mm, radius "
+           f"{fmt(1000 * scenario['limb_radius_m'])} mm (either link)"
+           if scenario.get("geometry") == "circle" else
+           f"end effector against the plane through ({fmt(1000 * scenario['surface_x_m'])}, "
+           f"{fmt(1000 * scenario.get('surface_y_m', 0.0))}) mm, normal "
+           f"({fmt(scenario.get('normal', [1, 0])[0])}, {fmt(scenario.get('normal', [1, 0])[1])})")
+    info = [("Scenario", f"{name}: {scenario.get('description', '')}"), ("Contact", geo),
+            ("Environment", scenario.get("environment", "tissue")),
+            ("Human", scenario.get("human", "clamped")),
+            ("Approach speed [m/s]", fmt(scenario.get("approach_speed_m_s")))]
+    y = table(fig, LEFT, 0.91, RIGHT - LEFT, ["Quantity", "Value"], info,
+              col_widths=[0.3, 0.7], fontsize=8, align=["left", "left"], spacing=1.6)
+    header = ["Subject", "Case", "Outcome", "Delivered\n|L_c| [N·s]", "Peak force\n[N]",
+              "Force limit\n[N]", "Momentum\ncriterion", "Force\ncriterion"]
+    cells = [[r["subject"], r["case"], r["outcome"], num(r["peak_contact_momentum_Ns"]),
+              num(r["peak_force_N"]), num(r["force_limit_N"]),
+              "met" if r["criterion_met"] else "NOT met",
+              "met" if r["force_criterion_met"] else "NOT met"] for r in rows]
+    y = table(fig, LEFT, y - 0.02, RIGHT - LEFT, header, cells, fontsize=7)
+    caption(fig, y - 0.01, "Outcome (docs/model.md §5.6): escaped (final force < 0.5 N, the arm "
+            "at rest), clamped, diverged (the loop stopped: non-finite state, joint speed, "
+            "setpoint outside the workspace, elbow flip) or moving. A diverged run's figures "
+            "are those up to the time it stopped.")
+    return fig
+
+
 def map_page(m: dict, kind: str, strategy: str = "", title: str = "") -> Figure:
     """A page of the robustness map (docs/maps.md) on an A4 page: ``kind`` is ``summary``,
     ``delivered_over_L_index``, ``force_over_limit``, ``outcome`` or ``difference`` (of
