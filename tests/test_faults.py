@@ -437,6 +437,20 @@ def test_without_fcntl_a_live_holder_blocks_and_a_dead_one_is_taken_over(tmp_pat
     assert not path.exists()
 
 
+def test_a_file_system_without_flock_falls_back_to_the_exclusive_file(tmp_path,
+                                                                      monkeypatch):
+    def no_flock(fd, op):
+        raise OSError(errno.ENOLCK, "No locks available")
+
+    monkeypatch.setattr(lock_module.fcntl, "flock", no_flock)
+    with run_lock(tmp_path, wait=False):
+        assert read_holder(tmp_path / LOCK_FILE)["pid"] == os.getpid()
+        with pytest.raises(RunLockedError):
+            with run_lock(tmp_path, wait=False):
+                pass
+    assert not (tmp_path / LOCK_FILE).exists()
+
+
 def test_a_held_output_folder_is_refused_with_no_wait(tmp_path):
     root, spec = _project(tmp_path, subjects=("S01",))
     out = root / "out"

@@ -7,13 +7,15 @@ it, or with ``wait=False`` stops at once (:class:`~momsafe_cli.errors.RunLockedE
 
 The lock is ``flock`` on the open file, so it ends with the holder's process, however that
 dies: a record left by a dead PID is simply taken over.  The file itself is never removed (a
-waiting run may already have it open).  Where ``fcntl`` is missing the file is created
-exclusively instead, and a record naming a dead PID on this host is taken over.
+waiting run may already have it open).  Where ``fcntl`` or ``flock`` is missing (Windows, some
+network file systems) the file is created exclusively instead and removed at the end, and a
+record naming a dead PID on this host is taken over.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import logging
 import os
@@ -31,6 +33,9 @@ except ImportError:  # Windows
     fcntl = None  # type: ignore[assignment]
 
 log = logging.getLogger(__name__)
+
+#: errno of flock on a file system without it (some network file systems).
+_NO_FLOCK = {errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOTSUP}
 
 LOCK_FILE = Path(".momsafe") / "lock"
 
@@ -67,19 +72,27 @@ def _pid_alive(pid) -> bool:
     return True
 
 
-def _try_flock(fd: int) -> bool:
+def _try_flock(fd: int) -> bool | None:
+    """True: locked; False: held by another process; None: this file system has no flock."""
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
         return False
+    except OSError as exc:
+        if exc.errno in _NO_FLOCK:
+            return None
+        raise
     return True
 
 
 def _try_exclusive(path: Path) -> int | None:
-    """Without fcntl: create the lock file exclusively, taking over a dead PID's record."""
+    """Without flock: create the lock file exclusively (with our record at once), taking over
+    a dead PID's record on this host."""
     for _ in range(2):
         try:
-            return os.open(path, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o666)
+            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o666)
+            _write_record(fd, _me())
+            return fd
         except FileExistsError:
             holder = read_holder(path)
             if not (holder and holder.get("host") == socket.gethostname()
@@ -116,9 +129,10 @@ def run_lock(out_dir, wait: bool = True, poll: float = 0.25):
         Seconds between attempts while waiting [s].
     """
     path = Path(out_dir) / LOCK_FILE
+    use_flock = fcntl is not None
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666) if fcntl is not None else None
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666) if use_flock else None
     except OSError as exc:
         if is_disk_full(exc):
             raise DiskFullError("no space left on device", path=path) from None
@@ -127,9 +141,19 @@ def run_lock(out_dir, wait: bool = True, poll: float = 0.25):
     announced = False
     try:
         while True:
-            if fd is not None and _try_flock(fd):
-                break
-            if fd is None:
+            if use_flock:
+                assert fd is not None
+                got = _try_flock(fd)
+                if got:
+                    break
+                if got is None:  # fall back to the exclusive file (best effort)
+                    use_flock = False
+                    os.close(fd)
+                    fd = None
+                    if read_holder(path) is None:  # the empty file just opened
+                        with contextlib.suppress(FileNotFoundError):
+                            path.unlink()
+            if not use_flock:
                 fd = _try_exclusive(path)
                 if fd is not None:
                     break
@@ -142,15 +166,16 @@ def run_lock(out_dir, wait: bool = True, poll: float = 0.25):
                             "instead)", out_dir, describe(holder))
                 announced = True
             time.sleep(poll)
+        assert fd is not None  # the loop ends holding the lock
         previous = read_holder(path)
-        if previous and fcntl is not None:
+        if previous and use_flock:
             log.info("taking over the lock of %s (no longer running)", describe(previous))
         _write_record(fd, _me())
         try:
             yield
         finally:
             _write_record(fd, None)  # released: nobody named
-            if fcntl is None:
+            if not use_flock:
                 with contextlib.suppress(OSError):
                     path.unlink()
     finally:
