@@ -210,6 +210,42 @@ def test_pool_workers_exit_when_the_main_process_is_killed(tmp_path):
                 os.kill(w, signal.SIGKILL)
 
 
+_PARENT = """
+import subprocess, sys, time
+child = subprocess.Popen([sys.executable, "-c", sys.argv[1], str(__import__("os").getpid())])
+print(child.pid, flush=True)
+time.sleep(120)
+"""
+_WORKER = """
+import sys, time
+from momsafe_cli.pipeline import executor
+executor._die_with_parent = lambda: False  # as where prctl is missing: the watchdog must do
+executor._worker_init(int(sys.argv[1]))
+time.sleep(120)
+"""
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc (Linux)")
+def test_without_prctl_the_watchdog_ends_a_worker_whose_parent_died():
+    parent = subprocess.Popen([sys.executable, "-c", _PARENT, _WORKER], env=_env(),
+                              stdout=subprocess.PIPE, text=True)
+    worker = int(parent.stdout.readline())
+    try:
+        time.sleep(0.5)  # the worker is up, watching
+        assert _alive(worker)
+        parent.kill()
+        parent.wait()
+        deadline = time.time() + 5
+        while time.time() < deadline and _alive(worker):
+            time.sleep(0.1)
+        assert not _alive(worker)
+    finally:
+        parent.kill()
+        parent.communicate()
+        if _alive(worker):
+            os.kill(worker, signal.SIGKILL)
+
+
 # ----------------------------------------------------------------------------- two runs at once
 
 def test_a_second_run_waits_for_the_first_and_reuses_its_work(tmp_path):
