@@ -709,3 +709,23 @@ def test_a_scenario_beyond_the_paper_gets_its_page(tmp_path):
     assert "rigid" in text and "diverged" in text and "escaped" in text
     pages = dict(_report_pages(rd))
     assert layout_problems(pages["Scenario: rigid-clamp"]) == []
+
+
+@pytest.mark.parametrize("damage", ["truncate", "garbage", "empty"])
+def test_a_damaged_run_file_is_one_clean_error(run_dir, tmp_path, damage):
+    """A run file cut short (a killed copy), overwritten or emptied: `momsafe report` says
+    which file and how to rebuild it, exit 2, no traceback (it used to raise TypeError)."""
+    from click.testing import CliRunner
+
+    from momsafe_cli.cli import cli
+
+    rd = _copy(run_dir, tmp_path)
+    h5 = rd / "sims" / "S01" / "adjust.h5"
+    data = h5.read_bytes()
+    h5.write_bytes({"truncate": data[: len(data) // 3], "garbage": b"\x89HDF junk" * 100,
+                    "empty": b""}[damage])
+    res = CliRunner().invoke(cli, ["report", str(rd), "-o", str(tmp_path / "r.pdf")])
+    assert res.exit_code == 2, res.output
+    assert "Traceback" not in res.output and "adjust.h5" in res.output
+    assert "momsafe simulate" in res.output or "re-run" in res.output
+    assert not (tmp_path / "r.pdf").exists()
