@@ -729,3 +729,24 @@ def test_a_damaged_run_file_is_one_clean_error(run_dir, tmp_path, damage):
     assert "Traceback" not in res.output and "adjust.h5" in res.output
     assert "momsafe simulate" in res.output or "re-run" in res.output
     assert not (tmp_path / "r.pdf").exists()
+
+
+def test_runs_of_another_criterion_are_refused(tmp_path):
+    """Runs simulated under L_index 10 N*s with a criteria.json of the upper arm (12 N*s): the
+    report refuses to judge them against 12, naming the run file; its repair hint carries
+    every option of the criterion."""
+    from click.testing import CliRunner
+
+    from momsafe_cli.cli import cli
+    from momsafe_cli.criteria import criteria
+
+    rd = make_run_dir(tmp_path / "mixed", ("S01",), l_index=10.0, cases=("adjust",))
+    crit = criteria(region="upper_arm_elbow", contact="transient", velocity=0.25)
+    crit["inputs"] = {"body_region": "upper_arm_elbow", "contact": "transient",
+                      "velocity_m_s": 0.25}
+    (rd / "criteria.json").write_text(json.dumps(crit))
+    res = CliRunner().invoke(cli, ["report", str(rd), "-o", str(tmp_path / "r.pdf")])
+    assert res.exit_code == 2, res.output
+    assert "adjust.h5" in res.output and "L_index 10 N*s" in res.output and "12" in res.output
+    assert "--body-region upper_arm_elbow --contact transient --velocity 0.25" in res.output
+    assert not (tmp_path / "r.pdf").exists()

@@ -200,7 +200,7 @@ def _read_fits(run_dir: Path, stored: dict, excluded=frozenset()) -> dict:
 
 def _read_criteria(run_dir: Path) -> dict:
     p = criteria_path(run_dir)
-    hint = (f"`momsafe criteria --body-region REGION --transient -o {p}` (or `momsafe "
+    hint = (f"`momsafe criteria --body-region REGION --contact transient -o {p}` (or `momsafe "
             f"criteria --energy J -o {p}`)")
     if not p.is_file():
         raise StageMissingError(f"no {CRITERIA_NAME}: the criteria stage has not run; run "
@@ -271,15 +271,37 @@ def _read_run(p: Path, hint: str) -> dict:
                          path=p) from None
 
 
-def _read_runs(run_dir: Path, subjects) -> dict:
+def criterion_flags(crit: dict) -> str:
+    """The ``momsafe simulate`` options that reproduce the run's criterion (criteria.json)."""
+    inputs = crit.get("inputs") or {}
+    v = inputs.get("velocity_m_s", crit.get("v_c_m_s"))
+    if "l_index_Ns" in inputs:
+        return "--l-index " + ",".join(f"{x:g}" for x in inputs["l_index_Ns"])
+    if "energy_J" in inputs:
+        return f"--energy {inputs['energy_J']:g} --velocity {v:g}"
+    if "body_region" in inputs:
+        return (f"--body-region {inputs['body_region']} --contact "
+                f"{inputs.get('contact', 'transient')} --velocity {v:g}")
+    li = crit.get("L_index_Ns")
+    li = li if isinstance(li, list) else [li, li]
+    return "--l-index " + ",".join(f"{x:g}" for x in li)
+
+
+def _expected_l_index(crit: dict) -> list[float]:
+    li = crit["L_index_Ns"]  # present: _read_criteria checks it
+    return [float(x) for x in (li if isinstance(li, list) else [li, li])]
+
+
+def _read_runs(run_dir: Path, subjects, crit: dict) -> dict:
     runs: dict = {}
+    expected = _expected_l_index(crit)
     for sid in subjects:
         runs[sid] = {}
         fitp = fit_path(run_dir, sid)
         for case, (strategy, comp) in CASES.items():
             p = sim_path(run_dir, sid, case)
             flags = f"--strategy {strategy}" + ("" if comp else " --no-compensator")
-            hint = f"`momsafe simulate --tissue {fitp} {flags} -o {p}`"
+            hint = f"`momsafe simulate --tissue {fitp} {flags} {criterion_flags(crit)} -o {p}`"
             if not p.is_file():
                 if case == REQUIRED_CASE:
                     what = ("the simulate stage has not run" if not (run_dir / SIMS_DIR).is_dir()
@@ -293,6 +315,12 @@ def _read_runs(run_dir: Path, subjects) -> dict:
                 raise InputError(f"run file is strategy {s.get('strategy')!r}, compensator "
                                  f"{s.get('compensator')!r}, not the {case} case; re-run "
                                  f"{hint}", path=p)
+            used = [float(x) for x in s.get("L_index_Ns", expected)]
+            if any(abs(a - b) > 1e-9 * max(abs(b), 1.0) for a, b in zip(used, expected)):
+                raise InputError(
+                    f"simulated with L_index {used[0]:g} N*s but criteria.json says "
+                    f"{expected[0]:g} N*s ({crit.get('source', '')}): the report would judge "
+                    f"runs of different criteria; re-run {hint}", path=p)
             runs[sid][case] = CaseRun(case=case, path=p, **res)
     return runs
 
@@ -343,7 +371,7 @@ def collect(run_dir) -> ReportData:
             raise StageMissingError(f"simulations of {', '.join(extra)} but no fit; run "
                                     f"`momsafe fit {store_path(run_dir)} -o "
                                     f"{run_dir / FITS_DIR}`", path=sims_root)
-    runs = _read_runs(run_dir, subjects)
+    runs = _read_runs(run_dir, subjects, crit)
     pipeline = None
     pp = run_dir / PIPELINE_NAME
     if pp.is_file():
