@@ -75,3 +75,31 @@ def copy_study(study: Study, dst) -> Study:
     dst = Path(dst)
     shutil.copytree(study.root, dst, copy_function=shutil.copy2)
     return _study(dst, dst / study.spec.relative_to(study.root))
+
+
+def small_project(tmp_path, subjects=("S01", "S02"), cases=("adjust", "none"), *, extra="",
+                  report=False, raw="data/raw", name="small", report_output=None):
+    """A small project at ``tmp_path/proj``: ``subjects`` of the bundled data under ``raw`` and
+    ``pipelines/small.toml`` (L_index 10 N*s given directly, ``cases``, ``extra`` TOML, the
+    report on or off and its output); returns (root, pipeline file)."""
+    root = Path(tmp_path) / "proj"
+    for s in subjects:
+        shutil.copytree(REPO / "data" / "raw" / s, root / raw / s)
+    (root / "pipelines").mkdir(parents=True)
+    spec = root / "pipelines" / "small.toml"
+    output = f'output = "{report_output}"' if report_output else ""
+    spec.write_text(f"""
+[pipeline]
+name = "{name}"
+[data]
+raw = "{raw}"
+[criteria]
+l_index = 10.0
+[simulate]
+cases = {json.dumps(list(cases))}
+{extra}
+[report]
+enabled = {"true" if report else "false"}
+{output}
+""")
+    return root, spec

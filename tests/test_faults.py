@@ -23,6 +23,7 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
+from study_helpers import small_project
 
 from momsafe_cli.atomic import atomic_path, is_temp_name, remove_temp_files, write_text_atomic
 from momsafe_cli.cli import cli
@@ -38,26 +39,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 def _project(tmp_path, subjects=("S01", "S02"), cases=("adjust",), report=False, raw="data/raw",
              name="small", report_output=None):
-    root = tmp_path / "proj"
-    for s in subjects:
-        shutil.copytree(REPO / "data" / "raw" / s, root / raw / s)
-    (root / "pipelines").mkdir(parents=True)
-    spec = root / "pipelines" / "small.toml"
-    output = f'output = "{report_output}"' if report_output else ""
-    spec.write_text(f"""
-[pipeline]
-name = "{name}"
-[data]
-raw = "{raw}"
-[criteria]
-l_index = 10.0
-[simulate]
-cases = {json.dumps(list(cases))}
-[report]
-enabled = {"true" if report else "false"}
-{output}
-""")
-    return root, spec
+    return small_project(tmp_path, subjects, cases, report=report, raw=raw, name=name,
+                         report_output=report_output)
 
 
 def _run(spec, out, force=False):

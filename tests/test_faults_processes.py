@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 import pytest
+from study_helpers import small_project
 
 REPO = Path(__file__).resolve().parents[1]
 THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
@@ -43,22 +44,7 @@ def _start(*args, output=subprocess.PIPE) -> subprocess.Popen:
 
 
 def _project(tmp_path, subjects=("S01", "S02"), cases=("adjust",)):
-    root = tmp_path / "proj"
-    for s in subjects:
-        shutil.copytree(REPO / "data" / "raw" / s, root / "data" / "raw" / s)
-    (root / "pipelines").mkdir(parents=True)
-    spec = root / "pipelines" / "small.toml"
-    spec.write_text(f"""
-[pipeline]
-name = "small"
-[criteria]
-l_index = 10.0
-[simulate]
-cases = {json.dumps(list(cases))}
-[report]
-enabled = false
-""")
-    return root, spec
+    return small_project(tmp_path, subjects, cases)
 
 
 def _statuses(stdout: str) -> dict:

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
-from study_helpers import copy_study
+from study_helpers import copy_study, small_project
 
 from momsafe_cli.cli import cli
 from momsafe_cli.layout import report_summary_paths
@@ -23,23 +23,7 @@ VOLATILE = {"elapsed_s", "wall_time_s"}  # timings: the only fields allowed to d
 
 
 def _project(tmp_path, subjects=("S01", "S02"), extra="", report=False):
-    root = tmp_path / "proj"
-    for s in subjects:
-        shutil.copytree(REPO / "data" / "raw" / s, root / "data" / "raw" / s)
-    (root / "pipelines").mkdir(parents=True)
-    spec = root / "pipelines" / "small.toml"
-    spec.write_text(f"""
-[pipeline]
-name = "small"
-[criteria]
-l_index_Ns = 10.0
-[simulate]
-cases = ["adjust", "none"]
-{extra}
-[report]
-enabled = {"true" if report else "false"}
-""")
-    return root, spec
+    return small_project(tmp_path, subjects, extra=extra, report=report)
 
 
 def _run(spec, out, workers=1, kind="local", force=False):
