@@ -9,6 +9,8 @@ Each class also subclasses the matching built-in so library callers can catch ei
 from __future__ import annotations
 
 import errno
+import math
+import numbers
 
 
 class MomsafeError(Exception):
@@ -99,3 +101,11 @@ class PipelineFailed(MomsafeError):
     """A batch finished but some subjects or sweep points failed (listed in the message)."""
 
     exit_code = 1
+
+
+def positive(value, what: str, unit: str) -> float:
+    """``float(value)`` of a parameter that must be a finite number > 0, else a
+    :class:`ParameterError` naming ``what`` and its ``unit``."""
+    if not (isinstance(value, numbers.Real) and math.isfinite(value) and float(value) > 0):
+        raise ParameterError(f"{what} must be finite and > 0 [{unit}], got {value!r}")
+    return float(value)

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 from numba import njit
 
-from momsafe_cli.errors import ParameterError
+from momsafe_cli.errors import positive
 
 
 @dataclass(frozen=True)
@@ -65,11 +65,8 @@ class BoundedParams:
     def __post_init__(self):
         for name, unit in (("reaction_time", "s"), ("retreat_speed", "m/s"),
                            ("clearance", "m"), ("brake_time", "s"), ("max_retreat", "m")):
-            v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-                raise ParameterError(f"bounded strategy {name} must be finite and > 0 "
-                                     f"[{unit}], got {v!r}")
-            object.__setattr__(self, name, float(v))
+            object.__setattr__(self, name, positive(getattr(self, name),
+                                                    f"bounded strategy {name}", unit))
 
     def to_dict(self) -> dict:
         return {"reaction_time_s": self.reaction_time, "retreat_speed_m_s": self.retreat_speed,

@@ -23,7 +23,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from numba import njit
 
-from momsafe_cli.errors import ParameterError
+from momsafe_cli.errors import ParameterError, positive
 
 
 def _pair(name, v, unit):
@@ -67,10 +67,7 @@ class Gains:
         for name, unit in (("kp", "1/s^2"), ("kd", "1/s"), ("k1", "1/s^2"), ("k2", "1/s")):
             object.__setattr__(self, name, _pair(name, getattr(self, name), unit))
         for name, unit in (("gc", "rad/s"), ("alpha", "1/kg^2"), ("safe_stop_force", "N")):
-            v = getattr(self, name)
-            if not isinstance(v, (int, float, np.floating)) or not math.isfinite(v) or v <= 0:
-                raise ParameterError(f"gain {name} must be finite and > 0 [{unit}], got {v!r}")
-            object.__setattr__(self, name, float(v))
+            object.__setattr__(self, name, positive(getattr(self, name), f"gain {name}", unit))
 
     def max_rate(self) -> float:
         """Fastest rate of the loop [1/s]: max(g_c, K_d, K2, √K_p, √K1)."""
