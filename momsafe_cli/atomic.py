@@ -209,6 +209,28 @@ def atomic_path(path: os.PathLike | str, suffix: str | None = None, *, allow_raw
         raise
 
 
+def check_writable(path: os.PathLike | str) -> Path:
+    """Refuse early what :func:`atomic_path` would refuse at the end of a long computation: an
+    output under data/raw, an existing non-regular file, a folder that cannot be made (a file
+    in the way) or written.  Creates nothing; returns the resolved path.
+
+    Raises
+    ------
+    InputError
+        As :func:`atomic_path` would for ``path``.
+    """
+    target = guard_not_raw(path)
+    _check_target(target, path)
+    parent = target.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent          # the folder atomic_path would create its path from
+    if not parent.is_dir():
+        raise InputError(f"cannot write output: {os.strerror(errno.ENOTDIR)}", path=path)
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise InputError(f"cannot write output: {os.strerror(errno.EACCES)}", path=path)
+    return target
+
+
 def write_text_atomic(path: os.PathLike | str, text: str) -> Path:
     """Write ``text`` to ``path`` atomically (UTF-8); return the final path."""
     with atomic_path(path) as tmp:

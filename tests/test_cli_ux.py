@@ -49,9 +49,17 @@ def _project(tmp_path, name="tiny", body="[criteria]\nl_index = 10.0\n"
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
-    """One subject, the adjust case, the report: `momsafe run` once, as a user would."""
+    """One subject, the adjust case, the report: `momsafe run -v` once, as a user would (-v
+    only adds the log on stderr, which test_run_dash_v_logs_every_stage_on_stderr reads)."""
+    import logging
+
+    logger = logging.getLogger("momsafe_cli")
+    level = logger.level
     root, spec = _project(tmp_path_factory.mktemp("ux"))
-    result = invoke("run", spec)
+    try:
+        result = invoke("run", spec, "-v")
+    finally:
+        logger.setLevel(level)
     return root, spec, result
 
 
@@ -159,9 +167,8 @@ def test_verbosity_adds_up_over_group_and_command():
         assert logger.level == level, args
 
 
-def test_run_dash_v_logs_every_stage_on_stderr(tmp_path):
-    root, spec = _project(tmp_path)
-    result = invoke("run", spec, "-v")
+def test_run_dash_v_logs_every_stage_on_stderr(tiny):
+    root, spec, result = tiny
     assert result.exit_code == 0, result.output
     err = result.stderr
     for needle in ("momsafe_cli.stages.ingest: read 1 subject(s), 3 trial(s) from",

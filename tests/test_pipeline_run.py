@@ -197,34 +197,27 @@ def test_dry_run_and_status_write_nothing(tmp_path):
 
 
 @pytest.mark.slow
-def test_killed_run_resumes_to_the_same_results(study, tmp_path):
-    spec, reference_out = study.spec, study.out  # fit.json records the raw files' paths
-    out = tmp_path / "out"  # same folder name: the report summary records it
-    reference_summary = report_summary_paths(study.report)[0].read_bytes()
-    # The resumed run writes the report the pipeline file names, the shared study's: keep
-    # those files aside and put them back (mtimes and all, which the study's cache checks).
-    kept = tmp_path / "kept_reports"
-    shutil.copytree(study.report.parent, kept, copy_function=shutil.copy2)
-    try:
-        cmd = [sys.executable, "-m", "momsafe_cli", "run", str(spec), "-o", str(out)]
-        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        deadline = time.time() + 120
-        stamp = out / ".momsafe/stamps/fit/S01.json"
-        while time.time() < deadline and not stamp.exists():
-            time.sleep(0.01)
-        proc.send_signal(signal.SIGKILL)
-        proc.wait()
-        assert not (out / "sims/S02/none.json").exists(), "the run finished before it was killed"
-        resumed = _run(spec, out)
-        statuses = _statuses(resumed)
-        assert statuses["fit/S01"] == "reused"  # finished work is kept
-        assert not list(out.rglob(".*.tmp"))
-        assert _results(out) == _results(reference_out)
-        summary = report_summary_paths(resumed.report_path)[0].read_bytes()
-        assert summary == reference_summary
-    finally:
-        shutil.rmtree(study.report.parent)
-        shutil.copytree(kept, study.report.parent, copy_function=shutil.copy2)
+def test_killed_run_resumes_to_the_same_results(small, tmp_path):
+    """SIGKILL a `momsafe run` process once its first fit is stamped: the resumed run keeps
+    that fit, leaves no temporary file and ends with the results of an uninterrupted run
+    (``small``'s, same pipeline file: fit.json records the raw files' paths)."""
+    _root, spec, reference_out, _ = small
+    out = tmp_path / "out"  # same folder name as the reference: the results record it
+    cmd = [sys.executable, "-m", "momsafe_cli", "run", str(spec), "-o", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    stamp = out / ".momsafe/stamps/fit/S01.json"
+    while time.time() < deadline and not stamp.exists():
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (out / "sims/S02/none.json").exists(), "the run finished before it was killed"
+    resumed = _run(spec, out)
+    statuses = _statuses(resumed)
+    assert statuses["fit/S01"] == "reused"  # finished work is kept
+    assert "ran" in statuses.values()        # and the rest was done now
+    assert not list(out.rglob(".*.tmp"))
+    assert _results(out) == _results(reference_out)
 
 
 @pytest.fixture(scope="module")

@@ -370,22 +370,23 @@ def test_page_details(run_dir, failing_run, tmp_path):
     peak = data.runs["S01"]["adjust"].summary["peak_contact_momentum_Ns"]
     assert F.num(peak) in texts(momentum)
 
-    rd = _copy(run_dir, tmp_path)
+    rd = _copy(run_dir, tmp_path, run_dir.name)     # the same footers: unchanged pages reused
     (rd / "pipeline.json").write_text(json.dumps({
         "name": "study", "pipeline_file": "upper_arm_validation.toml", "dt_s": None,
         "cases": ["adjust", "none"], "criteria": {"velocity_m_s": 0.25}}))
     from momsafe_cli.report import build_report
 
     s = build_report(rd, tmp_path / "r.pdf")
-    text = _norm(" ".join(_pages_text(tmp_path / "r.pdf")))
+    page_texts = _pages_text(tmp_path / "r.pdf")
+    text = _norm(" ".join(page_texts))
     by = {(r["subject"], r["case"]): r for r in
           (x for cases in s["strategies"].values() for x in cases.values())}
     stop = by[("S02", "safe-stop")]
     if stop["safe_stop_s"] is None:        # the bundled S02: the estimate stays under 10 N
         assert stop["peak_estimated_force_N"] < s["gains"]["safe_stop_force"]
         assert "S02: the safe stop never triggered" in text and "not triggered" in text
-    appendix = _norm(" ".join(t for t, title in zip(_pages_text(tmp_path / "r.pdf"),
-                                                    s["pages"]) if title.startswith("Appendix")))
+    appendix = _norm(" ".join(t for t, title in zip(page_texts, s["pages"])
+                              if title.startswith("Appendix")))
     assert "momsafe run pipelines/upper_arm_validation.toml" in appendix
     assert "default (the simulation's step, 0.0001 s)" in appendix
     assert "kg·m²" in appendix and "link 1 length" in appendix and "velocity 0.25 m/s" in appendix
@@ -608,10 +609,16 @@ def test_older_formats_name_the_stage(run_dir, tmp_path):
         _build(rd, tmp_path)
 
 
-def test_unwritable_output_is_a_clear_error(run_dir, tmp_path):
+def test_unwritable_output_is_a_clear_error(run_dir, tmp_path, monkeypatch):
+    """Refused before the run is read and any page drawn (not after seconds of drawing)."""
     from momsafe_cli.errors import InputError
     from momsafe_cli.report import build_report
+    from momsafe_cli.report import collect
 
+    def too_late(*a, **k):
+        raise AssertionError("the run was read before the output was checked")
+
+    monkeypatch.setattr(collect, "collect", too_late)
     blocker = tmp_path / "a_file"
     blocker.write_text("not a directory")
     with pytest.raises(InputError, match="cannot write output"):

@@ -657,7 +657,7 @@ def build_report(run_dir, output, *, title: str | None = None, progress=None,
                          path=output)
     if out.suffix.lower() != ".pdf":
         raise InputError("the report is a PDF: give a file name ending in .pdf", path=output)
-    from momsafe_cli.atomic import atomic_path, guard_not_raw
+    from momsafe_cli.atomic import atomic_path, check_writable
     from momsafe_cli.report.collect import collect
     from momsafe_cli.report.pdfjoin import join_pdfs
     from momsafe_cli.report.render import (
@@ -668,7 +668,7 @@ def build_report(run_dir, output, *, title: str | None = None, progress=None,
         render_pages,
     )
 
-    guard_not_raw(out)
+    check_writable(out)             # before drawing: an unusable path fails in no time
     cache_dir = Path(run_dir) / CACHE_DIR if cache else None
     cold = cache_dir is None or not any(cache_dir.glob("*.pdf"))    # every page to draw
     with PagePool(workers, eager=cold) as pool:    # workers import matplotlib while this reads
