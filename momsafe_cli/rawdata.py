@@ -1140,16 +1140,46 @@ def read_subject_dirs(dirs):
             subjects.append(read_subject_dir(d))
         except MomsafeError as exc:
             failures.append((str(d), exc))
-    seen = {}
+    # Neither of two folders declaring one subject_id is the subject: both are rejected.
+    folders = duplicate_subject_ids((Path(s.source), s.subject_id) for s in subjects)
     for s in subjects:
-        if s.subject_id in seen:
+        if s.subject_id in folders:
             failures.append((s.source, ConfigError(
-                f"duplicate subject_id {s.subject_id!r} (also in {seen[s.subject_id]})",
+                duplicate_message(s.subject_id, folders[s.subject_id]),
                 path=Path(s.source) / SUBJECT_FILE)))
-        seen.setdefault(s.subject_id, s.source)
-    dup = {Path(f[0]) for f in failures}
-    subjects = [s for s in subjects if Path(s.source) not in dup]
+    subjects = [s for s in subjects if s.subject_id not in folders]
     return subjects, failures
+
+
+def declared_subject_id(folder) -> str | None:
+    """The ``subject_id`` a subject folder's subject.toml declares, or None when it cannot be
+    read or is not valid (the ingest then rejects the subject and says why)."""
+    try:
+        return _read_toml(Path(folder))[1]["subject_id"]
+    except (MomsafeError, OSError):
+        return None
+
+
+def duplicate_subject_ids(found) -> dict[str, list[Path]]:
+    """subject_id -> its folders, for the ids more than one folder declares.
+
+    Parameters
+    ----------
+    found : iterable of (path-like, str)
+        Subject folder and the subject_id it declares.
+    """
+    by_id: dict[str, list[Path]] = {}
+    for folder, sid in found:
+        by_id.setdefault(sid, []).append(Path(folder))
+    return {sid: folders for sid, folders in by_id.items() if len(folders) > 1}
+
+
+def duplicate_message(sid: str, folders) -> str:
+    """The one-line error for a subject_id declared by several folders (names them all)."""
+    names = [str(f) for f in folders]
+    listed = ", ".join(names[:-1]) + f" and {names[-1]}"
+    return (f"subject_id {sid!r} is declared by {len(names)} subject folders: {listed}; "
+            "each subject needs its own subject_id")
 
 
 def load_subjects(path) -> list[Subject]:

@@ -7,7 +7,8 @@ imports the other's internals.
 
 Layout::
 
-    /                                   attrs: format, format_version, fingerprint (JSON), source
+    /                                   attrs: format, format_version, fingerprint (JSON), source,
+                                               sources (JSON)
     /subjects/<subject>                 attrs: subject_id, body_region, protocol (JSON),
                                                truth (JSON or "null"), synthetic, source,
                                                toml_sha256
@@ -17,8 +18,11 @@ Layout::
                                         protocol (JSON, only for a trial with its own protocol)
     /subjects/<subject>/fit             attrs: fit_json (the subject's fit.json), written by fit
 
-The *fingerprint* lists every subject's subject.toml hash and every trial's source sha256.
-Re-ingesting sources with the same fingerprint leaves the file untouched (not even rewritten).
+The *fingerprint* lists every subject's subject.toml hash and every trial's source sha256: the
+content of the raw data, wherever it lies (the report's input hash).  *sources* lists where
+each subject came from: its folder's name, i.e. its path relative to the raw root.
+Re-ingesting sources with the same fingerprint and sources leaves the file untouched (not even
+rewritten); a renamed subject folder rewrites it.
 Every write goes to a temporary file renamed onto the target
 (:func:`momsafe_cli.atomic.atomic_path`).
 """
@@ -158,6 +162,13 @@ def fingerprint(subjects) -> str:
     return json.dumps(items, separators=(",", ":"))
 
 
+def source_names(subjects) -> str:
+    """JSON list of [subject_id, subject folder name] (the folder's path relative to the raw
+    root, one level below it): where each subject came from, kept beside the fingerprint."""
+    return json.dumps(sorted([s.subject_id, Path(s.source).name] for s in subjects),
+                      separators=(",", ":"))
+
+
 def _store_format(path):
     """(format, version) of an HDF5 file's root attributes, or None if it is not HDF5."""
     try:
@@ -168,13 +179,14 @@ def _store_format(path):
         return None
 
 
-def stored_fingerprint(path) -> str | None:
-    """The fingerprint of an existing store of the current format, else None."""
+def stored_fingerprint(path) -> tuple[str, str] | None:
+    """The fingerprint and the sources (:func:`source_names`) of an existing store of the
+    current format, else None."""
     p = Path(path)
     if not p.is_file() or _store_format(p) != (STORE_FORMAT, STORE_FORMAT_VERSION):
         return None
     with h5py.File(p, "r") as h5:
-        return str(h5.attrs.get("fingerprint", ""))
+        return str(h5.attrs.get("fingerprint", "")), str(h5.attrs.get("sources", ""))
 
 
 def write_store(subjects, path, source: str = "", *, overwrite: bool = False) -> str:
@@ -196,8 +208,8 @@ def write_store(subjects, path, source: str = "", *, overwrite: bool = False) ->
     Returns
     -------
     str
-        ``"unchanged"`` if the store already holds exactly these sources (file not touched),
-        else ``"written"``.
+        ``"unchanged"`` if the store already holds exactly these sources, from the same
+        folders (file not touched), else ``"written"``.
     """
     guard_not_raw(path)
     p = Path(path)
@@ -205,14 +217,15 @@ def write_store(subjects, path, source: str = "", *, overwrite: bool = False) ->
             (not p.is_file() or (_store_format(p) or (None,))[0] != STORE_FORMAT):
         raise IngestError("exists and is not a momsafe store; refusing to overwrite it "
                           "(choose another -o)", path=path)
-    fp = fingerprint(subjects)
-    if stored_fingerprint(path) == fp:
+    fp, names = fingerprint(subjects), source_names(subjects)
+    if stored_fingerprint(path) == (fp, names):
         return "unchanged"
     with atomic_path(path, suffix=".h5.tmp") as tmp, h5py.File(tmp, "w") as h5:
         h5.attrs["format"] = STORE_FORMAT
         h5.attrs["format_version"] = STORE_FORMAT_VERSION
         h5.attrs["fingerprint"] = fp
         h5.attrs["source"] = str(source)
+        h5.attrs["sources"] = names
         h5.attrs["created_by"] = f"momsafe {__version__}"
         root = h5.create_group("subjects")
         for s in subjects:

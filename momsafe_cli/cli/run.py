@@ -33,8 +33,14 @@ def _out_dir(spec, out):
     return out or spec.default_out
 
 
+def _departed_lines(report, done: bool) -> list[str]:
+    from momsafe_cli.pipeline.runner import departed_line
+
+    return [departed_line(sid, files, done) for sid, files in report.departed.items()]
+
+
 def _table(report, verbose: bool) -> str:
-    lines = []
+    lines = _departed_lines(report, done=True)
     counts = report.counts()
     lines.append(f"{'stage':<14} {'ran':>5} {'reused':>7} {'failed':>7} {'skipped':>8} "
                  f"{'time':>8}")
@@ -53,7 +59,7 @@ def _table(report, verbose: bool) -> str:
 def _status_table(report) -> str:
     """One row per item; the reason only when it says more than the status (why it would
     run), not "up to date" twice."""
-    lines = [f"{'item':<34} {'status':<11} reason"]
+    lines = [*_departed_lines(report, done=False), f"{'item':<34} {'status':<11} reason"]
     for it in report.items:
         reason = it.decision.reason if it.decision.run else ""
         lines.append(f"{it.id:<34} {it.status:<11} {reason}".rstrip())

@@ -22,6 +22,9 @@ from momsafe_cli import __version__
 from momsafe_cli.atomic import write_text_atomic
 
 STAMPS_DIR = Path(".momsafe") / "stamps"
+#: The input ``source:<subject_id>`` of a subject's items: the subject folder it came from
+#: (its path relative to the raw root), so that a renamed folder reruns them and says so.
+SOURCE_INPUT = "source:"
 
 
 def canonical_hash(obj) -> str:
@@ -78,7 +81,28 @@ def _output_fingerprint(path: Path) -> dict | None:
     return {"size": st.st_size, "mtime_ns": st.st_mtime_ns}
 
 
+def _source_change(old: dict, new: dict) -> str | None:
+    """Why the subjects' folders (:data:`SOURCE_INPUT` inputs) changed, if they did (not for a
+    stamp from before they were recorded)."""
+    if not any(name.startswith(SOURCE_INPUT) for name in old):
+        return None
+    for name in sorted(set(old) | set(new)):
+        if not name.startswith(SOURCE_INPUT) or old.get(name) == new.get(name):
+            continue
+        sid = name[len(SOURCE_INPUT):]
+        if name not in old:
+            return f"new subject {sid} (folder {new[name]})"
+        if name not in new:
+            return f"subject {sid} left the study"
+        return f"subject {sid} moved (folder {old[name]} -> {new[name]})"
+    return None
+
+
 def _diff(old: dict, new: dict, what: str) -> str | None:
+    if what == "input":
+        moved = _source_change(old, new)
+        if moved:
+            return moved
     for name in sorted(set(old) | set(new)):
         if name.startswith("code:") and old.get(name) != new.get(name):
             return f"momsafe's {name[5:]} code changed"
@@ -149,6 +173,13 @@ class Cache:
             if recorded.get(rel) != now:
                 return Decision(True, f"output {rel} changed since it was written", key)
         return Decision(False, "up to date", key)
+
+    def stamped(self, stage: str) -> list[str]:
+        """The items of ``stage`` that have a stamp, sorted."""
+        try:
+            return sorted(p.stem for p in (self.root / stage).glob("*.json") if p.is_file())
+        except OSError:
+            return []
 
     def written(self, stage: str, item: str) -> list[Path]:
         """The outputs the stamp of ``stage/item`` records: files momsafe wrote there."""

@@ -13,6 +13,12 @@ good outputs are never removed because something else failed.  Outputs are writt
 and an item's stamp only after its outputs, so a run killed at any moment resumes cleanly.  A
 full disk stops the run at once, keeping what finished.  One run at a time holds an output
 folder (:mod:`momsafe_cli.pipeline.lock`).
+
+Subjects are named by the ``subject_id`` of their subject.toml (items ``fit/<subject_id>``,
+outputs ``fits/<subject_id>/``, ``sims/<subject_id>/``); the folder is only where a subject came
+from (:func:`identify_subjects`).  A subject that leaves the study (the ``[data] subjects`` glob
+no longer selects its folder, or the folder is gone) takes its outputs with it: the files its
+stamps say momsafe wrote are removed before the stages run (:func:`departed`).
 """
 
 from __future__ import annotations
@@ -41,12 +47,19 @@ from momsafe_cli.atomic import (
 )
 from momsafe_cli.errors import ConfigError, DiskFullError, InputError
 from momsafe_cli.maps.grid import MapSpec
-from momsafe_cli.pipeline.cache import STAMPS_DIR, Cache, Decision, canonical_hash
+from momsafe_cli.pipeline.cache import SOURCE_INPUT, STAMPS_DIR, Cache, Decision, canonical_hash
 from momsafe_cli.pipeline.executor import Executor, pin_numeric_threads
 from momsafe_cli.pipeline.lock import run_lock
 from momsafe_cli.pipeline.sources import fingerprint, reached_modules
 from momsafe_cli.pipeline.spec import PipelineSpec
-from momsafe_cli.rawdata import SUBJECT_FILE, subject_dirs, trial_files
+from momsafe_cli.rawdata import (
+    SUBJECT_FILE,
+    declared_subject_id,
+    duplicate_message,
+    duplicate_subject_ids,
+    subject_dirs,
+    trial_files,
+)
 from momsafe_cli.report.build import build_report
 from momsafe_cli.stages.criteria import criteria as criteria_stage
 from momsafe_cli.stages.fit import fit_task
@@ -61,6 +74,8 @@ log = logging.getLogger(__name__)
 
 STAGES = ("ingest", "fit", "criteria", "simulate", "sweep", "sweep-summary", "map",
           "map-summary", "report")
+#: The stages with items per subject: their outputs lie in ``<stage folder>/<subject_id>/``.
+SUBJECT_STAGES = ("fit", "simulate", "sweep")
 
 
 @dataclass
@@ -77,6 +92,7 @@ class Item:
     deps: list = field(default_factory=list)  # upstream items whose keys are inputs
     after: list = field(default_factory=list)  # upstream items needed first (order only)
     local: bool = False  # run in the main process (cheap, or writes a shared file)
+    folder: str = ""  # fit: the subject folder (relative to the raw root) it came from
     decision: Decision | None = None
     status: str = "pending"  # would run | up to date | ran | reused | failed | skipped
     message: str = ""
@@ -95,6 +111,9 @@ class RunReport:
     items: list
     report_path: Path | None = None
     stage_seconds: dict = field(default_factory=dict)
+    #: Subjects that left the study -> their outputs (relative to ``out_dir``) removed by this
+    #: run, or that a run would remove (:func:`status`).
+    departed: dict = field(default_factory=dict)
 
     def counts(self) -> dict:
         out: dict = {}
@@ -113,6 +132,7 @@ class RunReport:
                 "counts": self.counts(),
                 "stage_seconds": self.stage_seconds,
                 "sources": stage_sources(self.items),
+                "departed": self.departed,
                 "items": [{"id": it.id, "status": it.status,
                            "reason": it.decision.reason if it.decision else "",
                            "message": it.message} for it in self.items]}
@@ -132,6 +152,42 @@ def select_subjects(spec: PipelineSpec) -> list[Path]:
         raise ConfigError(f"no subject folder under {spec.raw} matches {spec.subjects!r}",
                           path=spec.path)
     return dirs
+
+
+def identify_subjects(dirs: list[Path], cache: Cache) -> dict[str, Path]:
+    """subject_id -> subject folder, for the selected folders (in their order).
+
+    A subject is the ``subject_id`` its subject.toml declares.  When that cannot be read (an
+    unreadable or invalid subject.toml: the ingest rejects the subject and says why), it keeps
+    the name its fit stamp recorded for the folder, so that its outputs are neither renamed
+    nor taken for a departed subject's; a folder never fitted is named by itself.
+
+    Raises
+    ------
+    ConfigError
+        Two folders are the same subject (naming both).
+    """
+    found, recorded = [], None
+    for d in dirs:
+        sid = declared_subject_id(d)
+        if sid is None:
+            if recorded is None:
+                recorded = _recorded_folders(cache)
+            sid = recorded.get(d.name, d.name)
+        found.append((d, sid))
+    for sid, folders in duplicate_subject_ids(found).items():
+        raise ConfigError(duplicate_message(sid, folders), path=folders[-1] / SUBJECT_FILE)
+    return {sid: d for d, sid in found}
+
+
+def _recorded_folders(cache: Cache) -> dict[str, str]:
+    """Subject folder -> the subject_id its last fit was stamped under."""
+    out: dict[str, str] = {}
+    for name in cache.stamped("fit"):
+        for key, value in (cache.read("fit", name) or {}).get("inputs", {}).items():
+            if key.startswith(SOURCE_INPUT) and isinstance(value, str):
+                out.setdefault(value, key[len(SOURCE_INPUT):])
+    return out
 
 
 def subject_hashes(folder: Path) -> dict:
@@ -193,24 +249,27 @@ def plan(spec: PipelineSpec, out_dir, read_source=None) -> list[Item]:
 
 
 def _plan(spec: PipelineSpec, out: Path) -> list[Item]:
-    dirs = select_subjects(spec)
-    hashes = {d.name: subject_hashes(d) for d in dirs}
+    subjects = identify_subjects(select_subjects(spec), Cache(out))
+    # A subject's inputs: its files, named by where they lie (<folder>/<file>), and the folder
+    # it comes from (a renamed folder reruns what reads it, and says so).
+    hashes = {sid: {**subject_hashes(d), f"{SOURCE_INPUT}{sid}": d.name}
+              for sid, d in subjects.items()}
     store = layout.store_path(out)
     items: list[Item] = []
 
     ingest = Item("ingest", "store", {k: v for h in hashes.values() for k, v in h.items()}, {},
-                  [store], ingest_stage, ([str(d) for d in dirs], str(store)), local=True)
+                  [store], ingest_stage, ([str(d) for d in subjects.values()], str(store)),
+                  local=True)
     items.append(ingest)
 
     fit_opts = {"model": spec.fit_model, "bootstrap": spec.fit_bootstrap, "seed": spec.fit_seed}
     fits = {}
-    for d in dirs:
-        # Outputs are named by subject folder (known before ingest runs).
-        path = layout.fit_path(out, d.name)
-        it = Item("fit", d.name, dict(hashes[d.name]), fit_opts, [path], fit_task,
-                  (str(store), d.name, str(out / layout.FITS_DIR), spec.fit_model,
-                   spec.fit_bootstrap, spec.fit_seed), after=[ingest.id])
-        fits[d.name] = it
+    for sid, d in subjects.items():
+        path = layout.fit_path(out, sid)
+        it = Item("fit", sid, dict(hashes[sid]), fit_opts, [path], fit_task,
+                  (str(store), sid, str(out / layout.FITS_DIR), spec.fit_model,
+                   spec.fit_bootstrap, spec.fit_seed), after=[ingest.id], folder=d.name)
+        fits[sid] = it
         items.append(it)
 
     crit_file = layout.criteria_path(out)
@@ -218,19 +277,19 @@ def _plan(spec: PipelineSpec, out: Path) -> list[Item]:
                 (dict(spec.criteria), str(crit_file)), local=True)
     items.append(crit)
 
-    def tissue_of(d: Path):
+    def tissue_of(sid: str):
         """The simulation's tissue input and the items it depends on."""
         if spec.tissue == "fit":
-            return str(fits[d.name].outputs[0]), [crit.id, fits[d.name].id]
+            return str(fits[sid].outputs[0]), [crit.id, fits[sid].id]
         return None, [crit.id]
 
-    for d in dirs:
-        tissue, deps = tissue_of(d)
+    for sid in subjects:
+        tissue, deps = tissue_of(sid)
         for case in spec.cases:
-            h5, js = (layout.sim_path(out, d.name, case),
-                      layout.sim_path(out, d.name, case, ".json"))
+            h5, js = (layout.sim_path(out, sid, case),
+                      layout.sim_path(out, sid, case, ".json"))
             items.append(Item(
-                "simulate", f"{d.name}/{case}", {},
+                "simulate", f"{sid}/{case}", {},
                 {"scenario": spec.scenario, "case": case, "tissue": spec.tissue,
                  "tissue_scale": spec.tissue_scale, "dt_s": spec.dt_s, "step_halving": True},
                 [h5, js], simulate_task,
@@ -241,22 +300,22 @@ def _plan(spec: PipelineSpec, out: Path) -> list[Item]:
     chunks = []
     points = spec.sweep_points()
     if points:
-        for d in dirs:
-            tissue, deps = tissue_of(d)
+        for sid in subjects:
+            tissue, deps = tissue_of(sid)
             for start in range(0, len(points), spec.sweep_chunk):
                 part = [dict(p) for p in points[start:start + spec.sweep_chunk]]
                 for p in part:
                     if "mc" in p:
-                        p["mc_seed"] = _mc_seed(spec.monte_carlo_seed, d.name, p["mc"])
+                        p["mc_seed"] = _mc_seed(spec.monte_carlo_seed, sid, p["mc"])
                 index = f"{start // spec.sweep_chunk:04d}"
-                path = out / layout.SWEEP_DIR / d.name / f"chunk_{index}.json"
-                it = Item("sweep", f"{d.name}/{index}", {},
+                path = out / layout.SWEEP_DIR / sid / f"chunk_{index}.json"
+                it = Item("sweep", f"{sid}/{index}", {},
                           {"case": "adjust", "dt_s": spec.dt_s, "points": canonical_hash(part),
                            "scenario": spec.scenario, "tissue_scale": spec.tissue_scale},
                           [path], sweep_chunk, (tissue, str(crit_file), "adjust", spec.scenario,
                                                 spec.dt_s, part, str(path), spec.tissue_scale),
                           deps=deps)
-                chunks.append((d.name, it))
+                chunks.append((sid, it))
                 items.append(it)
         merged = layout.sweep_summary_path(out)
         items.append(Item("sweep-summary", "csv", {}, {}, [merged], merge_sweep,
@@ -324,20 +383,69 @@ def _decide(items: list[Item], cache: Cache, force: bool) -> None:
 def _remove_stale(it: Item, cache: Cache) -> None:
     """Remove a failed or skipped item's stale outputs (the files its stamp says momsafe wrote;
     never a file momsafe did not write), folders left empty, and its stamp."""
-    ours = set(cache.written(it.stage, it.name.replace("/", "__")))
-    for out in it.outputs:
-        path = Path(out)
-        if path not in ours:
-            continue
+    _remove_outputs(cache, it.stage, it.name.replace("/", "__"), it.outputs)
+
+
+def _remove_outputs(cache: Cache, stage: str, name: str, outputs=None) -> list[Path]:
+    """Remove the outputs of stamp ``stage/name`` that are among ``outputs`` (default: all it
+    records) — only files momsafe wrote there —, the folders of the run they leave empty, and
+    the stamp; the files removed."""
+    ours = cache.written(stage, name)
+    wanted = ours if outputs is None else [p for p in map(Path, outputs) if p in set(ours)]
+    removed = []
+    for path in wanted:
         try:
-            path.unlink(missing_ok=True)
+            if path.is_file() or path.is_symlink():
+                path.unlink()
+                removed.append(path)
             parent = path.parent
             while parent != cache.out_dir and cache.out_dir in parent.parents:
                 parent.rmdir()  # only if empty: OSError otherwise
                 parent = parent.parent
         except OSError:
             pass  # not removable (not empty, not a file): nothing stale of ours to remove
-    cache.forget(it.stage, it.name.replace("/", "__"))
+    cache.forget(stage, name)
+    return removed
+
+
+def departed(items: list[Item], cache: Cache) -> dict[str, list[tuple[str, str]]]:
+    """Subjects that left the study: subject -> the stamps (stage, item) of their items.
+
+    A stamped item of a subject stage (:data:`SUBJECT_STAGES`) whose subject is not planned
+    any more (its folder is no longer selected by ``[data] subjects``, or gone); the subject is
+    the folder its stamped outputs lie in (``fits/<subject_id>/fit.json``, ...).
+    """
+    current = {it.name for it in items if it.stage == "fit"}
+    out: dict[str, list[tuple[str, str]]] = {}
+    for stage in SUBJECT_STAGES:
+        for name in cache.stamped(stage):
+            parts = [p.relative_to(cache.out_dir).parts for p in cache.written(stage, name)
+                     if cache.out_dir in p.parents]
+            subjects = {rel[1] for rel in parts if len(rel) > 2}
+            if len(subjects) == 1 and not subjects & current:
+                out.setdefault(subjects.pop(), []).append((stage, name))
+    return dict(sorted(out.items()))
+
+
+def _rel_outputs(cache: Cache, paths) -> list[str]:
+    return [Path(p).relative_to(cache.out_dir).as_posix() for p in paths]
+
+
+def remove_departed(items: list[Item], cache: Cache) -> dict[str, list[str]]:
+    """Remove the outputs of the subjects that left the study (:func:`departed`): subject ->
+    the files removed, relative to the run folder."""
+    removed: dict[str, list[str]] = {}
+    for sid, stamps in departed(items, cache).items():
+        files = [p for stage, name in stamps for p in _remove_outputs(cache, stage, name)]
+        removed[sid] = _rel_outputs(cache, files)
+        log.info("%s", departed_line(sid, removed[sid]))
+    return removed
+
+
+def departed_line(sid: str, files: list[str], done: bool = True) -> str:
+    """``S02 left the study: removed fits/S02/fit.json, sims/S02/adjust.h5, ...``"""
+    verb = "removed" if done else "would remove"
+    return f"{sid} left the study: {verb} {', '.join(files) if files else 'nothing'}"
 
 
 def _clean_temp_files(out: Path, items: list[Item]) -> int:
@@ -385,8 +493,12 @@ def status(spec: PipelineSpec, out_dir, force: bool = False, read_source=None) -
     out = Path(out_dir)
     _check_out_dir(spec, out)
     items = plan(spec, out, read_source)
-    _decide(items, Cache(out), force)
-    return RunReport(out, items, spec.report_path(out))
+    cache = Cache(out)
+    _decide(items, cache, force)
+    gone = {sid: _rel_outputs(cache, [p for stage, name in stamps
+                                      for p in cache.written(stage, name) if p.is_file()])
+            for sid, stamps in departed(items, cache).items()}
+    return RunReport(out, items, spec.report_path(out), departed=gone)
 
 
 def run(spec: PipelineSpec, out_dir, executor, force: bool = False,
@@ -439,6 +551,7 @@ def _run_locked(spec, out, executor, force, progress) -> RunReport:
     removed = _clean_temp_files(out, items)
     if removed:
         log.info("removed %d temporary files left by an interrupted run", removed)
+    gone = remove_departed(items, cache)  # before the report: it must not find them
     _allow_store_rebuild(items, cache)
     write_text_atomic(out / layout.PIPELINE_RECORD, json.dumps(
         {"name": spec.name, "pipeline_file": spec.path.name, "raw": spec.raw.name,
@@ -448,7 +561,9 @@ def _run_locked(spec, out, executor, force, progress) -> RunReport:
          "dt_s": spec.dt_s, "sweep_points": len(spec.sweep_points())}, indent=1,
         sort_keys=True))
     with _interrupt_guard() as interrupted:
-        return _run_stages(spec, out, items, cache, executor, force, progress, interrupted)
+        report = _run_stages(spec, out, items, cache, executor, force, progress, interrupted)
+    report.departed = gone
+    return report
 
 
 def _allow_store_rebuild(items: list[Item], cache: Cache) -> None:
@@ -499,9 +614,9 @@ def _run_stages(spec, out, items, cache, executor, force, progress, interrupted)
         todo = []
         for it in stage_items:
             bad = [d for d in it.deps + it.after if by_id[d].status in ("failed", "skipped")]
-            rejected = stage == "fit" and it.name in failed_ingest(by_id)
+            rejected = stage == "fit" and it.folder in failed_ingest(by_id)
             if rejected:
-                bad.insert(0, f"ingest of {it.name}: {failed_ingest(by_id)[it.name]}")
+                bad.insert(0, f"ingest of {it.folder}: {failed_ingest(by_id)[it.folder]}")
             if stage == "report":
                 _record_failures(items, out)
                 _redecide_report(it, by_id, cache, force)

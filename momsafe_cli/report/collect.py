@@ -158,7 +158,26 @@ def _read_store(run_dir: Path):
             {"fingerprint": fingerprint, "source": source, "format_version": int(version)})
 
 
-def _read_fits(run_dir: Path, stored: dict, excluded=frozenset()) -> dict:
+def _not_ingested_hint(run_dir: Path, sid: str, source: str, fit: bool = False) -> str:
+    """What to do with the outputs of a subject the store does not hold, either way (it left the
+    study, or it belongs and must be ingested), naming folders and commands that do it.
+
+    ``source`` is the raw tree the store was ingested from; ``fit``: the subject needs a fit
+    too once ingested."""
+    from momsafe_cli.rawdata import is_subject_dir
+
+    raw = Path(source) if source else None
+    if raw is not None and is_subject_dir(raw):
+        raw = raw.parent  # a store of one subject folder: its tree holds the others
+    raw_text = str(raw) if raw is not None and raw.is_dir() else "RAW"
+    own = [str(p) for p in (run_dir / FITS_DIR / sid, run_dir / SIMS_DIR / sid) if p.exists()]
+    then = f" then `momsafe fit {store_path(run_dir)} -o {run_dir / FITS_DIR}`" if fit else ""
+    return (f"if {sid} is not part of this study, remove {' and '.join(own)}; if it is, ingest "
+            f"it with the others: `momsafe ingest {raw_text} -o {store_path(run_dir)}` (its "
+            f"folder in that raw tree){then}")
+
+
+def _read_fits(run_dir: Path, stored: dict, source: str = "", excluded=frozenset()) -> dict:
     from momsafe_cli.tissue.fit import FIT_FORMAT, FIT_FORMAT_VERSION, validate_fit_dict
 
     root = run_dir / FITS_DIR
@@ -189,11 +208,13 @@ def _read_fits(run_dir: Path, stored: dict, excluded=frozenset()) -> dict:
             raise InputError(f"{exc.message}; re-run {hint}", path=p) from None
         sid = doc.get("subject")
         if sid != d.name:
-            raise InputError(f"fit is for subject {sid!r} but lies in {d.name}/; re-run {hint}",
-                             path=p)
+            sims = run_dir / SIMS_DIR / d.name
+            also = f" and {sims}" if sims.exists() else ""
+            raise InputError(f"fit is for subject {sid!r} but lies in {d.name}/ (outputs are "
+                             f"named by subject_id); remove {d}{also} and run {hint}", path=p)
         if sid not in stored:
-            raise StageMissingError(f"subject {sid} has a fit but is not in {STORE_NAME}; "
-                                    f"re-run `momsafe ingest` then `momsafe fit`", path=p)
+            raise StageMissingError(f"subject {sid} has a fit but is not in {STORE_NAME}: "
+                                    f"{_not_ingested_hint(run_dir, sid, source)}", path=p)
         fits[sid] = doc
     return fits
 
@@ -360,13 +381,19 @@ def collect(run_dir) -> ReportData:
         failures = list(_read_json(fp, "the pipeline (`momsafe run`)").get("items", []))
     excluded = _failed_subjects(failures)
     stored, store = _read_store(run_dir)
-    fits = _read_fits(run_dir, stored, excluded)
+    fits = _read_fits(run_dir, stored, store["source"], excluded)
     crit = _read_criteria(run_dir)
     subjects = sorted(fits)
     sims_root = run_dir / SIMS_DIR
     if sims_root.is_dir():
         extra = sorted(d.name for d in sims_root.iterdir()
                        if d.is_dir() and d.name not in fits and d.name not in excluded)
+        for sid in extra:
+            if sid not in stored:
+                raise StageMissingError(
+                    f"simulations of {sid} but no fit, and {sid} is not in {STORE_NAME}: "
+                    f"{_not_ingested_hint(run_dir, sid, store['source'], fit=True)}",
+                    path=sims_root / sid)
         if extra:
             raise StageMissingError(f"simulations of {', '.join(extra)} but no fit; run "
                                     f"`momsafe fit {store_path(run_dir)} -o "

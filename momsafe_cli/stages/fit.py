@@ -34,18 +34,19 @@ def default_fits_dir(path) -> Path:
     return DEFAULT_FITS
 
 
-def _store_subject_by_folder(store, folder: str):
-    """The subject a store holds from raw folder ``folder`` (pipeline outputs are named by
-    folder, which is known before ingest runs)."""
-    with h5py.File(store, "r") as h5:
-        ids = [name for name, g in h5["subjects"].items()
-               if Path(str(g.attrs["source"])).name == folder]
-    if not ids:
-        raise InputError(f"subject folder {folder} is not in the store", path=store)
-    return read_store(store, ids[:1])
+def _store_subject(store, subject: str):
+    """Subject ``subject`` of a store (by subject_id, the name of its outputs)."""
+    try:
+        with h5py.File(store, "r") as h5:
+            held = "subjects" in h5 and subject in h5["subjects"]
+    except OSError:
+        held = True  # not an HDF5 file: read_store says what is wrong with it
+    if not held:
+        raise InputError(f"subject {subject} is not in the store", path=store)
+    return read_store(store, [subject])
 
 
-def fit(source, out_dir=None, *, folder: str | None = None, model: str = "ode",
+def fit(source, out_dir=None, *, subject: str | None = None, model: str = "ode",
         n_bootstrap: int = 0, bootstrap_method: str = "blocks", seed: int = 0,
         max_nfev: int | None = None, decimate: int = 1, write: bool = True,
         progress=None) -> StageReport:
@@ -57,9 +58,9 @@ def fit(source, out_dir=None, *, folder: str | None = None, model: str = "ode",
         A subject folder, a raw tree or a store from the ingest stage.
     out_dir : path-like, optional
         Output directory (default: :func:`default_fits_dir`).
-    folder : str, optional
-        Fit only the subject of this raw folder name (a store only); its fit is then written
-        as ``<out_dir>/<folder>/fit.json`` (the pipeline's naming), otherwise by subject id.
+    subject : str, optional
+        Fit only the subject of this subject_id (a store only).  Fits are named by subject_id
+        (``<out_dir>/<subject_id>/fit.json``), whatever folder the subject came from.
     model, n_bootstrap, bootstrap_method, seed, max_nfev, decimate
         See :func:`momsafe_cli.tissue.fit.fit_subject` (``n_bootstrap`` [-], ``decimate`` [-]).
     write : bool
@@ -79,10 +80,10 @@ def fit(source, out_dir=None, *, folder: str | None = None, model: str = "ode",
     if write:
         guard_not_raw(out_dir)
     failures: list = []
-    if folder is not None:
+    if subject is not None:
         if not is_store(source):
-            raise InputError("selecting a subject by folder needs a store", path=source)
-        subjects = _store_subject_by_folder(source, folder)
+            raise InputError("selecting a subject needs a store", path=source)
+        subjects = _store_subject(source, subject)
     elif is_store(source):
         subjects = read_store(source)
     else:
@@ -105,7 +106,7 @@ def fit(source, out_dir=None, *, folder: str | None = None, model: str = "ode",
             continue
         report.subjects.append(s)
         report.results.append(res)
-        target = out_dir / (folder or s.subject_id) / FIT_NAME
+        target = out_dir / s.subject_id / FIT_NAME
         if write:
             write_text_atomic(target, res.to_json())
             report.written.append(target)
@@ -116,10 +117,11 @@ def fit(source, out_dir=None, *, folder: str | None = None, model: str = "ode",
     return report
 
 
-def fit_task(store: str, folder: str, fits_dir: str, model: str, n_bootstrap: int,
+def fit_task(store: str, subject: str, fits_dir: str, model: str, n_bootstrap: int,
              seed: int) -> dict:
-    """One pipeline fit item: the subject of raw folder ``folder``; raises if it fails."""
-    report = fit(store, fits_dir, folder=folder, model=model, n_bootstrap=n_bootstrap, seed=seed)
+    """One pipeline fit item: subject ``subject`` (its subject_id); raises if it fails."""
+    report = fit(store, fits_dir, subject=subject, model=model, n_bootstrap=n_bootstrap,
+                 seed=seed)
     report.raise_for_failures("fit")
     doc = report.results[0].to_dict()
     return {"rmse_N": doc["rmse_N"], "warnings": len(doc["warnings"])}
