@@ -158,23 +158,51 @@ def _read_store(run_dir: Path):
             {"fingerprint": fingerprint, "source": source, "format_version": int(version)})
 
 
-def _not_ingested_hint(run_dir: Path, sid: str, source: str, fit: bool = False) -> str:
+def _not_ingested_hint(run_dir: Path, sid: str, trees, fit: bool = False) -> str:
     """What to do with the outputs of a subject the store does not hold, either way (it left the
     study, or it belongs and must be ingested), naming folders and commands that do it.
 
-    ``source`` is the raw tree the store was ingested from; ``fit``: the subject needs a fit
-    too once ingested."""
+    ``trees``: raw trees (or subject folders) it may have come from, the first that holds a
+    folder declaring ``sid`` is named; ``fit``: the subject needs a fit too once ingested."""
+    tree = next((t for t in map(_raw_tree, trees) if t is not None and _holds(t, sid)), None)
+    store = store_path(run_dir)
+    own = [str(p) for p in (run_dir / FITS_DIR / sid, run_dir / SIMS_DIR / sid) if p.exists()]
+    then = f" then `momsafe fit {store} -o {run_dir / FITS_DIR}`" if fit else ""
+    where = "" if tree is not None else f" (RAW: a raw tree holding {sid}'s folder and theirs)"
+    return (f"if {sid} is not part of this study, remove {' and '.join(own)}; if it is, ingest "
+            f"it with the others: `momsafe ingest {tree or 'RAW'} -o {store}`{where}{then}")
+
+
+def _raw_tree(path) -> Path | None:
+    """The raw tree of a recorded source: a tree, a subject folder's tree, a trial file's."""
     from momsafe_cli.rawdata import is_subject_dir
 
-    raw = Path(source) if source else None
-    if raw is not None and is_subject_dir(raw):
-        raw = raw.parent  # a store of one subject folder: its tree holds the others
-    raw_text = str(raw) if raw is not None and raw.is_dir() else "RAW"
-    own = [str(p) for p in (run_dir / FITS_DIR / sid, run_dir / SIMS_DIR / sid) if p.exists()]
-    then = f" then `momsafe fit {store_path(run_dir)} -o {run_dir / FITS_DIR}`" if fit else ""
-    return (f"if {sid} is not part of this study, remove {' and '.join(own)}; if it is, ingest "
-            f"it with the others: `momsafe ingest {raw_text} -o {store_path(run_dir)}` (its "
-            f"folder in that raw tree){then}")
+    p = Path(path) if path else None
+    while p is not None and p != p.parent and (p.is_file() or is_subject_dir(p)):
+        p = p.parent
+    return p if p is not None and p.is_dir() else None
+
+
+def _holds(tree: Path, sid: str) -> bool:
+    """True if a subject folder of ``tree`` declares ``sid``."""
+    from momsafe_cli.rawdata import declared_subject_id, is_subject_dir
+
+    try:
+        return any(is_subject_dir(d) and declared_subject_id(d) == sid for d in tree.iterdir())
+    except OSError:
+        return False
+
+
+def _misplaced_hint(run_dir: Path, folder: str, sid) -> str:
+    """How to put the outputs lying in ``fits/<folder>/`` and ``sims/<folder>/`` where subject
+    ``sid``'s belong: rename them, or remove them where ``sid`` has its own."""
+    steps = []
+    for root in (run_dir / FITS_DIR, run_dir / SIMS_DIR):
+        here, there = root / folder, root / str(sid)
+        if here.exists():
+            steps.append(f"remove {here} ({there} is {sid}'s)" if there.exists()
+                         else f"rename {here} to {there}")
+    return "; ".join(steps)
 
 
 def _read_fits(run_dir: Path, stored: dict, source: str = "", excluded=frozenset()) -> dict:
@@ -208,13 +236,14 @@ def _read_fits(run_dir: Path, stored: dict, source: str = "", excluded=frozenset
             raise InputError(f"{exc.message}; re-run {hint}", path=p) from None
         sid = doc.get("subject")
         if sid != d.name:
-            sims = run_dir / SIMS_DIR / d.name
-            also = f" and {sims}" if sims.exists() else ""
             raise InputError(f"fit is for subject {sid!r} but lies in {d.name}/ (outputs are "
-                             f"named by subject_id); remove {d}{also} and run {hint}", path=p)
+                             f"named by subject_id): {_misplaced_hint(run_dir, d.name, sid)}",
+                             path=p)
         if sid not in stored:
+            trials = [x.get("source") for x in doc.get("sources", []) if isinstance(x, dict)]
             raise StageMissingError(f"subject {sid} has a fit but is not in {STORE_NAME}: "
-                                    f"{_not_ingested_hint(run_dir, sid, source)}", path=p)
+                                    f"{_not_ingested_hint(run_dir, sid, [source, *trials[:1]])}",
+                                    path=p)
         fits[sid] = doc
     return fits
 
@@ -386,13 +415,15 @@ def collect(run_dir) -> ReportData:
     subjects = sorted(fits)
     sims_root = run_dir / SIMS_DIR
     if sims_root.is_dir():
+        # Folders holding run files (a folder of other files holds no simulation).
         extra = sorted(d.name for d in sims_root.iterdir()
-                       if d.is_dir() and d.name not in fits and d.name not in excluded)
+                       if d.is_dir() and d.name not in fits and d.name not in excluded
+                       and any((d / f"{case}.h5").is_file() for case in CASES))
         for sid in extra:
             if sid not in stored:
                 raise StageMissingError(
                     f"simulations of {sid} but no fit, and {sid} is not in {STORE_NAME}: "
-                    f"{_not_ingested_hint(run_dir, sid, store['source'], fit=True)}",
+                    f"{_not_ingested_hint(run_dir, sid, [store['source']], fit=True)}",
                     path=sims_root / sid)
         if extra:
             raise StageMissingError(f"simulations of {', '.join(extra)} but no fit; run "
