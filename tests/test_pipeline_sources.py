@@ -20,7 +20,8 @@ from momsafe_cli.pipeline.spec import load_spec
 REPO = Path(__file__).resolve().parents[1]
 STAGE_MODULES = ("momsafe_cli.stages.ingest", "momsafe_cli.stages.fit",
                  "momsafe_cli.stages.criteria", "momsafe_cli.stages.simulate",
-                 "momsafe_cli.stages.sweep", "momsafe_cli.report.build")
+                 "momsafe_cli.stages.sweep", "momsafe_cli.stages.map",
+                 "momsafe_cli.stages.map_files", "momsafe_cli.report.build")
 
 
 @pytest.fixture(scope="module")
@@ -40,8 +41,9 @@ def study(tmp_path_factory):
 
 
 #: Stage modules that import inside functions on purpose: the report builds its pages in
-#: worker processes, so its main process never imports matplotlib (docs/report.md).
-LAZY = {"momsafe_cli.report.build"}
+#: worker processes, so its main process never imports matplotlib (docs/report.md); the map's
+#: files stage imports its figures only to draw them, so that planning a run does not.
+LAZY = {"momsafe_cli.report.build", "momsafe_cli.stages.map_files"}
 
 
 @pytest.mark.parametrize("module", STAGE_MODULES)

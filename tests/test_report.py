@@ -273,9 +273,10 @@ def test_a_changed_input_redraws_its_pages_only(run_dir, built, tmp_path):
 
 # ------------------------------------------------------------------------------- figures
 
-def _report_pages(rd, title="T"):
-    """(title, Figure) of every page of the report of ``rd``, built through the same functions
-    the report uses (page specs, page_figure with its footer), before saving."""
+def _report_pages(rd, title="T", only=None):
+    """(title, Figure) of every page of the report of ``rd`` (or of the page titled ``only``),
+    built through the same functions the report uses (page specs, page_figure with its
+    footer), before saving."""
     from momsafe_cli.report import figures as F
     from momsafe_cli.report.build import _pages, build_summary, page_footer
     from momsafe_cli.report.collect import collect
@@ -290,6 +291,8 @@ def _report_pages(rd, title="T"):
     specs = [PageSpec("Cover", "cover_page", (meta, contents))] + specs
     with F.style():
         for i, spec in enumerate(specs):
+            if only is not None and spec.title != only:
+                continue
             yield spec.title, page_figure(PageJob(spec, i + 1, len(specs), page_footer(summary)))
 
 
@@ -612,8 +615,7 @@ def test_older_formats_name_the_stage(run_dir, tmp_path):
 def test_unwritable_output_is_a_clear_error(run_dir, tmp_path, monkeypatch):
     """Refused before the run is read and any page drawn (not after seconds of drawing)."""
     from momsafe_cli.errors import InputError
-    from momsafe_cli.report import build_report
-    from momsafe_cli.report import collect
+    from momsafe_cli.report import build_report, collect
 
     def too_late(*a, **k):
         raise AssertionError("the run was read before the output was checked")
@@ -714,8 +716,8 @@ def test_a_scenario_beyond_the_paper_gets_its_page(tmp_path):
     assert "Scenario: rigid-clamp" in s["pages"]
     text = _norm(_pages_text(tmp_path / "r.pdf")[s["pages"].index("Scenario: rigid-clamp")])
     assert "rigid" in text and "diverged" in text and "escaped" in text
-    pages = dict(_report_pages(rd))
-    assert layout_problems(pages["Scenario: rigid-clamp"]) == []
+    [(_, page)] = _report_pages(rd, only="Scenario: rigid-clamp")
+    assert layout_problems(page) == []
 
 
 @pytest.mark.parametrize("damage", ["truncate", "garbage", "empty"])

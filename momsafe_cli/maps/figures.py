@@ -7,20 +7,16 @@ from __future__ import annotations
 from typing import Any
 
 import matplotlib
+import numpy as np
+import pandas as pd
+from matplotlib.backends.backend_pdf import PdfPages
+from matplotlib.colors import BoundaryNorm, ListedColormap, TwoSlopeNorm
+from matplotlib.figure import Figure
+from matplotlib.layout_engine import ConstrainedLayoutEngine
 
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-from matplotlib.backends.backend_pdf import PdfPages  # noqa: E402
-from matplotlib.colors import BoundaryNorm, ListedColormap, TwoSlopeNorm  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.layout_engine import ConstrainedLayoutEngine  # noqa: E402
-
-from momsafe_cli.atomic import atomic_path  # noqa: E402
-from momsafe_cli.maps.axes import Axis  # noqa: E402
-from momsafe_cli.maps.grid import MapSpec  # noqa: E402
+from momsafe_cli.atomic import atomic_path
+from momsafe_cli.maps.axes import Axis
+from momsafe_cli.maps.grid import MapSpec
 
 OUTCOME_COLOURS = {"escaped": "#1a9850", "moving": "#a6d96a", "clamped": "#fdae61",
                    "diverged": "#d73027", "failed": "#404040"}
@@ -148,7 +144,7 @@ def metric_page(spec: MapSpec, frame: pd.DataFrame, strategy: str, metric: str,
     hi = max(float(finite.max()) if finite.size else 2 * centre, centre * 1.001)
     lo = min(float(finite.min()) if finite.size else 0.0, centre * 0.999)
     norm = TwoSlopeNorm(vcenter=centre, vmin=lo, vmax=hi)
-    cmap = plt.get_cmap("RdBu_r").with_extremes(bad="#bdbdbd")
+    cmap = matplotlib.colormaps["RdBu_r"].with_extremes(bad="#bdbdbd")
 
     def fill(ax, k):
         m = _draw(ax, spec, _slice(values, k), _slice(safe, k), cmap, norm)
@@ -204,7 +200,7 @@ def difference_page(spec: MapSpec, frame: pd.DataFrame, a: str, b: str, **page) 
     finite = np.abs(diff[np.isfinite(diff)])
     span = float(finite.max()) if finite.size and finite.max() > 0 else 1.0
     norm = TwoSlopeNorm(vcenter=0.0, vmin=-span, vmax=span)
-    cmap = plt.get_cmap("PuOr_r").with_extremes(bad="#bdbdbd")
+    cmap = matplotlib.colormaps["PuOr_r"].with_extremes(bad="#bdbdbd")
     label = f"({b} − {a}) delivered / L_index [-]"
 
     def fill(ax, k):

@@ -10,7 +10,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from momsafe_cli.atomic import guard_not_raw
-from momsafe_cli.maps.figures import write_pdf
 from momsafe_cli.maps.grid import MapSpec, failed_row
 from momsafe_cli.maps.output import map_frame, write_csv, write_h5
 from momsafe_cli.stages.map import CHUNK, chunks, map_chunk
@@ -36,6 +35,10 @@ def write_map(spec: dict, rows_or_files: list, out_dir) -> dict:
     out = guard_not_raw(out_dir)
     write_csv(frame, out / MAP_CSV)
     write_h5(spec_obj, frame, out / MAP_H5)
+    # Here, not at the top: planning a run (status, --dry-run) imports this module and must
+    # not pay for matplotlib (about 1 s); only writing the map's pages needs it.
+    from momsafe_cli.maps.figures import write_pdf
+
     pages = write_pdf(spec_obj, frame, out / MAP_PDF)
     failed = int((frame["outcome"] == "failed").sum())
     log.info("map: wrote %s, %s and %s (%d pages)", MAP_CSV, MAP_H5, MAP_PDF, pages)
