@@ -21,7 +21,8 @@ STUDY_TITLE = "Test study"
 @pytest.fixture(scope="session")
 def study(tmp_path_factory):
     """The bundled study (pipelines/upper_arm_validation.toml) on S01 and S02 — ingest, fit,
-    the upper-arm criterion, the four cases and the report — run cold once for the session.
+    the upper-arm criterion, the five cases, a 4 x 4 map and the report — run cold once for
+    the session (once per worker process when the suite runs on several).
 
     Shared by every test that only reads a finished run: do not change it (work on a
     ``study_helpers.copy_study`` of it).

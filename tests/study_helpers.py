@@ -19,6 +19,9 @@ REPO = Path(__file__).resolve().parents[1]
 BUNDLED_PIPELINE = REPO / "pipelines" / "upper_arm_validation.toml"
 #: Two subjects are enough for everything the readers check (per-subject pages, ordering).
 STUDY_SUBJECTS = ("S01", "S02")
+#: Points per map axis in the test study (the bundled file's 10 x 10 map is 200 runs of 20 s,
+#: a third of the study's time; 4 x 4 exercises the same stages and pages).
+STUDY_MAP_POINTS = 4
 
 
 @dataclass(frozen=True)
@@ -42,7 +45,8 @@ def _study(root: Path, spec: Path, first: RunReport | None = None) -> Study:
 
 def make_study(root, subjects=STUDY_SUBJECTS, name: str | None = None) -> Study:
     """Write a project at ``root``: the bundled pipeline file (its ``[pipeline] name`` set to
-    ``name`` if given; the report is titled by it) and ``subjects`` of data/raw."""
+    ``name`` if given; the report is titled by it; its map :data:`STUDY_MAP_POINTS` points
+    per axis) and ``subjects`` of data/raw."""
     root = Path(root)
     for sid in subjects:
         shutil.copytree(REPO / "data" / "raw" / sid, root / "data" / "raw" / sid)
@@ -53,6 +57,10 @@ def make_study(root, subjects=STUDY_SUBJECTS, name: str | None = None) -> Study:
         lines = [ln for ln in text.splitlines() if ln.startswith("name = ")]
         assert len(lines) == 1, f"{BUNDLED_PIPELINE.name}: expected one name = line"
         text = text.replace(lines[0], f"name = {json.dumps(name)}", 1)
+    vary = [ln for ln in text.splitlines() if ln.startswith("vary = ")]
+    assert len(vary) == 1 and vary[0].count("num = 10") == 2, \
+        f"{BUNDLED_PIPELINE.name}: expected one [map] vary = line with two num = 10"
+    text = text.replace(vary[0], vary[0].replace("num = 10", f"num = {STUDY_MAP_POINTS}"), 1)
     spec.write_text(text, encoding="utf-8")
     return _study(root, spec)
 
