@@ -34,9 +34,12 @@ def _out_dir(spec, out):
 
 
 def _departed_lines(report, done: bool) -> list[str]:
-    from momsafe_cli.pipeline.runner import departed_line
+    """What left the study (removed, or that a run would remove) and the reports kept from
+    earlier runs that are no longer rebuilt."""
+    from momsafe_cli.pipeline.runner import departed_line, unbuilt_line
 
-    return [departed_line(sid, files, done) for sid, files in report.departed.items()]
+    return ([departed_line(what, files, done) for what, files in report.departed.items()]
+            + [unbuilt_line(pdf, why) for pdf, why in report.unbuilt.items()])
 
 
 def _table(report, verbose: bool) -> str:

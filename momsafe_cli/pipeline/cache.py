@@ -127,7 +127,7 @@ class Cache:
     def _stamp_path(self, stage: str, item: str) -> Path:
         return self.root / stage / f"{item}.json"
 
-    def _rel(self, path) -> str:
+    def relative(self, path) -> str:
         """An output's name in the stamp: relative to the output directory when inside it."""
         p = Path(path)
         try:
@@ -166,7 +166,7 @@ class Cache:
             return Decision(True, "cache key changed", key, stale=True)
         recorded = stamp.get("outputs", {})
         for out in outputs:
-            rel = self._rel(out)
+            rel = self.relative(out)
             now = _output_fingerprint(Path(out))
             if now is None:
                 return Decision(True, f"output {rel} missing", key)
@@ -195,7 +195,7 @@ class Cache:
         stamp = {
             "stage": stage, "item": item, "key": key, "version": __version__,
             "inputs": inputs, "options": options,
-            "outputs": {self._rel(o): _output_fingerprint(Path(o)) for o in outputs},
+            "outputs": {self.relative(o): _output_fingerprint(Path(o)) for o in outputs},
         }
         write_text_atomic(self._stamp_path(stage, item), json.dumps(stamp, indent=1,
                                                                     sort_keys=True))

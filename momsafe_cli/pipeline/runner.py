@@ -16,9 +16,14 @@ folder (:mod:`momsafe_cli.pipeline.lock`).
 
 Subjects are named by the ``subject_id`` of their subject.toml (items ``fit/<subject_id>``,
 outputs ``fits/<subject_id>/``, ``sims/<subject_id>/``); the folder is only where a subject came
-from (:func:`identify_subjects`).  A subject that leaves the study (the ``[data] subjects`` glob
-no longer selects its folder, or the folder is gone) takes its outputs with it: the files its
-stamps say momsafe wrote are removed before the stages run (:func:`departed`).
+from (:func:`identify_subjects`).
+
+What leaves the study takes its outputs with it: a subject (the ``[data] subjects`` glob no
+longer selects its folder, or the folder is gone), a case dropped from ``[simulate] cases``, a
+``[sweep]`` or ``[map]`` table removed (or fewer of its chunks).  Before the stages run, the
+files the stamps of items no longer planned say momsafe wrote in the run's own folders are
+removed, and the run says so (:func:`departed`), so the report covers exactly what the pipeline
+runs.  A report no longer built is kept, and said to be so (:func:`unbuilt_reports`).
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ import fnmatch
 import functools
 import json
 import logging
+import os
 import signal
 import threading
 import time
@@ -76,6 +82,9 @@ STAGES = ("ingest", "fit", "criteria", "simulate", "sweep", "sweep-summary", "ma
           "map-summary", "report")
 #: The stages with items per subject: their outputs lie in ``<stage folder>/<subject_id>/``.
 SUBJECT_STAGES = ("fit", "simulate", "sweep")
+#: The run folder's own subfolders: only there are the outputs of items that left the study
+#: removed (:func:`departed`).
+OWN_FOLDERS = (layout.FITS_DIR, layout.SIMS_DIR, layout.SWEEP_DIR, layout.MAP_DIR)
 
 
 @dataclass
@@ -102,6 +111,11 @@ class Item:
     def id(self) -> str:
         return f"{self.stage}/{self.name}"
 
+    @property
+    def stamp(self) -> str:
+        """The item's name in the stamps (:class:`~momsafe_cli.pipeline.cache.Cache`)."""
+        return self.name.replace("/", "__")
+
 
 @dataclass
 class RunReport:
@@ -111,9 +125,12 @@ class RunReport:
     items: list
     report_path: Path | None = None
     stage_seconds: dict = field(default_factory=dict)
-    #: Subjects that left the study -> their outputs (relative to ``out_dir``) removed by this
-    #: run, or that a run would remove (:func:`status`).
+    #: What left the study (:func:`departed`: a subject, a case, ``[sweep]``, ...) -> its
+    #: outputs (relative to ``out_dir``) removed by this run, or that a run would remove
+    #: (:func:`status`).
     departed: dict = field(default_factory=dict)
+    #: Reports of earlier runs no longer built, kept -> why (:func:`unbuilt_reports`).
+    unbuilt: dict = field(default_factory=dict)
 
     def counts(self) -> dict:
         out: dict = {}
@@ -133,6 +150,7 @@ class RunReport:
                 "stage_seconds": self.stage_seconds,
                 "sources": stage_sources(self.items),
                 "departed": self.departed,
+                "not_rebuilt": self.unbuilt,
                 "items": [{"id": it.id, "status": it.status,
                            "reason": it.decision.reason if it.decision else "",
                            "message": it.message} for it in self.items]}
@@ -374,7 +392,7 @@ def _decide(items: list[Item], cache: Cache, force: bool) -> None:
             it.decision = Decision(True, f"input {what} cannot be read" if what not in keys
                                    else f"input {what} unknown (its input cannot be read)", None)
         else:
-            it.decision = cache.decide(it.stage, it.name.replace("/", "__"), it.inputs,
+            it.decision = cache.decide(it.stage, it.stamp, it.inputs,
                                        it.options, it.outputs, force=force)
         keys[it.id] = it.decision.key
         it.status = "would run" if it.decision.run else "up to date"
@@ -383,7 +401,7 @@ def _decide(items: list[Item], cache: Cache, force: bool) -> None:
 def _remove_stale(it: Item, cache: Cache) -> None:
     """Remove a failed or skipped item's stale outputs (the files its stamp says momsafe wrote;
     never a file momsafe did not write), folders left empty, and its stamp."""
-    _remove_outputs(cache, it.stage, it.name.replace("/", "__"), it.outputs)
+    _remove_outputs(cache, it.stage, it.stamp, it.outputs)
 
 
 def _remove_outputs(cache: Cache, stage: str, name: str, outputs=None) -> list[Path]:
@@ -408,44 +426,117 @@ def _remove_outputs(cache: Cache, stage: str, name: str, outputs=None) -> list[P
     return removed
 
 
-def departed(items: list[Item], cache: Cache) -> dict[str, list[tuple[str, str]]]:
-    """Subjects that left the study: subject -> the stamps (stage, item) of their items.
+def departed(items: list[Item], cache: Cache) -> dict[str, list[tuple[str, str, list[Path]]]]:
+    """What left the study, and what momsafe wrote for it: what -> (stage, item, files) of the
+    stamped items no longer planned (:func:`plan`), the files being :func:`_owned` ones that
+    are still there (what without such files is not listed).
 
-    A stamped item of a subject stage (:data:`SUBJECT_STAGES`) whose subject is not planned
-    any more (its folder is no longer selected by ``[data] subjects``, or gone); the subject is
-    the folder its stamped outputs lie in (``fits/<subject_id>/fit.json``, ...).
+    ``what`` says why the item is not planned any more (:func:`_left`): a subject (``S02``:
+    ``[data] subjects`` no longer selects its folder, or the folder is gone), ``case none``
+    (no longer in ``[simulate] cases``), ``[sweep]`` or ``[map]`` (the table is gone), ``[sweep]
+    chunks`` or ``[map] chunks`` (fewer points or cells, other chunk sizes or strategies).
+    Reports are not here: they are kept (:func:`unbuilt_reports`).
     """
-    current = {it.name for it in items if it.stage == "fit"}
-    out: dict[str, list[tuple[str, str]]] = {}
-    for stage in SUBJECT_STAGES:
-        for name in cache.stamped(stage):
-            parts = [p.relative_to(cache.out_dir).parts for p in cache.written(stage, name)
-                     if cache.out_dir in p.parents]
-            subjects = {rel[1] for rel in parts if len(rel) > 2}
-            if len(subjects) == 1 and not subjects & current:
-                out.setdefault(subjects.pop(), []).append((stage, name))
-    return dict(sorted(out.items()))
+    subjects = {it.name for it in items if it.stage == "fit"}
+    out: dict[str, list[tuple[str, str, list[Path]]]] = {}
+    for stage, name in _unplanned(items, cache):
+        files = [p for p in _owned(cache, stage, name) if p.is_file() or p.is_symlink()]
+        out.setdefault(_left(stage, name, items, subjects, cache), []).append(
+            (stage, name, files))
+    return {what: stamps for what, stamps in out.items() if any(f for _, _, f in stamps)}
+
+
+def _unplanned(items: list[Item], cache: Cache) -> list[tuple[str, str]]:
+    """The stamps (stage, item) of items not planned any more, but the reports'."""
+    planned = {(it.stage, it.stamp) for it in items}
+    return [(stage, name) for stage in STAGES if stage != "report"
+            for name in cache.stamped(stage) if (stage, name) not in planned]
+
+
+def _owned(cache: Cache, stage: str, name: str) -> list[Path]:
+    """The outputs the stamp of ``stage/name`` records inside the run's own folders
+    (:data:`OWN_FOLDERS`): the files momsafe wrote there.  Never one outside the run folder
+    (a report's folder is the user's), nor one a stamp names through ``..``."""
+    out = []
+    for path in cache.written(stage, name):
+        rel = Path(os.path.relpath(os.path.normpath(path), cache.out_dir))
+        if len(rel.parts) > 1 and rel.parts[0] in OWN_FOLDERS:
+            out.append(cache.out_dir / rel)
+    return out
+
+
+def _left(stage: str, name: str, items: list[Item], subjects: set, cache: Cache) -> str:
+    """Why the stamped item ``stage/name`` is no longer planned (see :func:`departed`)."""
+    if stage in SUBJECT_STAGES:
+        # The subject is the folder its outputs lie in (fits/<subject_id>/fit.json, ...).
+        rels = [p.relative_to(cache.out_dir).parts for p in cache.written(stage, name)
+                if cache.out_dir in p.parents]
+        found = {rel[1] for rel in rels if len(rel) > 2}
+        if len(found) == 1 and not found & subjects:
+            return found.pop()
+    if stage == "simulate":
+        return f"case {name.rpartition('__')[2]}"
+    table, _, _ = stage.partition("-")  # sweep-summary: [sweep]; map-summary: [map]
+    if table in ("sweep", "map"):
+        if any(it.stage == table for it in items):
+            return f"[{table}] chunks"
+        return f"[{table}]"
+    return f"{stage}/{name}"
+
+
+def remove_departed(items: list[Item], cache: Cache) -> dict[str, list[str]]:
+    """Remove what momsafe wrote for the items that left the study (:func:`departed`), the
+    folders that leaves empty and their stamps: what -> the files removed, relative to the run
+    folder.  The stamps of items that left with no file still there go too, unsaid."""
+    removed: dict[str, list[str]] = {}
+    for what, stamps in departed(items, cache).items():
+        files = [p for stage, name, owned in stamps
+                 for p in _remove_outputs(cache, stage, name, owned)]
+        removed[what] = _rel_outputs(cache, files)
+        log.info("%s", departed_line(what, removed[what]))
+    for stage, name in _unplanned(items, cache):
+        cache.forget(stage, name)
+    return removed
 
 
 def _rel_outputs(cache: Cache, paths) -> list[str]:
     return [Path(p).relative_to(cache.out_dir).as_posix() for p in paths]
 
 
-def remove_departed(items: list[Item], cache: Cache) -> dict[str, list[str]]:
-    """Remove the outputs of the subjects that left the study (:func:`departed`): subject ->
-    the files removed, relative to the run folder."""
-    removed: dict[str, list[str]] = {}
-    for sid, stamps in departed(items, cache).items():
-        files = [p for stage, name in stamps for p in _remove_outputs(cache, stage, name)]
-        removed[sid] = _rel_outputs(cache, files)
-        log.info("%s", departed_line(sid, removed[sid]))
-    return removed
-
-
-def departed_line(sid: str, files: list[str], done: bool = True) -> str:
-    """``S02 left the study: removed fits/S02/fit.json, sims/S02/adjust.h5, ...``"""
+def departed_line(what: str, files: list[str], done: bool = True) -> str:
+    """``S02 left the study: removed fits/S02/fit.json, sims/S02/adjust.h5, ...`` (what:
+    :func:`departed`)."""
     verb = "removed" if done else "would remove"
-    return f"{sid} left the study: {verb} {', '.join(files) if files else 'nothing'}"
+    return f"{what} left the study: {verb} {', '.join(files) if files else 'nothing'}"
+
+
+def unbuilt_reports(items: list[Item], cache: Cache) -> dict[str, str]:
+    """Reports an earlier run built that this pipeline no longer builds: PDF (relative to the run
+    folder when inside it) -> why (``[report] enabled = false``, or another report is built).
+
+    They are kept, not removed: a report is what a study hands on, it may lie outside the run
+    folder (``[report] output``), and turning the report off to iterate faster and on again
+    reuses it when nothing changed.  But it no longer follows the run, so every run and status
+    says so (:func:`unbuilt_line`).  One whose files are all gone is not listed.
+    """
+    planned = [it for it in items if it.stage == "report"]
+    out = {}
+    for name in cache.stamped("report"):
+        if any(it.stamp == name for it in planned):
+            continue
+        files = cache.written("report", name)
+        if not any(p.is_file() for p in files):
+            continue
+        pdf = next((p for p in files if p.suffix == ".pdf"), files[0])
+        out[cache.relative(pdf)] = (f"the report is now {cache.relative(planned[0].outputs[0])}"
+                                    if planned else "[report] enabled = false")
+    return out
+
+
+def unbuilt_line(pdf: str, why: str) -> str:
+    """``report small.pdf is no longer rebuilt ([report] enabled = false): ...``"""
+    return (f"report {pdf} is no longer rebuilt ({why}): kept, but it shows the run that built "
+            "it, not later changes")
 
 
 def _clean_temp_files(out: Path, items: list[Item]) -> int:
@@ -490,15 +581,15 @@ def status(spec: PipelineSpec, out_dir, force: bool = False, read_source=None) -
 
     ``read_source`` is passed to :func:`plan` (tests edit modules in memory).
     """
-    out = Path(out_dir)
+    out = Path(out_dir).resolve()  # as a run names it (its stamps name outputs relative to it)
     _check_out_dir(spec, out)
     items = plan(spec, out, read_source)
     cache = Cache(out)
     _decide(items, cache, force)
-    gone = {sid: _rel_outputs(cache, [p for stage, name in stamps
-                                      for p in cache.written(stage, name) if p.is_file()])
-            for sid, stamps in departed(items, cache).items()}
-    return RunReport(out, items, spec.report_path(out), departed=gone)
+    gone = {what: _rel_outputs(cache, [p for _, _, files in stamps for p in files])
+            for what, stamps in departed(items, cache).items()}
+    return RunReport(out, items, spec.report_path(out), departed=gone,
+                     unbuilt=unbuilt_reports(items, cache))
 
 
 def run(spec: PipelineSpec, out_dir, executor, force: bool = False,
@@ -563,6 +654,7 @@ def _run_locked(spec, out, executor, force, progress) -> RunReport:
     with _interrupt_guard() as interrupted:
         report = _run_stages(spec, out, items, cache, executor, force, progress, interrupted)
     report.departed = gone
+    report.unbuilt = unbuilt_reports(items, cache)
     return report
 
 
@@ -687,7 +779,7 @@ def _finish(it: Item, outcome, cache: Cache) -> None:
             it.message = f"{len(value.failures)} subject(s) rejected"
             # Not stamped: the rejected subjects are re-read and re-reported next run.
         else:
-            cache.record(it.stage, it.name.replace("/", "__"), it.inputs, it.options,
+            cache.record(it.stage, it.stamp, it.inputs, it.options,
                          it.outputs)
         log.info("%s: ran in %.2f s%s", it.id, seconds, _wrote(it))
     else:
@@ -738,4 +830,4 @@ def _redecide_report(it: Item, by_id: dict, cache: Cache, force: bool) -> None:
     for dep in it.deps:
         it.inputs[dep] = (it.inputs[dep] if by_id[dep].status in ("ran", "reused")
                           else "failed")
-    it.decision = cache.decide(it.stage, it.name, it.inputs, it.options, it.outputs, force=force)
+    it.decision = cache.decide(it.stage, it.stamp, it.inputs, it.options, it.outputs, force=force)
