@@ -186,6 +186,36 @@ def test_a_removed_subject_folder_leaves_the_study(finished, tmp_path):
     assert _reasons(spec, out)["ingest/store"] == "subject S02 left the study"
 
 
+def test_a_report_no_longer_built_is_kept_and_said_to_be(finished, tmp_path):
+    """Unlike what leaves the study (tests/test_departed.py), a report the pipeline no longer
+    builds is kept — and every status and run says it no longer follows the run."""
+    root, spec, out = _copy(finished, tmp_path)
+    files = [out / f"small{suffix}" for suffix in (".pdf", ".summary.json", ".summary.csv")]
+    before = {p: p.read_bytes() for p in files}
+    # (The copy's report would rerun: its options record the PDF's absolute path.)
+    decided = _reasons(spec, out)["report/small"]
+    text = spec.read_text()
+    spec.write_text(text.replace("enabled = true", "enabled = false"))
+    line = ("report small.pdf is no longer rebuilt ([report] enabled = false): kept, but it "
+            "shows the run that built it, not later changes")
+    assert line in _cli("status", spec, out).output
+    assert line in _cli("run", spec, out, "--dry-run").output
+    listed = json.loads(_cli("status", spec, out, "--json").stdout)["not_rebuilt"]
+    assert listed == {"small.pdf": "[report] enabled = false"}
+    result = _cli("run", spec, out)
+    assert result.exit_code == 0 and line in result.output, result.output
+    assert {p: p.read_bytes() for p in files} == before
+
+    spec.write_text(text.replace('name = "small"', 'name = "renamed"'))
+    assert ("report small.pdf is no longer rebuilt (the report is now renamed.pdf)"
+            in _cli("status", spec, out).output)
+
+    spec.write_text(text)  # built again: decided as before it was turned off
+    status = _cli("status", spec, out)
+    assert "no longer rebuilt" not in status.output
+    assert _reasons(spec, out)["report/small"] == decided
+
+
 # ----------------------------------------------------------------------------- report hints
 
 def _narrow_store(root: Path, out: Path) -> None:
