@@ -216,6 +216,15 @@ def test_a_report_no_longer_built_is_kept_and_said_to_be(finished, tmp_path):
     assert _reasons(spec, out)["report/small"] == decided
 
 
+def test_status_of_a_run_named_by_a_relative_folder_reads_it_as_the_run_did(finished,
+                                                                           monkeypatch):
+    root, spec, out = finished
+    monkeypatch.chdir(out.parent)
+    status = _cli("status", spec, Path(out.name))  # read only: the module's run itself
+    assert status.exit_code == 0, status.output
+    assert "0 of 7 items would run" in status.output, status.output
+
+
 # ----------------------------------------------------------------------------- report hints
 
 def _narrow_store(root: Path, out: Path) -> None:
