@@ -440,8 +440,9 @@ def departed(items: list[Item], cache: Cache) -> dict[str, list[tuple[str, str, 
     subjects = {it.name for it in items if it.stage == "fit"}
     out: dict[str, list[tuple[str, str, list[Path]]]] = {}
     for stage, name in _unplanned(items, cache):
-        files = [p for p in _owned(cache, stage, name) if p.is_file() or p.is_symlink()]
-        out.setdefault(_left(stage, name, items, subjects, cache), []).append(
+        owned = _owned(cache, stage, name)
+        files = [p for p in owned if p.is_file() or p.is_symlink()]
+        out.setdefault(_left(stage, name, owned, items, subjects, cache), []).append(
             (stage, name, files))
     return {what: stamps for what, stamps in out.items() if any(f for _, _, f in stamps)}
 
@@ -465,12 +466,13 @@ def _owned(cache: Cache, stage: str, name: str) -> list[Path]:
     return out
 
 
-def _left(stage: str, name: str, items: list[Item], subjects: set, cache: Cache) -> str:
-    """Why the stamped item ``stage/name`` is no longer planned (see :func:`departed`)."""
+def _left(stage: str, name: str, owned: list[Path], items: list[Item], subjects: set,
+          cache: Cache) -> str:
+    """Why the stamped item ``stage/name``, which wrote ``owned`` (:func:`_owned`), is no
+    longer planned (see :func:`departed`)."""
     if stage in SUBJECT_STAGES:
         # The subject is the folder its outputs lie in (fits/<subject_id>/fit.json, ...).
-        rels = [p.relative_to(cache.out_dir).parts for p in cache.written(stage, name)
-                if cache.out_dir in p.parents]
+        rels = [p.relative_to(cache.out_dir).parts for p in owned]
         found = {rel[1] for rel in rels if len(rel) > 2}
         if len(found) == 1 and not found & subjects:
             return found.pop()
