@@ -391,6 +391,10 @@ def test_page_details(run_dir, failing_run, tmp_path):
     appendix = _norm(" ".join(t for t, title in zip(page_texts, s["pages"])
                               if title.startswith("Appendix")))
     assert "momsafe run pipelines/upper_arm_validation.toml" in appendix
+    # the stages one by one, with the criterion's options (tests/test_repeat_commands.py)
+    crit_flags = "--body-region upper_arm_elbow --contact transient --velocity 0.25"
+    assert f"momsafe criteria {crit_flags}" in appendix
+    assert f"[--no-compensator] {crit_flags} -o RUN_DIR/sims" in appendix
     assert "default (the simulation's step, 0.0001 s)" in appendix
     assert "kg·m²" in appendix and "link 1 length" in appendix and "velocity 0.25 m/s" in appendix
     assert "dt_s = null" not in appendix and "tissue_source" not in appendix

@@ -557,13 +557,19 @@ def _appendix_blocks(data, summary) -> list:
     blocks.append({"heading": "Fit settings and source files",
                    "header": ["Subject", "Model", "CI method", "Trial", "sha256"],
                    "rows": rows, "widths": [0.6, 0.8, 0.9, 0.5, 4.2]})
+    from momsafe_cli.report.collect import criteria_command, simulate_flags
+
+    crit = summary["criteria"]
+    criteria_cmd = criteria_command(crit, "RUN_DIR/criteria.json")
     cmds = [(f"momsafe run {pipeline_file}" if pipeline_file else
              "momsafe run pipelines/NAME.toml", "the whole run (from the repository root)"),
             ("momsafe ingest RAW -o RUN_DIR/store.h5", "or the stages one by one:"),
             ("momsafe fit RUN_DIR/store.h5 -o RUN_DIR/fits", ""),
-            ("momsafe criteria ... -o RUN_DIR/criteria.json", ""),
+            (criteria_cmd or "(no criteria stage)", "" if criteria_cmd else
+             f"L_index given directly: {crit.get('L_index_Ns')} N·s"),
             (("momsafe simulate --tissue RUN_DIR/fits/<subject>/fit.json --strategy <s> "
-              "[--no-compensator] -o RUN_DIR/sims/<subject>/<case>.h5"), ""),
+              f"[--no-compensator] {simulate_flags(sim, crit)} "
+              "-o RUN_DIR/sims/<subject>/<case>.h5"), "every case (Cases above)"),
             ("momsafe report RUN_DIR -o reports/NAME.pdf", "")]
     blocks.append({"heading": "Repeat this run", "header": ["Command", "Note"], "rows": cmds,
                    "widths": [3.2, 1.0]})

@@ -36,7 +36,8 @@ from momsafe_cli.layout import (
     sim_path,
     store_path,
 )
-from momsafe_cli.sim.config import CASES
+from momsafe_cli.sim.config import CASES, DEFAULT_BODY_REGION, DEFAULT_OBSERVER, SimConfig
+from momsafe_cli.sim.scenario import get_scenario
 
 #: The case every subject must have: the controller under test.
 REQUIRED_CASE = "adjust"
@@ -337,6 +338,70 @@ def criterion_flags(crit: dict) -> str:
     return "--l-index " + ",".join(f"{x:g}" for x in li)
 
 
+def criteria_command(crit: dict, out: str) -> str | None:
+    """The ``momsafe criteria`` command that wrote ``crit`` (None: L_index was given directly,
+    there is no criteria stage to repeat)."""
+    flags = criterion_flags(crit)
+    return None if flags.startswith("--l-index") else f"momsafe criteria {flags} -o {out}"
+
+
+def simulate_flags(sim: dict | None, crit: dict) -> str:
+    """The ``momsafe simulate`` options, besides the tissue, strategy and output, that repeat a
+    run of configuration ``sim`` (a run file's ``config``; None: only the criterion's).
+
+    The criterion's options (:func:`criterion_flags`) when the approach speed is its v_c, else
+    the exact L_index with the body region and the approach speed; then every setting that
+    differs from ``momsafe simulate``'s default: scenario, duration, step, record spacing,
+    tissue scale, observer and the non-idealities (MODEL.md §7).
+    """
+    flags = criterion_flags(crit)
+    if not sim:
+        return flags
+    sc = sim.get("scenario") or {}
+    name = sc.get("name") or "paper-clamp"
+    inputs = crit.get("inputs") or {}
+    v_c = inputs.get("velocity_m_s", crit.get("v_c_m_s"))
+    approach = sc.get("approach_speed_m_s")
+    out = []
+    if name != "paper-clamp":
+        out.append(f"--scenario {name}")
+    if approach is not None and (v_c is None or abs(approach - v_c) > 1e-12
+                                 or flags.startswith("--l-index")):
+        li = crit.get("L_index_Ns") or sim.get("L_index_Ns")   # what the report judges by
+        li = li if isinstance(li, list) else [li, li]
+        out.append("--l-index " + ",".join(f"{x:g}" for x in li))
+        if sim.get("body_region"):
+            out.append(f"--body-region {sim['body_region']}")
+        if abs(approach - get_scenario(name).approach_speed) > 1e-12:
+            out.append(f"--velocity {approach:g}")
+    else:
+        out.append(flags)
+        region = sim.get("body_region")
+        if region and region != inputs.get("body_region", DEFAULT_BODY_REGION):
+            out.append(f"--body-region {region}")     # the environment's, not the criterion's
+    default = SimConfig(scenario=get_scenario(name)).to_dict()
+    ds = default["scenario"]
+    if sc.get("duration_s") not in (None, ds["duration_s"]):
+        out.append(f"--duration {sc['duration_s']:g}")
+    for key, flag in (("dt_s", "--dt"), ("record_dt_s", "--record-dt"),
+                      ("tissue_scale", "--tissue-scale")):
+        if sim.get(key) not in (None, default[key]):
+            out.append(f"{flag} {sim[key]:g}")
+    if sim.get("observer") not in (None, DEFAULT_OBSERVER[sim.get("strategy") or "adjust"]):
+        out.append(f"--observer {sim['observer']}")
+    ni, dni = sim.get("nonideal") or {}, default["nonideal"]
+    for key, flag in (("encoder_resolution_rad", "--encoder-resolution"),
+                      ("encoder_noise_rad", "--encoder-noise"),
+                      ("torque_noise_Nm", "--torque-noise"), ("model_error", "--model-error"),
+                      ("delay_steps", "--delay"), ("seed", "--seed")):
+        if ni.get(key) not in (None, dni[key]):
+            out.append(f"{flag} {ni[key]:g}")
+    fr = ni.get("friction") or {}
+    if fr and fr != dni["friction"]:
+        out.append(f"--friction {fr['coulomb_Nm']:g},{fr['viscous_Nms_rad']:g}")
+    return " ".join(out)
+
+
 def _expected_l_index(crit: dict) -> list[float]:
     li = crit["L_index_Ns"]  # present: _read_criteria checks it
     return [float(x) for x in (li if isinstance(li, list) else [li, li])]
@@ -360,6 +425,9 @@ def _read_runs(run_dir: Path, subjects, crit: dict) -> dict:
                                             path=run_dir)
                 continue
             res = _read_run(p, hint)
+            # the repair repeats this run's own settings, under the study's criterion
+            hint = (f"`momsafe simulate --tissue {fitp} {flags} "
+                    f"{simulate_flags(res.get('config'), crit)} -o {p}`")
             s = res["summary"]
             if s.get("strategy") != strategy or bool(s.get("compensator")) != comp:
                 raise InputError(f"run file is strategy {s.get('strategy')!r}, compensator "
