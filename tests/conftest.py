@@ -32,3 +32,16 @@ def study(tmp_path_factory):
     assert study.name == STUDY_TITLE
     assert not study.first.failures, [(it.id, it.message) for it in study.first.failures]
     return study
+
+
+#: The test files that take longest (a finished study or subprocesses each), longest first.
+#: They run first, so that the workers of a parallel run (pytest-xdist, one file per worker at
+#: a time) end together instead of one finishing a long file alone; the order of the tests
+#: within a file is kept.
+LONGEST_FIRST = ("test_report.py", "test_pipeline_run.py", "test_faults_processes.py",
+                 "test_subjects.py", "test_faults.py", "test_ingest_exports.py", "test_map.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: order kept
