@@ -161,6 +161,38 @@ def test_same_map_with_one_and_two_workers(tmp_path):
     assert tables[0] == tables[1]
 
 
+def test_the_shared_prefix_gives_the_same_table_bitwise():
+    """Cells resumed from their group's pre-contact snapshot give the rows of their runs from
+    the start: every column, over cells that resume (the tissue then changes the outcome) and
+    cells that fall back to a run from the start (an L_index the phantom momentum of the start
+    pose crosses, so the adjustment engages before contact), for adjust, bounded and none."""
+    from momsafe_cli.maps import snapshot
+    from momsafe_cli.maps.grid import cell_config
+
+    spec = MapSpec(axes=(parse_axis("tissue_scale=0.5,3"), parse_axis("velocity=0.2,0.35"),
+                         parse_axis("l_index=2,10")), strategies=("adjust", "bounded", "none"))
+    for strategy in spec.strategies:
+        resumed = [snapshot.cell_summary(cell_config(spec, strategy, c))[1]
+                   for c in spec.cells()]
+        if strategy == "adjust":   # L_index 2 < the phantom |L̂_y|: from the start
+            assert resumed == [c["l_index"] == 10 for c in spec.cells()]
+        else:
+            assert all(resumed)
+        with_snap = map_frame(spec, run_cells(spec, strategy, spec.cells()))
+        without = map_frame(spec, run_cells(spec, strategy, spec.cells(), snapshot=False))
+        assert list(with_snap.columns) == list(without.columns)
+        for col in with_snap.columns:
+            a, b = with_snap[col].to_numpy(), without[col].to_numpy()
+            if a.dtype.kind == "f":
+                assert np.array_equal(a, b, equal_nan=True), (strategy, col)
+            else:
+                assert np.array_equal(a, b), (strategy, col)
+        # the tissue acts after the shared prefix: it moves the figures of resumed cells
+        soft, stiff = (with_snap[with_snap["tissue_scale"] == v] for v in (0.5, 3.0))
+        assert not np.array_equal(soft["peak_force_N"].to_numpy(),
+                                  stiff["peak_force_N"].to_numpy())
+
+
 @pytest.mark.slow
 def test_same_map_with_dask(tmp_path):
     pytest.importorskip("dask.distributed")

@@ -4,16 +4,19 @@
 from __future__ import annotations
 
 import itertools
+import logging
 import math
 from dataclasses import dataclass, field
 
 from momsafe_cli.criteria import criterion_inputs, criterion_record
 from momsafe_cli.errors import ConfigError, MomsafeError
 from momsafe_cli.maps.axes import MAX_AXES, axis_from_values
-from momsafe_cli.sim.closed_loop import simulate_batch
+from momsafe_cli.maps.snapshot import cell_summary
 from momsafe_cli.sim.config import CASES, DEFAULT_BODY_REGION, NonIdeal
 from momsafe_cli.sim.scenario import SCENARIOS
 from momsafe_cli.stages.simulate import sim_config
+
+log = logging.getLogger(__name__)
 
 #: Per-cell figures, in CSV column order after the strategy and the axes (docs/maps.md).
 FIELDS = ("outcome", "safe", "delivered_over_L_index", "peak_contact_momentum_Ns",
@@ -165,17 +168,26 @@ def failed_row(message: str) -> dict:
     return row
 
 
-def run_cells(spec: MapSpec, strategy: str, cells: list[dict]) -> list[dict]:
+def run_cells(spec: MapSpec, strategy: str, cells: list[dict],
+              snapshot: bool = True) -> list[dict]:
     """Run ``cells`` under ``strategy`` (summaries only: no signals are recorded); a cell that
-    cannot run gets :func:`failed_row` with the reason and never stops the others."""
-    rows: list[dict | None] = [None] * len(cells)
-    configs, where = [], []
-    for i, cell in enumerate(cells):
+    cannot run gets :func:`failed_row` with the reason and never stops the others.
+
+    With ``snapshot`` the cells resume from the pre-contact motion of their group, run once
+    per process (:mod:`momsafe_cli.maps.snapshot`): the same rows bitwise, in about half the
+    time; without, every cell runs from the start.
+    """
+    rows: list[dict] = []
+    resumed = 0
+    for cell in cells:
         try:
-            configs.append(cell_config(spec, strategy, cell))
-            where.append(i)
+            config = cell_config(spec, strategy, cell)
         except MomsafeError as exc:
-            rows[i] = failed_row(str(exc))
-    for i, result in zip(where, simulate_batch(configs, workers=1)):
-        rows[i] = _row(result)
-    return [{"strategy": strategy, **cell, **(row or {})} for cell, row in zip(cells, rows)]
+            rows.append(failed_row(str(exc)))
+            continue
+        summary, from_prefix = cell_summary(config, snapshot)
+        resumed += from_prefix
+        rows.append(_row(summary))
+    log.debug("map: %d of %d cells of %s resumed from a shared prefix", resumed, len(cells),
+              strategy)
+    return [{"strategy": strategy, **cell, **row} for cell, row in zip(cells, rows)]

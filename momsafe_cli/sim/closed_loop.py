@@ -25,21 +25,28 @@ from momsafe_cli.sim.kernel import (
     SIGNAL_COLS,
     SIGNALS,
     run_closed_loop,
+    run_steps,
 )
 from momsafe_cli.sim.result import SUMMARY_KEYS, SimResult, json_ready
 from momsafe_cli.sim.scenario import with_approach_speed
 from momsafe_cli.tissue.model import TissueParams
 
 
-def _run_arrays(config: SimConfig, record: bool = True):
+def _run_arrays(config: SimConfig, record: bool = True, state: np.ndarray | None = None):
     n = config.n_steps
     stride = config.stride if record else n + 1
     rec = np.zeros((N_SIG, n // stride + 1))
     summ = np.full(N_S, np.nan)
     encoder_noise, torque_noise = config.nonideal.noise(n)
     t0 = time.perf_counter()
-    status, step = run_closed_loop(config.packed(), config.scenario.segment_array(), n,
-                                   config.dt, stride, rec, summ, encoder_noise, torque_noise)
+    if state is None:
+        status, step = run_closed_loop(config.packed(), config.scenario.segment_array(), n,
+                                       config.dt, stride, rec, summ, encoder_noise,
+                                       torque_noise)
+    else:  # resumed from a snapshot: the kernel reads it, never writes it (no pause)
+        status, step = run_steps(config.packed(), config.scenario.segment_array(), n,
+                                 config.dt, stride, rec, summ, encoder_noise, torque_noise,
+                                 n + 1, state)
     wall = time.perf_counter() - t0
     return int(status), int(step), rec, summ, wall
 
@@ -166,7 +173,7 @@ def step_halving(config: SimConfig, peak_contact_momentum: float) -> dict:
         ``dt_s`` [s], ``peak_contact_momentum_half_dt_Ns`` [N*s], ``relative_change`` [-]
         (|peak(dt/2) − peak(dt)| / peak(dt); None without contact), ``tolerance`` [-].
     """
-    half = _one_summary(config.replace(dt=config.dt / 2))
+    half = summary_of(config.replace(dt=config.dt / 2))
     other = half["peak_contact_momentum_Ns"]
     rel = None
     if peak_contact_momentum and other is not None:
@@ -238,8 +245,12 @@ def simulate(config: SimConfig | None = None, *, raise_on_failure: bool = False,
                      success=success, message=message)
 
 
-def _one_summary(config: SimConfig) -> dict:
-    status, _step, _rec, summ, _wall = _run_arrays(config, record=False)
+def summary_of(config: SimConfig, state: np.ndarray | None = None) -> dict:
+    """One run's JSON summary plus ``"diagnostics"``, ``"success"`` and ``"message"`` (no
+    signals recorded), from the start or resumed from ``state``, a kernel snapshot of this
+    run taken with no signals recorded (:func:`~momsafe_cli.sim.kernel.run_steps`; the same
+    result bitwise)."""
+    status, _step, _rec, summ, _wall = _run_arrays(config, record=False, state=state)
     summary, diagnostics = _summaries(config, summ, status)
     out = dict(summary)
     out["diagnostics"] = diagnostics
@@ -268,11 +279,11 @@ def simulate_batch(configs, workers: int | None = None) -> list[dict]:
     if not configs:
         return []
     workers = workers or os.cpu_count() or 1
-    first = _one_summary(configs[0])   # in this thread: loads (or compiles) the core once
+    first = summary_of(configs[0])   # in this thread: loads (or compiles) the core once
     if workers == 1 or len(configs) == 1:
-        return [first] + [_one_summary(c) for c in configs[1:]]
+        return [first] + [summary_of(c) for c in configs[1:]]
     with ThreadPoolExecutor(max_workers=workers) as pool:
-        return [first] + list(pool.map(_one_summary, configs[1:]))
+        return [first] + list(pool.map(summary_of, configs[1:]))
 
 
 def case_config(case: str, base: SimConfig | None = None, **overrides) -> SimConfig:

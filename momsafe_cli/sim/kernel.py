@@ -26,6 +26,7 @@ import types
 import numpy as np
 from numba import njit
 from numba.core.registry import CPUDispatcher
+from numba.np.unsafe.ndarray import to_fixed_tuple
 
 from momsafe_cli.control.adjustment import adjustment_rate
 from momsafe_cli.control.bounded import (
@@ -291,6 +292,112 @@ ELBOW_FLIP_SIN = 0.1
 #: Smoothing speed of the Coulomb friction, τ_c tanh(θ'/ω_ε) [rad/s].
 FRICTION_SMOOTHING = 0.01
 
+#: The loop state: every variable :func:`run_steps` carries from one step to the next (the
+#: arm, the controller's, observer's, monitor's and strategy's states, the environment's, the
+#: figure-of-merit accumulators, the segment index, the record cursor), by type, in slot order
+#: after the header slot ``step``; the torque delay buffer follows them (:func:`state_size`).
+#: The last three floats are kept for the snapshot's users (maps/snapshot.py): the peak |L̂_x|,
+#: |L̂_y| the adjustment loop saw (it engages when |L̂_i| > L_index,i, eq. 18) and the peak of
+#: the bounded strategy's bound Λ while a contact was detected (it triggers when Λ >= L_index,
+#: docs/model.md §9.2): what decides whether a run's L_index changes its pre-contact motion.
+STATE_FLOATS = (
+    "th1", "th2", "w1", "w2", "s1", "c1", "s2", "c2", "x", "y", "xh", "yh", "ix", "iy", "iex",
+    "iey", "xadj", "yadj", "z1", "z2", "f2", "f3", "shift", "vh", "p01", "p02", "oi1", "oi2",
+    "hh1", "hh2", "rr1", "rr2", "hx1", "hx2", "tf1", "tf2", "fs1", "fs2", "xq", "yq", "xqd",
+    "yqd", "vdx", "vdy", "xtr", "ytr", "wx", "wy", "sr", "dsr", "goal", "bound", "horizon",
+    "pen", "s_on", "qx", "qy", "nx", "ny", "F", "Lx", "Ly", "Lcx", "Lcy", "fzx", "fzy",
+    "flip_sign", "free_ss", "free_max", "peak_L", "peak_Lext", "peak_lcx", "peak_lcy",
+    "peak_Lh_c", "free_peak_Lh", "free_peak_Fh", "adjust_t", "peak_F", "obs_ss", "obs_peak",
+    "first_contact", "fcx", "fcy", "fnx", "fny", "retreat", "stop_t", "bounded_t", "detect_t",
+    "peak_bound", "peak_ratio", "ex", "ey", "vx", "vy", "peak_abs_lhx", "peak_abs_lhy",
+    "peak_detected_bound")
+STATE_INTS = ("link", "iseg", "n_free", "status", "reason", "last", "next_rec", "row")
+STATE_BOOLS = ("detected", "was_detected", "detected_ever", "triggered", "frozen",
+               "flip_armed", "engaged_seen", "in_contact_seen")
+#: Slot names of a state snapshot: the step k it was taken at (the top of step k: resuming
+#: runs steps k..n), then the loop state.
+STATE_NAMES = ("step",) + STATE_FLOATS + STATE_INTS + STATE_BOOLS
+X_INDEX = {n: i for i, n in enumerate(STATE_NAMES)}
+N_X_FLOAT = len(STATE_FLOATS)
+N_X_INT = len(STATE_INTS)
+N_X_BOOL = len(STATE_BOOLS)
+N_STATE = len(STATE_NAMES)
+X_STEP = X_INDEX["step"]
+X_FLOATS = X_INDEX[STATE_FLOATS[0]]
+X_INTS = X_INDEX[STATE_INTS[0]]
+X_BOOLS = X_INDEX[STATE_BOOLS[0]]
+X_PEAK_ABS_LHX = X_INDEX["peak_abs_lhx"]
+X_PEAK_ABS_LHY = X_INDEX["peak_abs_lhy"]
+X_PEAK_DETECTED_BOUND = X_INDEX["peak_detected_bound"]
+#: ``k_stop`` of :func:`run_steps` that pauses at the first step whose pose penetrates the
+#: environment, before any environment force acts.
+STOP_AT_CONTACT = -1
+#: Status of a run paused at ``k_stop`` (its state written into ``state``).
+PAUSED = 3
+#: Packed parameters the loop reads only while an environment force acts, i.e. never before
+#: the first penetration: the tissue law (through ``environment_force``), the spring / rigid
+#: law and the free human's mass (its velocity changes by F dt / m_H, F = 0 before contact).
+CONTACT_PHASE_SLOTS = tuple(P_INDEX[n] for n in (
+    *(f"tissue_{n}" for n in TISSUE_FIELDS), "n1", "n2", "n3", "env_k", "env_c",
+    "human_mass"))
+#: L_index: read before contact only by the decisions :func:`prefix_holds` checks.
+L_INDEX_SLOTS = (P_L_INDEX_X, P_L_INDEX_Y)
+
+
+def state_size(P) -> int:
+    """Length of a state snapshot of the run packed in ``P`` [-] (the slots of
+    :data:`STATE_NAMES`, then the torque delay buffer, 2 per step of delay + 1)."""
+    return N_STATE + 2 * (int(P[P_DELAY]) + 1)
+
+
+def prefix_holds(state, P) -> bool:
+    """Whether a prefix run with L_index = ∞ (``state``, paused by :func:`run_steps`) is also
+    the prefix of the run of ``P`` with its own L_index: no decision that depends on L_index
+    was reached in it.
+
+    The adjustment loop (eq. 18; MODEL.md §4) engages when |L̂_i| > L_index,i: the phantom
+    momentum of the start pose (several N·s) does so for a small L_index; the bounded strategy
+    (docs/model.md §9.2) triggers when its bound Λ >= min L_index while a contact is detected.
+    The other strategies read L_index only in contact.
+    """
+    strategy = int(P[P_STRATEGY])
+    lix, liy = P[P_L_INDEX_X], P[P_L_INDEX_Y]
+    if strategy == _ADJUST:
+        return bool(state[X_PEAK_ABS_LHX] <= lix and state[X_PEAK_ABS_LHY] <= liy)
+    if strategy == _BOUNDED:
+        return bool(state[X_PEAK_DETECTED_BOUND] < min(lix, liy))
+    return True
+
+
+@njit(cache=True, inline="always")
+def _pack_state(state, k, floats, ints, bools, tau_buf):
+    """Write the loop state at the top of step ``k`` into ``state`` (slots :data:`STATE_NAMES`,
+    then ``tau_buf``)."""
+    state[X_STEP] = k
+    for i in range(N_X_FLOAT):
+        state[X_FLOATS + i] = floats[i]
+    for i in range(N_X_INT):
+        state[X_INTS + i] = ints[i]
+    for i in range(N_X_BOOL):
+        state[X_BOOLS + i] = 1.0 if bools[i] else 0.0
+    m = tau_buf.shape[0]
+    for i in range(m):
+        state[N_STATE + 2 * i] = tau_buf[i, 0]
+        state[N_STATE + 2 * i + 1] = tau_buf[i, 1]
+
+
+@njit(cache=True, inline="always")
+def _unpack_state(state, tau_buf):
+    """The floats, ints and bools of a state snapshot (as tuples in :data:`STATE_FLOATS`,
+    :data:`STATE_INTS`, :data:`STATE_BOOLS` order); fills ``tau_buf``."""
+    m = tau_buf.shape[0]
+    for i in range(m):
+        tau_buf[i, 0] = state[N_STATE + 2 * i]
+        tau_buf[i, 1] = state[N_STATE + 2 * i + 1]
+    return (to_fixed_tuple(state[X_FLOATS:X_FLOATS + N_X_FLOAT], N_X_FLOAT),
+            to_fixed_tuple(state[X_INTS:X_INTS + N_X_INT].astype(np.int64), N_X_INT),
+            to_fixed_tuple(state[X_BOOLS:X_BOOLS + N_X_BOOL] != 0.0, N_X_BOOL))
+
 
 @njit(cache=True, inline="always")
 def _accumulate_error(sum_sq, peak_sq, dx, dy):
@@ -315,6 +422,18 @@ def _contact(geometry, x, y, s1, c1, s2, c2, C, sx, sy, ux, uy, lcx, lcy, lr, sh
 def run_closed_loop(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_noise):
     """Run n steps of dt [s]; write every ``stride``-th sample into ``rec``, figures into ``summ``.
 
+    The whole run from the start: :func:`run_steps` with no snapshot (same parameters, same
+    returns; it never pauses).
+    """
+    return run_steps(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_noise, n + 1,
+                     np.empty(0))
+
+
+@njit(cache=True, nogil=True)
+def run_steps(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_noise, k_stop, state):
+    """Run steps k..n of dt [s] (k = 0, or a snapshot's step); write every ``stride``-th
+    sample into ``rec``, figures into ``summ``; or pause at ``k_stop`` with a snapshot.
+
     Parameters
     ----------
     P : numpy.ndarray
@@ -336,12 +455,24 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_nois
     encoder_noise, torque_noise : numpy.ndarray
         Shape (n + 1, 2): white noise added per step to the joint angles the controller reads
         [rad] and to the applied torque [N*m]; shape (0, 2) for none.
+    k_stop : int
+        Pause at the top of step ``k_stop`` [-] (0..n; > n: never), or at
+        :data:`STOP_AT_CONTACT`: at the first step whose pose penetrates the environment
+        (before any environment force acts; at step 0 if the start pose does).  Pausing writes
+        the loop state into ``state`` and no summary.
+    state : numpy.ndarray
+        Snapshot, :func:`state_size` long (layout :data:`STATE_NAMES`, then the delay
+        buffer), or empty (run from the start, never pause).  In: a snapshot with step k > 0
+        resumes there (same ``P`` up to what the snapshot's taker vouches for, same ``seg``,
+        ``n``, ``dt``, ``stride``, noise; ``rec`` holds the earlier samples, or none);
+        step 0 runs from the start.  Out: the snapshot at the pause.  Resuming a snapshot of
+        step k gives bitwise the run from the start.
 
     Returns
     -------
     status, step : int
         status :data:`OK`, :data:`DIVERGED` at ``step`` (why: summary slot
-        ``diverge_reason``) or :data:`SINGULAR` at ``step``.
+        ``diverge_reason``), :data:`SINGULAR` at ``step`` or :data:`PAUSED` at ``step``.
     """
     C = arm_constants(P[P_ARM:P_ARM + N_ARM])          # the plant
     Cc = arm_constants(P[P_CTRL:P_CTRL + N_ARM])       # the controller's model of it
@@ -484,8 +615,38 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_nois
     ey = 0.0
     vx = 0.0
     vy = 0.0
-    for k in range(n + 1):
+    peak_abs_lhx = 0.0              # what the L_index decisions saw (prefix_holds)
+    peak_abs_lhy = 0.0
+    peak_detected_bound = -np.inf
+    if state.shape[0] > 0 and (state.shape[0] != N_STATE + 2 * (delay + 1)
+                               or state[X_STEP] < 0 or state[X_STEP] > n):
+        raise ValueError("run_steps: state is not a snapshot of this run (length, step)")
+    if state.shape[0] == 0 and k_stop <= n:
+        raise ValueError("run_steps: pausing needs a state array (state_size)")
+    k0 = int(state[X_STEP]) if state.shape[0] > 0 else 0
+    if k0 > 0:                      # resume: the loop state of the snapshot
+        xf, xi, xb = _unpack_state(state, tau_buf)
+        (th1, th2, w1, w2, s1, c1, s2, c2, x, y, xh, yh, ix, iy, iex, iey, xadj, yadj, z1, z2,
+         f2, f3, shift, vh, p01, p02, oi1, oi2, hh1, hh2, rr1, rr2, hx1, hx2, tf1, tf2, fs1,
+         fs2, xq, yq, xqd, yqd, vdx, vdy, xtr, ytr, wx, wy, sr, dsr, goal, bound, horizon, pen,
+         s_on, qx, qy, nx, ny, F, Lx, Ly, Lcx, Lcy, fzx, fzy, flip_sign, free_ss, free_max,
+         peak_L, peak_Lext, peak_lcx, peak_lcy, peak_Lh_c, free_peak_Lh, free_peak_Fh,
+         adjust_t, peak_F, obs_ss, obs_peak, first_contact, fcx, fcy, fnx, fny, retreat, stop_t,
+         bounded_t, detect_t, peak_bound, peak_ratio, ex, ey, vx, vy, peak_abs_lhx,
+         peak_abs_lhy, peak_detected_bound) = xf
+        (link, iseg, n_free, status, reason, last, next_rec, row) = xi
+        (detected, was_detected, detected_ever, triggered, frozen, flip_armed, engaged_seen,
+         in_contact_seen) = xb
+    elif k_stop == STOP_AT_CONTACT and pen > 0.0:
+        k_stop = 0                  # the start pose penetrates: F(0) already reads the law
+    paused = False
+    pause_k = 0
+    for k in range(k0, n + 1):
         t = k * dt
+        if k == k_stop:
+            paused = True
+            pause_k = k
+            break
         # Heun's predictor angles depend only on the step-start state: their sin/cos can be
         # evaluated while the controller runs.
         pth1 = th1 + dt * w1
@@ -497,6 +658,12 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_nois
             # contact: penetration at the start and the end of the step just taken
             pen1, link, s_on, qx, qy, nx, ny = _contact(geometry, x, y, s1, c1, s2, c2, C, sx,
                                                         sy, ux, uy, lcx, lcy, lr, shift)
+            if pen1 > 0.0 and k_stop == STOP_AT_CONTACT:
+                # the first force is next: pause at the top of step k (what step k changed
+                # so far, the pose and the contact geometry, it recomputes on resuming)
+                paused = True
+                pause_k = k
+                break
             if pen1 > 0.0 or pen > 0.0:
                 F, f2, f3 = environment_force(env, f2, f3, pen, pen1, dt, E)
             pen = pen1
@@ -570,12 +737,16 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_nois
         comp_on = compensate
         if strategy == _ADJUST:
             rax, ray, engaged = adjustment_rate(a11, a12, a22, lhx, lhy, lix, liy)
+            peak_abs_lhx = max(peak_abs_lhx, abs(lhx))
+            peak_abs_lhy = max(peak_abs_lhy, abs(lhy))
         elif bounded:
             comp_on = compensate and not detected_ever
             depth = retreat_length(xm, ym, xqd, yqd, wx, wy, 0.0, r_cap)
             bound, horizon = momentum_bound(
                 inverse_transpose_bound(jm11, jm12, jm21, jm22, lam), hx1, hx2, rr1, rr2,
                 depth, t_react, v_ret)
+            if detected and bound > peak_detected_bound:
+                peak_detected_bound = bound
             if detected and not triggered and bound >= l_lim:
                 triggered = True
                 bounded_t = t
@@ -801,6 +972,20 @@ def run_closed_loop(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_nois
             reason = REASON_WORKSPACE
             last = k + 1
             break
+    if paused:
+        _pack_state(state, pause_k, (
+            th1, th2, w1, w2, s1, c1, s2, c2, x, y, xh, yh, ix, iy, iex, iey, xadj, yadj, z1, z2,
+            f2, f3, shift, vh, p01, p02, oi1, oi2, hh1, hh2, rr1, rr2, hx1, hx2, tf1, tf2, fs1,
+            fs2, xq, yq, xqd, yqd, vdx, vdy, xtr, ytr, wx, wy, sr, dsr, goal, bound, horizon, pen,
+            s_on, qx, qy, nx, ny, F, Lx, Ly, Lcx, Lcy, fzx, fzy, flip_sign, free_ss, free_max,
+            peak_L, peak_Lext, peak_lcx, peak_lcy, peak_Lh_c, free_peak_Lh, free_peak_Fh,
+            adjust_t, peak_F, obs_ss, obs_peak, first_contact, fcx, fcy, fnx, fny, retreat,
+            stop_t, bounded_t, detect_t, peak_bound, peak_ratio, ex, ey, vx, vy, peak_abs_lhx,
+            peak_abs_lhy, peak_detected_bound), (
+            link, iseg, n_free, status, reason, last, next_rec, row), (
+            detected, was_detected, detected_ever, triggered, frozen, flip_armed, engaged_seen,
+            in_contact_seen), tau_buf)
+        return PAUSED, pause_k
     steps = last + 1
     summ[S_FREE_RMS_MM] = math.sqrt(free_ss / n_free) * 1000.0 if n_free > 0 else np.nan
     summ[S_FREE_MAX_MM] = math.sqrt(free_max) * 1000.0 if n_free > 0 else np.nan
@@ -883,4 +1068,5 @@ def _dependencies(dispatcher=None) -> tuple:
     return tuple(modules[m] for m in sorted(modules))
 
 
-_stamp_with_dependencies(run_closed_loop, _dependencies())
+_stamp_with_dependencies(run_closed_loop, _dependencies(run_closed_loop))
+_stamp_with_dependencies(run_steps, _dependencies(run_steps))

@@ -21,11 +21,14 @@ log = logging.getLogger(__name__)
 CHUNK = 100
 
 
-def map_chunk(spec: dict, strategy: str, cells: list[dict], out_json: str | None = None) -> list:
+def map_chunk(spec: dict, strategy: str, cells: list[dict], out_json: str | None = None,
+              snapshot: bool = True) -> list:
     """Run one chunk of cells (``spec`` is :meth:`MapSpec.to_dict`, picklable); write its rows
-    to ``out_json`` atomically when given; return them."""
+    to ``out_json`` atomically when given; return them.  ``snapshot``: resume the cells from
+    their group's pre-contact motion, run once per worker process (the same rows;
+    :func:`~momsafe_cli.maps.grid.run_cells`)."""
     started = time.perf_counter()
-    rows = json_ready(run_cells(MapSpec.from_dict(spec), strategy, cells))
+    rows = json_ready(run_cells(MapSpec.from_dict(spec), strategy, cells, snapshot))
     if out_json is not None:
         write_text_atomic(out_json, json.dumps(rows))
     log.info("map: %d cells of %s in %.2f s", len(cells), strategy,

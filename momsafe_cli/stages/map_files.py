@@ -59,7 +59,8 @@ class MapResult:
                 "files": [str(f) for f in self.files], **self.summary}
 
 
-def run_map(spec: MapSpec, out_dir, executor, progress=None, chunk: int = CHUNK) -> MapResult:
+def run_map(spec: MapSpec, out_dir, executor, progress=None, chunk: int = CHUNK,
+            snapshot: bool = True) -> MapResult:
     """Run every cell of ``spec`` on ``executor`` and write the map's files into ``out_dir``.
 
     Parameters
@@ -74,6 +75,9 @@ def run_map(spec: MapSpec, out_dir, executor, progress=None, chunk: int = CHUNK)
         ``progress(n)`` is called with the number of cells each finished task ran.
     chunk : int
         Cells per task [-].
+    snapshot : bool
+        Resume the cells from their group's shared pre-contact motion (the same table;
+        :mod:`momsafe_cli.maps.snapshot`); False runs every cell from the start.
     """
     out = guard_not_raw(out_dir)
     started = time.perf_counter()
@@ -84,7 +88,8 @@ def run_map(spec: MapSpec, out_dir, executor, progress=None, chunk: int = CHUNK)
         if progress is not None:
             progress(len(tasks[i][2]))
 
-    results = executor.map(map_chunk, [(d, s, cells) for s, _i, cells in tasks], done)
+    results = executor.map(map_chunk, [(d, s, cells, None, snapshot) for s, _i, cells in tasks],
+                           done)
     rows = []
     for (s, _i, cells), res in zip(tasks, results):
         if res.ok:
