@@ -1,15 +1,25 @@
 """Benchmark of robustness maps (not a test).
 
 Runs a map of full 20 s ``paper-clamp`` runs at the default step over tissue scale x velocity x
-L_index (``--cells``, default 10,000: 25 x 20 x 20) for ``--strategy`` (default adjust) on the
-local pool (``--workers``, default all cores) and optionally on a local Dask cluster
-(``--dask``), and prints cells per second and the ratio to the lean bound: the lean
-single-core compiled loop of the same closed loop (``lean_loop.py``) for the paper scenario,
-times the number of cells, divided by the number of cores (target ratio <= 1.25).  Also prints
-the peak resident memory of this process (flat in the number of cells: no signals are
-recorded).
+L_index (``--cells``, default 10,000: 25 x 20 x 20) for ``--strategy`` (default adjust, or
+``all`` for adjust, bounded and none) on the local pool (``--workers``, default all cores) and
+optionally on a local Dask cluster (``--dask``), with the shared pre-contact snapshot
+(momsafe_cli/maps/snapshot.py) and without it (``--snapshot on|off|both``), and prints per run
+the wall time, cells per second and the ratio to the lean bound: the lean single-core compiled
+loop of the same closed loop (``lean_loop.py``) for the paper scenario, times the number of
+cells, divided by the number of cores (target ratio <= 1.25; with the snapshot the aim is
+45 s for 10,000 cells on 2 cores).  Each figure is printed with the load average of the
+machine at its end (the machine may be shared), and the peak resident memory of this process
+and of the largest worker (flat in the number of cells: no signals are recorded).  Tables with
+and without the snapshot, and on the pool and on Dask, are compared byte for byte.
 
-    python benchmarks/bench_map.py [--cells N] [--workers W] [--strategy S] [--dask]
+It also measures where the prefixes are best run: in the workers (what the map does: each
+worker runs each group's prefix once, in parallel with the other's cells) against once in the
+parent (the configurations of every cell built there to find the groups, every distinct prefix
+run serially before the cells are sent out).
+
+    python benchmarks/bench_map.py [--cells N] [--workers W] [--strategy S|all]
+                                   [--snapshot on|off|both] [--dask]
 """
 
 from __future__ import annotations
@@ -25,6 +35,8 @@ from lean_loop import run_lean  # beside this script
 
 #: Target: the map at most this many times the lean bound.
 TARGET_RATIO = 1.25
+#: The snapshot's aim for 10,000 cells on 2 cores [s] (0.625 x the lean bound there).
+SNAPSHOT_AIM_S = 45.0
 
 
 def _grid(cells: int) -> tuple[int, int, int]:
@@ -33,12 +45,50 @@ def _grid(cells: int) -> tuple[int, int, int]:
     return max(2, round(5 * base)), max(2, round(4 * base)), max(2, round(4 * base))
 
 
+def _load() -> str:
+    return f"load {os.getloadavg()[0]:.2f}"
+
+
+def _rss_mb(who) -> float:
+    return resource.getrusage(who).ru_maxrss / 1024
+
+
+def _prefix_placement(spec, strategy) -> None:
+    """Time the two places the prefixes can be run: in the parent, serially, after building
+    every cell's configuration; in the workers (at most every group once per worker)."""
+    from momsafe_cli.maps import snapshot
+    from momsafe_cli.maps.grid import cell_config
+    from momsafe_cli.sim.kernel import prefix_holds
+
+    t0 = time.perf_counter()
+    configs = [cell_config(spec, strategy, c) for c in spec.cells()]
+    t_configs = time.perf_counter() - t0
+    keys = [snapshot.group_key(cfg) for cfg in configs]
+    groups = dict(zip(keys, configs))
+    t_keys = time.perf_counter() - t0 - t_configs
+    t0 = time.perf_counter()
+    states = {key: snapshot.run_prefix(cfg) for key, cfg in groups.items()}
+    t_prefixes = time.perf_counter() - t0
+    shared = sum(states[key] is not None and prefix_holds(states[key], cfg.packed())
+                 for key, cfg in zip(keys, configs))
+    print(f"  {strategy}: {len(groups)} prefix groups, {shared} of {len(configs)} cells "
+          f"resume from theirs (the others: an L_index decision in the prefix, run from the "
+          f"start); one prefix {t_prefixes / len(groups) * 1e3:.1f} ms ({_load()})")
+    print(f"    prefixes in the parent: {t_configs + t_keys + t_prefixes:.2f} s serial before "
+          f"any cell starts (configs of every cell {t_configs:.2f} s, group keys "
+          f"{t_keys:.2f} s, {len(groups)} prefixes {t_prefixes:.2f} s); in the workers: at "
+          f"most {t_prefixes:.2f} s of each worker's time, in parallel with the cells")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cells", type=int, default=10_000)
     ap.add_argument("--workers", type=int, default=os.cpu_count())
-    ap.add_argument("--strategy", default="adjust")
-    ap.add_argument("--dask", action="store_true", help="also run on a local Dask cluster")
+    ap.add_argument("--strategy", default="adjust", help="a case, or 'all' (adjust, bounded, "
+                                                        "none)")
+    ap.add_argument("--snapshot", choices=("on", "off", "both"), default="both")
+    ap.add_argument("--dask", action="store_true", help="also run on a local Dask cluster "
+                                                        "(with the snapshot)")
     args = ap.parse_args(argv)
 
     from momsafe_cli.maps.axes import parse_axis
@@ -47,39 +97,56 @@ def main(argv=None) -> int:
     from momsafe_cli.sim import SimConfig, simulate
     from momsafe_cli.stages.map_files import run_map
 
+    strategies = ("adjust", "bounded", "none") if args.strategy == "all" else (args.strategy,)
     ns, nv, nl = _grid(args.cells)
-    spec = MapSpec(axes=(parse_axis(f"tissue_scale=0.5:20:{ns}:log"),
-                         parse_axis(f"velocity=0.05:0.5:{nv}"),
-                         parse_axis(f"l_index=5:20:{nl}")), strategies=(args.strategy,))
+    axes = (parse_axis(f"tissue_scale=0.5:20:{ns}:log"), parse_axis(f"velocity=0.05:0.5:{nv}"),
+            parse_axis(f"l_index=5:20:{nl}"))
     cfg = SimConfig()
     simulate(cfg)
     run_lean(cfg)
     lean = statistics.median(_time(run_lean, cfg) for _ in range(7))
     cores = os.cpu_count() or 1
-    bound = lean * spec.n_cells / cores
-    print(f"map of {spec.n_cells:,} cells ({ns} tissue scales x {nv} velocities x {nl} L_index), "
-          f"strategy {args.strategy}, paper-clamp, 20 s at dt = {cfg.dt:g} s")
+    n_cells = ns * nv * nl
+    bound = lean * n_cells / cores
+    print(f"map of {n_cells:,} cells ({ns} tissue scales x {nv} velocities x {nl} L_index), "
+          f"paper-clamp, 20 s at dt = {cfg.dt:g} s, {args.workers} workers on {cores} cores")
     print(f"  lean loop (one paper run, one core): {lean * 1e3:.1f} ms -> lean bound "
-          f"{bound:.1f} s on {cores} cores")
-    results = {}
-    kinds = [("local", args.workers)] + ([("dask", args.workers)] if args.dask else [])
-    for kind, workers in kinds:
-        with tempfile.TemporaryDirectory() as out, Executor(kind, workers) as ex:
-            t0 = time.perf_counter()
-            res = run_map(spec, out, ex)
-            wall = time.perf_counter() - t0
-            results[kind] = (open(os.path.join(out, "map.csv")).read(), wall)
-        ratio = wall / bound
-        print(f"  {kind:<5} pool, {workers} workers: {wall:7.1f} s, "
-              f"{spec.n_cells / wall:7.1f} cells/s, ratio to the lean bound {ratio:.2f} "
-              f"(target <= {TARGET_RATIO}: {'met' if ratio <= TARGET_RATIO else 'NOT met'}); "
-              f"safe {res.summary['safe_share']}")
-    if "dask" in results:
-        same = results["dask"][0] == results["local"][0]
-        print(f"  Dask / local time: {results['dask'][1] / results['local'][1]:.2f}; "
-              f"identical tables: {same}")
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(f"  peak resident memory of this process: {rss:.0f} MB")
+          f"{bound:.1f} s ({_load()})")
+    snaps = {"on": (True,), "off": (False,), "both": (True, False)}[args.snapshot]
+    for strategy in strategies:
+        spec = MapSpec(axes=axes, strategies=(strategy,))
+        if True in snaps:
+            _prefix_placement(spec, strategy)
+        runs = [("local", s) for s in snaps] + ([("dask", True)] if args.dask else [])
+        tables, walls = {}, {}
+        for kind, snap in runs:
+            with tempfile.TemporaryDirectory() as out, Executor(kind, args.workers) as ex:
+                t0 = time.perf_counter()
+                res = run_map(spec, out, ex, snapshot=snap)
+                wall = time.perf_counter() - t0
+                with open(os.path.join(out, "map.csv")) as fh:
+                    tables[kind, snap] = fh.read()
+            walls[kind, snap] = wall
+            ratio = wall / bound
+            aim = (f"; aim {SNAPSHOT_AIM_S:.0f} s for 10,000 cells on 2 cores: "
+                   f"{'met' if wall * 10_000 / n_cells <= SNAPSHOT_AIM_S else 'NOT met'}"
+                   if snap and cores == 2 else "")
+            print(f"  {strategy:<8} {kind:<5} {'snapshot' if snap else 'full runs'}: "
+                  f"{wall:7.1f} s, {n_cells / wall:6.1f} cells/s, ratio to the lean bound "
+                  f"{ratio:.2f} (target <= {TARGET_RATIO}: "
+                  f"{'met' if ratio <= TARGET_RATIO else 'NOT met'}{aim}); safe "
+                  f"{res.summary['safe_share'][strategy]:.0%}; {_load()}")
+        if ("local", False) in tables and ("local", True) in tables:
+            print(f"    snapshot / full runs time: "
+                  f"{walls['local', True] / walls['local', False]:.2f}; identical tables: "
+                  f"{tables['local', True] == tables['local', False]}")
+        if ("dask", True) in tables:
+            diff = walls["dask", True] / walls["local", True] - 1
+            print(f"    Dask vs local pool: {diff:+.1%} (target within 10 %: "
+                  f"{'met' if abs(diff) <= 0.10 else 'NOT met'}); identical tables: "
+                  f"{tables['dask', True] == tables['local', True]}")
+    print(f"  peak resident memory: this process {_rss_mb(resource.RUSAGE_SELF):.0f} MB, "
+          f"largest worker {_rss_mb(resource.RUSAGE_CHILDREN):.0f} MB")
     return 0
 
 
