@@ -53,6 +53,14 @@ def _rss_mb(who) -> float:
     return resource.getrusage(who).ru_maxrss / 1024
 
 
+def _cpu_s() -> float:
+    """CPU time of this process and of its ended workers [s] (on a shared machine a steadier
+    yardstick than the wall time)."""
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(
+        resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def _prefix_placement(spec, strategy) -> None:
     """Time the two places the prefixes can be run: in the parent, serially, after building
     every cell's configuration; in the workers (at most every group once per worker)."""
@@ -105,13 +113,14 @@ def main(argv=None) -> int:
     simulate(cfg)
     run_lean(cfg)
     lean = statistics.median(_time(run_lean, cfg) for _ in range(7))
+    lean_cpu = min(_time(run_lean, cfg, clock=time.thread_time) for _ in range(7))
     cores = os.cpu_count() or 1
     n_cells = ns * nv * nl
     bound = lean * n_cells / cores
     print(f"map of {n_cells:,} cells ({ns} tissue scales x {nv} velocities x {nl} L_index), "
           f"paper-clamp, 20 s at dt = {cfg.dt:g} s, {args.workers} workers on {cores} cores")
-    print(f"  lean loop (one paper run, one core): {lean * 1e3:.1f} ms -> lean bound "
-          f"{bound:.1f} s ({_load()})")
+    print(f"  lean loop (one paper run, one core): {lean * 1e3:.1f} ms (CPU "
+          f"{lean_cpu * 1e3:.1f} ms) -> lean bound {bound:.1f} s ({_load()})")
     snaps = {"on": (True,), "off": (False,), "both": (True, False)}[args.snapshot]
     for strategy in strategies:
         spec = MapSpec(axes=axes, strategies=(strategy,))
@@ -120,12 +129,15 @@ def main(argv=None) -> int:
         runs = [("local", s) for s in snaps] + ([("dask", True)] if args.dask else [])
         tables, walls = {}, {}
         for kind, snap in runs:
-            with tempfile.TemporaryDirectory() as out, Executor(kind, args.workers) as ex:
-                t0 = time.perf_counter()
-                res = run_map(spec, out, ex, snapshot=snap)
-                wall = time.perf_counter() - t0
+            cpu0 = _cpu_s()
+            with tempfile.TemporaryDirectory() as out:
+                with Executor(kind, args.workers) as ex:
+                    t0 = time.perf_counter()
+                    res = run_map(spec, out, ex, snapshot=snap)
+                    wall = time.perf_counter() - t0
                 with open(os.path.join(out, "map.csv")) as fh:
                     tables[kind, snap] = fh.read()
+            cpu = _cpu_s() - cpu0      # the workers' once they have ended
             walls[kind, snap] = wall
             ratio = wall / bound
             aim = (f"; aim {SNAPSHOT_AIM_S:.0f} s for 10,000 cells on 2 cores: "
@@ -136,6 +148,9 @@ def main(argv=None) -> int:
                   f"{ratio:.2f} (target <= {TARGET_RATIO}: "
                   f"{'met' if ratio <= TARGET_RATIO else 'NOT met'}{aim}); safe "
                   f"{res.summary['safe_share'][strategy]:.0%}; {_load()}")
+            print(f"    CPU {cpu:.1f} s in all ({cpu / n_cells * 1e3:.1f} ms a cell: "
+                  f"{cpu / (n_cells * lean_cpu):.2f} x the lean loop's CPU; workers' start, "
+                  f"cells, the files)")
         if ("local", False) in tables and ("local", True) in tables:
             print(f"    snapshot / full runs time: "
                   f"{walls['local', True] / walls['local', False]:.2f}; identical tables: "
@@ -150,10 +165,10 @@ def main(argv=None) -> int:
     return 0
 
 
-def _time(fn, *args) -> float:
-    t0 = time.perf_counter()
+def _time(fn, *args, clock=time.perf_counter) -> float:
+    t0 = clock()
     fn(*args)
-    return time.perf_counter() - t0
+    return clock() - t0
 
 
 if __name__ == "__main__":
