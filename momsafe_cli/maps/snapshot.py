@@ -47,10 +47,10 @@ _cache: OrderedDict = OrderedDict()
 _lock = threading.Lock()
 
 
-def group_key(config: SimConfig) -> bytes:
-    """What the pre-contact motion of ``config`` depends on, as a digest: runs of one key
-    share their prefix."""
-    P = config.packed()
+def group_key(config: SimConfig, P: np.ndarray | None = None) -> bytes:
+    """What the pre-contact motion of ``config`` (packed: ``P``) depends on, as a digest: runs
+    of one key share their prefix."""
+    P = config.packed() if P is None else P.copy()
     P[list(CONTACT_PHASE_SLOTS)] = 0.0
     P[list(L_INDEX_SLOTS)] = 0.0
     h = hashlib.sha256(P.tobytes())
@@ -77,10 +77,10 @@ def run_prefix(config: SimConfig) -> np.ndarray | None:
     return state
 
 
-def shared_prefix(config: SimConfig) -> np.ndarray | None:
-    """:func:`run_prefix` of the group of ``config``, run once per process (kept for the
-    :data:`CACHE_SIZE` groups used last)."""
-    key = group_key(config)
+def shared_prefix(config: SimConfig, P: np.ndarray | None = None) -> np.ndarray | None:
+    """:func:`run_prefix` of the group of ``config`` (packed: ``P``), run once per process
+    (kept for the :data:`CACHE_SIZE` groups used last)."""
+    key = group_key(config, P)
     with _lock:
         if key in _cache:
             _cache.move_to_end(key)
@@ -97,8 +97,9 @@ def cell_summary(config: SimConfig, snapshot: bool = True) -> tuple[dict, bool]:
     """The run summary of one cell (:func:`~momsafe_cli.sim.closed_loop.summary_of`) and
     whether it resumed from its group's prefix; ``snapshot=False`` runs it from the start."""
     if snapshot:
-        state = shared_prefix(config)
-        if state is not None and prefix_holds(state, config.packed()):
+        P = config.packed()
+        state = shared_prefix(config, P)
+        if state is not None and prefix_holds(state, P):
             # a writable copy: the compiled loop takes one array type (the kept one is
             # read-only, and resuming never writes it)
             return summary_of(config, state.copy()), True
