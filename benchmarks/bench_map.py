@@ -19,7 +19,7 @@ parent (the configurations of every cell built there to find the groups, every d
 run serially before the cells are sent out).
 
     python benchmarks/bench_map.py [--cells N] [--workers W] [--strategy S|all]
-                                   [--snapshot on|off|both] [--dask]
+                                   [--snapshot on|off|both] [--dask] [--repeat R]
 """
 
 from __future__ import annotations
@@ -97,6 +97,8 @@ def main(argv=None) -> int:
     ap.add_argument("--snapshot", choices=("on", "off", "both"), default="both")
     ap.add_argument("--dask", action="store_true", help="also run on a local Dask cluster "
                                                         "(with the snapshot)")
+    ap.add_argument("--repeat", type=int, default=1, help="run each kind this many times, "
+                                                          "interleaved; compare the best")
     args = ap.parse_args(argv)
 
     from momsafe_cli.maps.axes import parse_axis
@@ -126,8 +128,10 @@ def main(argv=None) -> int:
         spec = MapSpec(axes=axes, strategies=(strategy,))
         if True in snaps:
             _prefix_placement(spec, strategy)
-        runs = [("local", s) for s in snaps] + ([("dask", True)] if args.dask else [])
-        tables, walls = {}, {}
+        runs = ([("local", s) for s in snaps] + ([("dask", True)] if args.dask else [])) \
+            * args.repeat                  # interleaved: a load change hits every kind alike
+        tables: dict = {}
+        walls: dict = {}
         for kind, snap in runs:
             cpu0 = _cpu_s()
             with tempfile.TemporaryDirectory() as out:
@@ -136,9 +140,9 @@ def main(argv=None) -> int:
                     res = run_map(spec, out, ex, snapshot=snap)
                     wall = time.perf_counter() - t0
                 with open(os.path.join(out, "map.csv")) as fh:
-                    tables[kind, snap] = fh.read()
+                    tables.setdefault((kind, snap), set()).add(fh.read())
             cpu = _cpu_s() - cpu0      # the workers' once they have ended
-            walls[kind, snap] = wall
+            walls.setdefault((kind, snap), []).append(wall)
             ratio = wall / bound
             aim = (f"; aim {SNAPSHOT_AIM_S:.0f} s for 10,000 cells on 2 cores: "
                    f"{'met' if wall * 10_000 / n_cells <= SNAPSHOT_AIM_S else 'NOT met'}"
@@ -151,15 +155,20 @@ def main(argv=None) -> int:
             print(f"    CPU {cpu:.1f} s in all ({cpu / n_cells * 1e3:.1f} ms a cell: "
                   f"{cpu / (n_cells * lean_cpu):.2f} x the lean loop's CPU; workers' start, "
                   f"cells, the files)")
-        if ("local", False) in tables and ("local", True) in tables:
+        best = {key: min(w) for key, w in walls.items()}
+        if args.repeat > 1:
+            for kind, snap in walls:
+                print(f"    best of {args.repeat}, {kind} {'snapshot' if snap else 'full runs'}"
+                      f": {best[kind, snap]:.1f} s, {n_cells / best[kind, snap]:.1f} cells/s, "
+                      f"ratio to the lean bound {best[kind, snap] / bound:.2f}")
+        print(f"    identical tables (every run): {len(set().union(*tables.values())) == 1}")
+        if ("local", False) in best and ("local", True) in best:
             print(f"    snapshot / full runs time: "
-                  f"{walls['local', True] / walls['local', False]:.2f}; identical tables: "
-                  f"{tables['local', True] == tables['local', False]}")
-        if ("dask", True) in tables:
-            diff = walls["dask", True] / walls["local", True] - 1
+                  f"{best['local', True] / best['local', False]:.2f}")
+        if ("dask", True) in best:
+            diff = best["dask", True] / best["local", True] - 1
             print(f"    Dask vs local pool: {diff:+.1%} (target within 10 %: "
-                  f"{'met' if abs(diff) <= 0.10 else 'NOT met'}); identical tables: "
-                  f"{tables['dask', True] == tables['local', True]}")
+                  f"{'met' if abs(diff) <= 0.10 else 'NOT met'})")
     print(f"  peak resident memory: this process {_rss_mb(resource.RUSAGE_SELF):.0f} MB, "
           f"largest worker {_rss_mb(resource.RUSAGE_CHILDREN):.0f} MB")
     return 0
