@@ -10,9 +10,16 @@ the step.  The arm, the control blocks and the path are the functions of
 nothing of the physics is written here.  ``nogil`` lets a thread pool run scenarios in
 parallel.
 
-Indices into ``P``, the record ``rec`` and the summary ``summ`` are the module constants
-``P_*``, ``R_*`` and ``S_*`` built from the name tuples :data:`P_NAMES`, :data:`SIGNALS` and
-:data:`S_NAMES` (numba compiles module-level integers in as constants).
+Indices into ``P``, the record ``rec``, the summary ``summ`` and a state snapshot are the
+module constants ``P_*``, ``R_*``, ``S_*`` and ``X_*`` built from the name tuples
+:data:`P_NAMES`, :data:`SIGNALS`, :data:`S_NAMES` and :data:`STATE_NAMES` (numba compiles
+module-level integers in as constants).
+
+The loop is one body, :func:`run_steps`: it can pause at a step (a fixed one, or the first
+whose pose penetrates the environment) with the whole loop state in a flat array, and resume
+from such a snapshot, bitwise as if it had never stopped; :func:`run_closed_loop` is the plain
+run from the start.  Robustness maps use it to run the motion before contact once for cells
+that share it (momsafe_cli/maps/snapshot.py).
 """
 
 from __future__ import annotations
