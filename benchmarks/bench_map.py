@@ -79,9 +79,12 @@ def _prefix_placement(spec, strategy) -> None:
     t_prefixes = time.perf_counter() - t0
     shared = sum(states[key] is not None and prefix_holds(states[key], cfg.packed())
                  for key, cfg in zip(keys, configs))
+    own = {snapshot.group_key(cfg, own_l_index=True) for key, cfg in zip(keys, configs)
+           if states[key] is not None and not prefix_holds(states[key], cfg.packed())}
     print(f"  {strategy}: {len(groups)} prefix groups, {shared} of {len(configs)} cells "
-          f"resume from theirs (the others: an L_index decision in the prefix, run from the "
-          f"start); one prefix {t_prefixes / len(groups) * 1e3:.1f} ms ({_load()})")
+          f"resume from theirs, the other {len(configs) - shared} (an L_index decision in "
+          f"the prefix) from the prefixes of {len(own)} groups of their L_index; one prefix "
+          f"{t_prefixes / len(groups) * 1e3:.1f} ms ({_load()})")
     print(f"    prefixes in the parent: {t_configs + t_keys + t_prefixes:.2f} s serial before "
           f"any cell starts (configs of every cell {t_configs:.2f} s, group keys "
           f"{t_keys:.2f} s, {len(groups)} prefixes {t_prefixes:.2f} s); in the workers: at "

@@ -164,20 +164,23 @@ def test_same_map_with_one_and_two_workers(tmp_path):
 def test_the_shared_prefix_gives_the_same_table_bitwise():
     """Cells resumed from their group's pre-contact snapshot give the rows of their runs from
     the start: every column, over cells that resume (the tissue then changes the outcome) and
-    cells that fall back to a run from the start (an L_index the phantom momentum of the start
-    pose crosses, so the adjustment engages before contact), for adjust, bounded and none."""
+    cells that fall back from the shared prefix (an L_index the phantom momentum of the start
+    pose crosses, so the adjustment engages before contact: with 5 N*s they resume from the
+    prefix of their L_index; with 2 N*s the setpoint leaves the workspace at 0.2 s, there is
+    no prefix and they run from the start), for adjust, bounded and none."""
     from momsafe_cli.maps import snapshot
     from momsafe_cli.maps.grid import cell_config
 
     spec = MapSpec(axes=(parse_axis("tissue_scale=0.5,3"), parse_axis("velocity=0.2,0.35"),
-                         parse_axis("l_index=2,10")), strategies=("adjust", "bounded", "none"))
+                         parse_axis("l_index=2,5,10")),
+                   strategies=("adjust", "bounded", "none"))
     for strategy in spec.strategies:
-        resumed = [snapshot.cell_summary(cell_config(spec, strategy, c))[1]
-                   for c in spec.cells()]
-        if strategy == "adjust":   # L_index 2 < the phantom |L̂_y|: from the start
-            assert resumed == [c["l_index"] == 10 for c in spec.cells()]
+        how = [snapshot.cell_summary(cell_config(spec, strategy, c))[1] for c in spec.cells()]
+        if strategy == "adjust":   # L_index 2, 5 < the phantom |L̂_y|: not the shared prefix
+            assert how == [{2: snapshot.FROM_START, 5: snapshot.OWN_L_INDEX,
+                            10: snapshot.SHARED}[c["l_index"]] for c in spec.cells()]
         else:
-            assert all(resumed)
+            assert set(how) == {snapshot.SHARED}
         with_snap = map_frame(spec, run_cells(spec, strategy, spec.cells()))
         without = map_frame(spec, run_cells(spec, strategy, spec.cells(), snapshot=False))
         assert list(with_snap.columns) == list(without.columns)

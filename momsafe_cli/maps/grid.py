@@ -6,6 +6,7 @@ from __future__ import annotations
 import itertools
 import logging
 import math
+from collections import Counter
 from dataclasses import dataclass, field
 
 from momsafe_cli.criteria import criterion_inputs, criterion_record
@@ -174,20 +175,20 @@ def run_cells(spec: MapSpec, strategy: str, cells: list[dict],
     cannot run gets :func:`failed_row` with the reason and never stops the others.
 
     With ``snapshot`` the cells resume from the pre-contact motion of their group, run once
-    per process (:mod:`momsafe_cli.maps.snapshot`): the same rows bitwise, in about half the
-    time; without, every cell runs from the start.
+    per process (:mod:`momsafe_cli.maps.snapshot`): the same rows bitwise, in less than half
+    the time; without, every cell runs from the start.
     """
     rows: list[dict] = []
-    resumed = 0
+    how: Counter = Counter()
     for cell in cells:
         try:
             config = cell_config(spec, strategy, cell)
         except MomsafeError as exc:
             rows.append(failed_row(str(exc)))
             continue
-        summary, from_prefix = cell_summary(config, snapshot)
-        resumed += from_prefix
+        summary, ran = cell_summary(config, snapshot)
+        how[ran] += 1
         rows.append(_row(summary))
-    log.debug("map: %d of %d cells of %s resumed from a shared prefix", resumed, len(cells),
-              strategy)
+    log.debug("map: %d cells of %s: %s", len(cells), strategy,
+              ", ".join(f"{n} {k}" for k, n in how.items()))
     return [{"strategy": strategy, **cell, **row} for cell, row in zip(cells, rows)]
