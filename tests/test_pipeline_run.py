@@ -237,6 +237,18 @@ def test_parallel_and_dask_give_identical_results(small, dask_executor, tmp_path
     assert _results(tmp_path / "dask") == _results(reference_out)
 
 
+def test_dask_workers_start_with_the_modules_a_pool_worker_inherits(dask_executor):
+    """A forked pool worker has the runner's modules imported; Dask workers get them imported
+    when the executor starts, not inside their first task."""
+    from momsafe_cli.pipeline.executor import _momsafe_modules
+
+    per_worker = dask_executor._client.run(_momsafe_modules)
+    assert len(per_worker) == 2
+    for names in per_worker.values():
+        assert {"momsafe_cli.pipeline.runner", "momsafe_cli.stages.map",
+                "momsafe_cli.stages.simulate", "momsafe_cli.sim.kernel"} <= set(names)
+
+
 @pytest.mark.slow
 def test_dask_scheduler_address(small, dask_executor, tmp_path):
     """--scheduler: connect to a running cluster (here the local one the module's Dask

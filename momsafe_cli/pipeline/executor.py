@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import importlib
 import logging
 import os
 import signal
@@ -118,6 +119,17 @@ def _limit_loaded_pools() -> None:
                 setter(ctypes.c_int(1))
 
 
+def _momsafe_modules() -> list[str]:
+    """The momsafe modules this process has imported."""
+    return sorted(m for m in sys.modules if m == "momsafe_cli" or m.startswith("momsafe_cli."))
+
+
+def _import_modules(names: list[str]) -> None:
+    """Import ``names`` (run on Dask workers by :class:`Executor`)."""
+    for name in names:
+        importlib.import_module(name)
+
+
 def _worker_init(parent_pid: int) -> None:
     """Initializer of the local pool's workers: ignore Ctrl-C (the main process stops the run
     between items), one numeric thread, and exit when the main process dies."""
@@ -210,6 +222,11 @@ class Executor:
                     dashboard_address=None,
                     silence_logs=logging.WARNING if quiet else logging.INFO))
                 self._client = self._stack.enter_context(Client(cluster))
+            # A forked pool worker starts with this process's modules imported; a Dask worker is
+            # a fresh interpreter that would import them inside its first task (seconds on a
+            # small machine, billed to the work): import them on every worker now, where a
+            # worker without momsafe also fails at once rather than in a task.
+            self._client.run(_import_modules, _momsafe_modules())
         elif self.workers > 1:
             self._start_pool()
         return self
