@@ -658,7 +658,7 @@ def build_report(run_dir, output, *, title: str | None = None, progress=None,
     if out.suffix.lower() != ".pdf":
         raise InputError("the report is a PDF: give a file name ending in .pdf", path=output)
     from momsafe_cli.atomic import atomic_path, check_writable
-    from momsafe_cli.report.collect import collect
+    from momsafe_cli.report.collect import collect, map_paths
     from momsafe_cli.report.pdfjoin import join_pdfs
     from momsafe_cli.report.render import (
         CACHE_DIR,
@@ -671,7 +671,9 @@ def build_report(run_dir, output, *, title: str | None = None, progress=None,
     check_writable(out)             # before drawing: an unusable path fails in no time
     cache_dir = Path(run_dir) / CACHE_DIR if cache else None
     cold = cache_dir is None or not any(cache_dir.glob("*.pdf"))    # every page to draw
-    with PagePool(workers, eager=cold) as pool:    # workers import matplotlib while this reads
+    # The workers import matplotlib (the first one the map pages' modules too) while this reads.
+    first = ("map_page",) if cold and map_paths(run_dir)[0].is_file() else ()
+    with PagePool(workers, eager=cold, first_pages=first) as pool:
         data = collect(run_dir)
         summary, extras = build_summary(data)
         summary["title"] = title or DEFAULT_TITLE

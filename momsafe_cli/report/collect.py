@@ -450,15 +450,21 @@ def collect(run_dir) -> ReportData:
                       map=_read_map(run_dir), failures=failures)
 
 
+def map_paths(run_dir) -> tuple[Path, Path]:
+    """map/map.h5 and map/map.csv of a run directory (present if its ``[map]`` ran)."""
+    folder = Path(run_dir) / layout.MAP_DIR
+    return folder / "map.h5", folder / "map.csv"
+
+
 def _read_map(run_dir: Path) -> dict | None:
-    """The robustness map of the run, if its ``[map]`` ran (map/map.h5 and map.csv)."""
+    """The robustness map of the run, if its ``[map]`` ran (:func:`map_paths`)."""
+    h5, csv = map_paths(run_dir)
+    if not h5.is_file():
+        return None
     import pandas as pd
 
     from momsafe_cli.maps.output import read_h5
 
-    h5, csv = run_dir / layout.MAP_DIR / "map.h5", run_dir / layout.MAP_DIR / "map.csv"
-    if not h5.is_file():
-        return None
     spec, _data = read_h5(h5)
     try:
         frame = pd.read_csv(csv, keep_default_na=False, na_values=[""])

@@ -1143,6 +1143,12 @@ def scenario_page(scenario: dict, rows: list) -> Figure:
     return fig
 
 
+#: Modules a page function imports besides this one's (pandas among the map page's): the page
+#: worker that draws such pages imports them as it starts (render.PagePool).
+PAGE_MODULES = {"map_page": ("momsafe_cli.maps.figures", "momsafe_cli.maps.grid",
+                             "momsafe_cli.maps.output")}
+
+
 def map_page(m: dict, kind: str, strategy: str = "", title: str = "") -> Figure:
     """A page of the robustness map (docs/maps.md) on an A4 page: ``kind`` is ``summary``,
     ``delivered_over_L_index``, ``force_over_limit``, ``outcome`` or ``difference`` (of

@@ -74,8 +74,12 @@ def page_figure(job: PageJob) -> Figure:
 
 
 def render_pdf(job: PageJob) -> bytes:
-    """The page as a one-page PDF (deterministic: no date, no producer string)."""
-    from matplotlib.backends.backend_pdf import PdfPages
+    """The page as a one-page PDF (deterministic: no date, no producer string).
+
+    The PDF canvas prints the figure itself: ``savefig`` would first draw a figure that has a
+    layout engine (the map pages) once more without output, only to lay it out, and the draw
+    that follows lays it out again (the same bytes, a fifth less time for such a page)."""
+    from matplotlib.backends.backend_pdf import FigureCanvasPdf, PdfPages
 
     from momsafe_cli.report import figures as F
 
@@ -84,7 +88,7 @@ def render_pdf(job: PageJob) -> bytes:
         fig = page_figure(job)
         with PdfPages(buf, metadata={"CreationDate": None, "Creator": None,
                                      "Producer": None}) as pdf:
-            pdf.savefig(fig)
+            FigureCanvasPdf(fig).print_pdf(pdf)
     return buf.getvalue()
 
 
@@ -181,16 +185,21 @@ def _prune(cache: Path | None, keep: set) -> None:
 
 # ---------------------------------------------------------------------------------- workers
 
-def _start_worker() -> None:
+def _start_worker(modules: tuple = ()) -> None:
+    import importlib
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # the main process stops the build
-    # matplotlib is imported here, while the main process reads the run (0.5 s each).
+    # matplotlib is imported here, while the main process reads the run (0.5 s each), and so
+    # are the ``modules`` the run's pages need besides (the map pages': 0.35 s, pandas).
     import matplotlib.backends.backend_agg
     import matplotlib.backends.backend_pdf
     import matplotlib.figure  # noqa: F401
 
     from momsafe_cli.report import figures  # noqa: F401
+
+    for name in modules:
+        importlib.import_module(name)
 
 
 def _ready() -> bool:
@@ -229,21 +238,32 @@ class PagePool:
     others start when it is known how many pages must be drawn (none after a rebuild that
     reuses every page but the cover), or at once too when ``eager`` (no page cache to reuse).
     Without workers (one CPU, ``workers=1``, a daemon process) pages are drawn in this process.
-    A context manager."""
 
-    def __init__(self, workers: int | None = None, eager: bool = False):
+    ``first_pages``: page functions (``PageSpec.fn``) that only the first worker draws, after
+    importing the modules they need as it starts (:data:`~momsafe_cli.report.figures.PAGE_MODULES`:
+    the map pages' take 0.35 s, which one worker pays instead of each).  A context manager."""
+
+    def __init__(self, workers: int | None = None, eager: bool = False,
+                 first_pages: tuple = ()):
+        from momsafe_cli.report.figures import PAGE_MODULES
+
         self.workers = worker_count(workers)
+        self.first_pages = frozenset(first_pages) if self.workers > 1 else frozenset()
         self._pools: list = []
         if self.workers > 1:
             # Decided now, while this process has one thread: the first pool's own manager
             # thread (which holds nothing the workers use) must not turn later forks to spawns.
             self._context = _context()
-            self._start(self.workers if eager else 1)
+            self._start(1, tuple(m for fn in sorted(self.first_pages)
+                                 for m in PAGE_MODULES.get(fn, ())))
+            if eager:
+                self._start(self.workers - 1)
 
-    def _start(self, n: int):
+    def _start(self, n: int, preload: tuple = ()):
         from concurrent.futures import ProcessPoolExecutor
 
-        pool = ProcessPoolExecutor(n, mp_context=self._context, initializer=_start_worker)
+        pool = ProcessPoolExecutor(n, mp_context=self._context, initializer=_start_worker,
+                                   initargs=(preload,))
         pool.submit(_ready)                         # starts its processes now
         self._pools.append((pool, n))
 
@@ -255,9 +275,10 @@ class PagePool:
             pool.shutdown(wait=exc_type is None, cancel_futures=True)
         return False
 
-    def map(self, fn, items: list, done: Callable) -> int:
-        """``done(index, fn(item))`` for every item, as each finishes; returns the number of
-        processes that drew them."""
+    def map(self, fn, items: list, done: Callable, first=()) -> int:
+        """``done(index, fn(item))`` for every item, as each finishes; the items whose index is
+        in ``first`` are drawn by the first worker, which takes them before the others; returns
+        the number of processes that drew them."""
         if not self._pools:
             for i, item in enumerate(items):
                 done(i, fn(item))
@@ -267,16 +288,17 @@ class PagePool:
         more = min(self.workers, len(items)) - sum(n for _, n in self._pools)
         if more > 0:
             self._start(more)
-        queue = list(enumerate(items))
+        first = set(first)
+        queue = sorted(enumerate(items), key=lambda e: e[0] not in first)
         running: dict = {}                          # future -> (its pool, item index)
 
         def feed():
-            for pool, n in self._pools:             # keep every worker busy, page by page
+            for k, (pool, n) in enumerate(self._pools):   # keep every worker busy, page by page
                 busy = sum(1 for p, _ in running.values() if p is pool)
-                while queue and busy < n:
-                    i, item = queue.pop(0)
-                    running[pool.submit(fn, item)] = (pool, i)
-                    busy += 1
+                mine = [e for e in queue if k == 0 or e[0] not in first][:max(0, n - busy)]
+                for e in mine:
+                    queue.remove(e)
+                    running[pool.submit(fn, e[1])] = (pool, e[0])
 
         feed()
         while running:
@@ -330,7 +352,8 @@ def render_pages(jobs: list, *, pool: PagePool | None = None, cache_dir=None,
             finished(i, data, False)
     pool = pool or PagePool(1)
     used = pool.map(render_pdf, [jobs[i] for i in todo],
-                    lambda k, data: finished(todo[k], data, True))
+                    lambda k, data: finished(todo[k], data, True),
+                    first=[k for k, i in enumerate(todo) if jobs[i].spec.fn in pool.first_pages])
     _prune(cache, set(keys))
     return out, {"drawn": len(todo), "reused": len(jobs) - len(todo),
                  "workers": used if todo else 0}
