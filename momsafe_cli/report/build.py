@@ -80,7 +80,7 @@ def software_versions() -> dict:
 
 # --------------------------------------------------------------------------- summary pieces
 
-def _fit_entry(sid, doc, trials) -> tuple[dict, list]:
+def _fit_entry(sid, doc, trials, measured: bool = True) -> tuple[dict, list]:
     from momsafe_cli.report.analysis import fit_model_force
     from momsafe_cli.report.checks import ci_half_widths
     from momsafe_cli.tissue.fit import validate_fit_dict
@@ -101,9 +101,9 @@ def _fit_entry(sid, doc, trials) -> tuple[dict, list]:
             e["error_vs_truth_pct"] = 100.0 * (v - truth[n]) / truth[n]
             e["truth_in_ci"] = bool(lo <= truth[n] <= hi)
         pe[n] = e
-    series, trial_rows = [], []
-    import numpy as np
-    for tr in trials:
+    series: list = []
+    trial_rows: list = []
+    for tr in trials if measured else ():
         t, meas, model = fit_model_force(tr, params, doc["model"], doc.get("protocol", {}),
                                          doc.get("exponents", (2.0, 3.0, 3.0)))
         r = meas - model
@@ -119,7 +119,7 @@ def _fit_entry(sid, doc, trials) -> tuple[dict, list]:
              "truth_available": bool(truth), "r2": doc["r2"], "rmse_N": doc["rmse_N"],
              "n_trials": doc["n_trials"], "warnings": list(doc.get("warnings", [])),
              "params": pe, "trial_spread_cv": doc.get("trial_spread_cv", {}),
-             "per_trial": per_trial, "trials": trial_rows,
+             "per_trial": per_trial, "trials": trial_rows if measured else None,
              "sources": [{"trial": s.get("trial"), "sha256": s.get("sha256")}
                          for s in doc.get("sources", [])]}
     return entry, series
@@ -188,8 +188,18 @@ def fmt_(v):
     return fmt(v)
 
 
-def build_summary(data) -> tuple[dict, dict]:
-    """The summary dict (every number the PDF shows) and the plotting extras."""
+#: The pages drawn from what ``build_summary(data, measured=False)`` leaves out (the fit curves
+#: and the observer figures), and the cover, which shows the whole summary.
+MEASURED_PAGES = frozenset({"cover_page", "tissue_page", "observer_page", "observer_table_page"})
+
+
+def build_summary(data, measured: bool = True) -> tuple[dict, dict]:
+    """The summary dict (every number the PDF shows) and the plotting extras.
+
+    ``measured=False`` leaves out what takes time to compute: the fit curves (the tissue model
+    run over every trial: ``fits.*.trials`` None, no ``series``) and the observer figures (eq. 16
+    over every run: ``observer`` None, no ``eq16``); every page but :data:`MEASURED_PAGES` can be
+    drawn from the rest, while they are computed (:func:`build_report`)."""
     from momsafe_cli.report.analysis import observer_metrics
     from momsafe_cli.report.checks import all_checks, verdict_counts
 
@@ -197,17 +207,18 @@ def build_summary(data) -> tuple[dict, dict]:
     counts = verdict_counts(checks, data.failures)
     fits, series = {}, {}
     for sid in data.subjects:
-        fits[sid], series[sid] = _fit_entry(sid, data.fits[sid], data.trials[sid])
+        fits[sid], series[sid] = _fit_entry(sid, data.fits[sid], data.trials[sid], measured)
     strategies: dict = {}
-    observer: dict = {}
+    observer: dict | None = {} if measured else None
     eq16: dict = {}
     for sid in data.subjects:
-        strategies[sid], observer[sid], eq16[sid] = {}, {}, {}
+        strategies[sid] = {}
+        if observer is not None:
+            observer[sid], eq16[sid] = {}, {}
         for case, run in data.runs[sid].items():
             strategies[sid][case] = _strategy_entry(sid, case, run)
-            obs, pred = observer_metrics(run)
-            observer[sid][case] = obs
-            eq16[sid][case] = pred
+            if observer is not None:
+                observer[sid][case], eq16[sid][case] = observer_metrics(run)
     first = data.runs[data.subjects[0]]["adjust"]
     cfg = first.config
     l_used = sorted({tuple(data.runs[s]["adjust"].summary["L_index_Ns"]) for s in data.subjects})
@@ -259,7 +270,7 @@ def build_summary(data) -> tuple[dict, dict]:
             "final_force_N": {"min": float(df["final_force_N"].min()),
                               "max": float(df["final_force_N"].max())}
             if "final_force_N" in df else None}
-    return json_ready(summary), {"series": series, "eq16": eq16}
+    return json_ready(summary), ({"series": series, "eq16": eq16} if measured else {})
 
 
 def summary_csv(summary: dict) -> str:
@@ -336,8 +347,17 @@ def _only(runs: dict, *names) -> dict:
 
 def _pages(data, summary, extras) -> list:
     """Every page after the cover, in order: a :class:`~momsafe_cli.report.render.PageSpec`
-    (page function and the data it draws) each."""
+    (page function and the data it draws) each; the :data:`MEASURED_PAGES` without their data
+    (``args`` empty) if the summary was built without (``measured=False``)."""
     from momsafe_cli.report.render import PageSpec
+
+    measured = summary["observer"] is not None
+
+    def page(title, fn, args=(), kwargs=None):
+        """The page; ``args`` may be a function giving them (called only if measured)."""
+        if fn in MEASURED_PAGES and not measured:
+            return PageSpec(title, fn)
+        return PageSpec(title, fn, args() if callable(args) else args, kwargs or {})
 
     subjects = data.subjects
     l_plot = min(min(x) for x in summary["l_index_used_Ns"])
@@ -345,47 +365,49 @@ def _pages(data, summary, extras) -> list:
     chunks = _chunks(subjects, VERDICT_COLUMNS, VERDICT_COLUMNS)
     for i, ch in enumerate(chunks):
         part = _part(i, len(chunks))
-        pages.append(PageSpec("Verdict" + (f" ({part})" if part else ""), "verdict_page",
+        pages.append(page("Verdict" + (f" ({part})" if part else ""), "verdict_page",
                               (summary["checks"], ch, summary["verdict"], part,
                                summary["pipeline_failures"] if i == 0 else ())))
     for sid in subjects:
-        pages.append(PageSpec(f"Tissue identification — {sid}", "tissue_page",
-                              (sid, summary["fits"][sid], extras["series"][sid])))
-    pages.append(PageSpec("Injury criterion", "criteria_page",
+        pages.append(page(f"Tissue identification — {sid}", "tissue_page",
+                              lambda sid=sid: (sid, summary["fits"][sid],
+                                               extras["series"][sid])))
+    pages.append(page("Injury criterion", "criteria_page",
                           (data.criteria, summary["criteria_derivation"],
                            summary["l_index_used_Ns"][0])))
     surface = data.runs[subjects[0]]["adjust"].config.get("scenario", {}).get("surface_x_m",
                                                                               0.25)
     for sid in subjects[:DETAILED_SUBJECTS]:
         runs = data.runs[sid]
-        pages.append(PageSpec(f"Closed loop: tracking — {sid}", "closed_loop_tracking_page",
+        pages.append(page(f"Closed loop: tracking — {sid}", "closed_loop_tracking_page",
                               (sid, _only(runs, "x", "x_d"), surface)))
-        pages.append(PageSpec(f"Closed loop: momentum and force — {sid}",
+        pages.append(page(f"Closed loop: momentum and force — {sid}",
                               "closed_loop_momentum_page",
                               (sid, _only(runs, "L_ext", "L_hat", "F_ext"), l_plot)))
-    pages.append(PageSpec("Closed loop: every subject (adjust)", "overview_page",
+    pages.append(page("Closed loop: every subject (adjust)", "overview_page",
                           (subjects, _only({s: data.runs[s]["adjust"] for s in subjects},
                                            "L_ext", "L_hat", "F_ext"), l_plot)))
     for sid in subjects[:DETAILED_SUBJECTS]:
         shown = [c for c in ("adjust", "none") if c in data.runs[sid]]
-        pages.append(PageSpec(f"Observer validation — {sid}", "observer_page",
-                              (sid, _only({c: data.runs[sid][c] for c in shown}, "L_ext",
-                                          "L_hat"),
-                               {c: extras["eq16"][sid][c] for c in shown},
-                               {c: summary["observer"][sid][c] for c in shown})))
-    obs_rows = [dict(subject=s, case=c, **summary["observer"][s][c])
-                for s in subjects for c in summary["observer"][s]]
+        pages.append(page(f"Observer validation — {sid}", "observer_page",
+                              lambda sid=sid, shown=shown: (
+                                  sid, _only({c: data.runs[sid][c] for c in shown}, "L_ext",
+                                             "L_hat"),
+                                  {c: extras["eq16"][sid][c] for c in shown},
+                                  {c: summary["observer"][sid][c] for c in shown})))
+    obs_rows = [dict(subject=s, case=c, **(summary["observer"][s][c] if measured else {}))
+                for s in subjects for c in data.runs[s]]
     chunks = _chunks(obs_rows, TABLE_ROWS, TABLE_ROWS)
     for i, rows in enumerate(chunks):
         part = _part(i, len(chunks))
-        pages.append(PageSpec("Observer validation: error, eq. 16 and lag"
+        pages.append(page("Observer validation: error, eq. 16 and lag"
                               + (f" ({part})" if part else ""), "observer_table_page",
                               (rows, part)))
     st_rows = [summary["strategies"][s][c] for s in subjects for c in summary["strategies"][s]]
     chunks = _chunks(st_rows, 24, TABLE_ROWS)        # the first page also holds the charts
     for i, rows in enumerate(chunks):
         part = _part(i, len(chunks))
-        pages.append(PageSpec("Strategy comparison" + (f" ({part})" if part else ""),
+        pages.append(page("Strategy comparison" + (f" ({part})" if part else ""),
                               "strategy_page", (rows, data.cases, l_plot, part),
                               {"chart": i == 0,
                                "safe_stop_force_N": (summary["gains"] or {}).get(
@@ -394,7 +416,7 @@ def _pages(data, summary, extras) -> list:
         cols = ("L_index_x_Ns", "l_index_Ns", "v_c_m_s", "peak_contact_momentum_Ns",
                 "final_force_N")
         sweep = {c: np.asarray(data.sweep[c], float) for c in cols if c in data.sweep}
-        pages.append(PageSpec("Parameter sweep", "sweep_page", (sweep,)))
+        pages.append(page("Parameter sweep", "sweep_page", (sweep,)))
     scenario = _scenario_of(data)
     if scenario is not None and scenario.get("name") != "paper-clamp":
         rows = [{"subject": sid, "case": case,
@@ -402,13 +424,13 @@ def _pages(data, summary, extras) -> list:
                      "outcome", "peak_contact_momentum_Ns", "peak_force_N", "force_limit_N",
                      "criterion_met", "force_criterion_met")}}
                 for sid in data.subjects for case, run in data.runs[sid].items()]
-        pages.append(PageSpec(f"Scenario: {scenario['name']}", "scenario_page",
+        pages.append(page(f"Scenario: {scenario['name']}", "scenario_page",
                               (scenario, rows)))
     if data.map is not None:
         pages += _map_pages(data.map)
     for i, blocks in enumerate(_paginate(_appendix_blocks(data, summary))):
         part = str(i + 1) if i else ""
-        pages.append(PageSpec("Appendix: configuration and software"
+        pages.append(page("Appendix: configuration and software"
                               + (f" ({part})" if part else ""), "appendix_page", (blocks, part)))
     return pages
 
@@ -675,23 +697,35 @@ def build_report(run_dir, output, *, title: str | None = None, progress=None,
     first = ("map_page",) if cold and map_paths(run_dir)[0].is_file() else ()
     with PagePool(workers, eager=cold, first_pages=first) as pool:
         data = collect(run_dir)
-        summary, extras = build_summary(data)
-        summary["title"] = title or DEFAULT_TITLE
-        js_path, csv_path = summary_paths(out)
-
+        # First every page but the MEASURED_PAGES, drawn while this process computes those.
+        summary, extras = build_summary(data, measured=False)
         date = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
         specs = _pages(data, summary, extras)
         total = len(specs) + 1
         contents = [(1, "Cover")] + [(i + 2, p.title) for i, p in enumerate(specs)]
-        summary["pages"] = [t for _, t in contents]
-        js_text = json.dumps(summary, indent=2, ensure_ascii=False, allow_nan=False) + "\n"
-        csv_text = summary_csv(summary)
-        meta = dict(summary, date=date)
-        meta["dt_s"] = summary["config"]["simulation"].get("dt_s")
         footer = page_footer(summary)
-        jobs = [PageJob(s, i + 1, total, footer) for i, s in
-                enumerate([PageSpec("Cover", "cover_page", (meta, contents))] + specs)]
-        pages, stats = render_pages(jobs, pool=pool, progress=progress, cache_dir=cache_dir)
+        jobs = [None] + [None if p.fn in MEASURED_PAGES else PageJob(p, i + 2, total, footer)
+                         for i, p in enumerate(specs)]
+
+        def measured_pages() -> dict:
+            nonlocal summary
+            summary, extras = build_summary(data)
+            summary["title"] = title or DEFAULT_TITLE
+            summary["pages"] = [t for _, t in contents]
+            full = _pages(data, summary, extras)
+            if [p.title for p in full] != [p.title for p in specs]:
+                raise RuntimeError("the report's pages changed with its measured figures")
+            meta = dict(summary, date=date)
+            meta["dt_s"] = summary["config"]["simulation"].get("dt_s")
+            cover = PageSpec("Cover", "cover_page", (meta, contents))
+            return {i: PageJob(p, i + 1, total, footer)
+                    for i, p in enumerate([cover] + full) if jobs[i] is None}
+
+        pages, stats = render_pages(jobs, pool=pool, progress=progress, cache_dir=cache_dir,
+                                    rest=measured_pages)
+    js_path, csv_path = summary_paths(out)
+    js_text = json.dumps(summary, indent=2, ensure_ascii=False, allow_nan=False) + "\n"
+    csv_text = summary_csv(summary)
     pdf = join_pdfs(pages, {
         "Title": summary["title"], "Author": "momsafe",
         "Subject": f"run {summary['run_dir']}, data sha256 {summary['input_sha256']}",

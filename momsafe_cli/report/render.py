@@ -275,22 +275,26 @@ class PagePool:
             pool.shutdown(wait=exc_type is None, cancel_futures=True)
         return False
 
-    def map(self, fn, items: list, done: Callable, first=()) -> int:
-        """``done(index, fn(item))`` for every item, as each finishes; the items whose index is
-        in ``first`` are drawn by the first worker, which takes them before the others; returns
-        the number of processes that drew them."""
+    def map(self, fn, items: dict, done: Callable, first=(), more=None, expected: int = 0) -> int:
+        """``done(key, fn(item))`` for every ``key: item`` of ``items``, as each finishes; the
+        keys in ``first`` are drawn by the first worker, which takes them before the others.
+        ``more() -> {key: item}``: further items, asked for once the first ones are with the
+        workers (so that this process computes them while those are drawn), ``expected`` of
+        them at most.  Returns the number of processes that drew them."""
         if not self._pools:
-            for i, item in enumerate(items):
-                done(i, fn(item))
+            for key, item in items.items():
+                done(key, fn(item))
+            for key, item in (more() if more is not None else {}).items():
+                done(key, fn(item))
             return 1
         from concurrent.futures import FIRST_COMPLETED, wait
 
-        more = min(self.workers, len(items)) - sum(n for _, n in self._pools)
-        if more > 0:
-            self._start(more)
+        extra = min(self.workers, len(items) + expected) - sum(n for _, n in self._pools)
+        if extra > 0:
+            self._start(extra)
         first = set(first)
-        queue = sorted(enumerate(items), key=lambda e: e[0] not in first)
-        running: dict = {}                          # future -> (its pool, item index)
+        queue = sorted(items.items(), key=lambda e: e[0] not in first)
+        running: dict = {}                          # future -> (its pool, item key)
 
         def feed():
             for k, (pool, n) in enumerate(self._pools):   # keep every worker busy, page by page
@@ -301,6 +305,9 @@ class PagePool:
                     running[pool.submit(fn, e[1])] = (pool, e[0])
 
         feed()
+        if more is not None:
+            queue += list(more().items())
+            feed()
         while running:
             finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
             for fut in finished:
@@ -310,18 +317,24 @@ class PagePool:
 
 
 def render_pages(jobs: list, *, pool: PagePool | None = None, cache_dir=None,
-                 progress: Callable[[int, int], None] | None = None) -> tuple[list, dict]:
+                 progress: Callable[[int, int], None] | None = None,
+                 rest: Callable[[], dict] | None = None) -> tuple[list, dict]:
     """Every job as a one-page PDF, in order, and what was done.
 
     Parameters
     ----------
-    jobs : list of PageJob
+    jobs : list of PageJob or None
+        The pages; None for a page that ``rest`` gives.
     pool : PagePool, optional
         Where pages are drawn (default: in this process).
     cache_dir : path-like, optional
         Page cache folder (None: no cache).
     progress : callable, optional
         ``progress(done, total)`` after each page (cached pages included).
+    rest : callable, optional
+        ``rest() -> {index: PageJob}``: the pages that are None in ``jobs``, asked for once
+        the others are with the workers, so that what they show is computed while those are
+        drawn.
 
     Returns
     -------
@@ -330,30 +343,46 @@ def render_pages(jobs: list, *, pool: PagePool | None = None, cache_dir=None,
     """
     cache = Path(cache_dir) if cache_dir is not None else None
     salt = code_salt()
-    keys = [page_key(j, salt) for j in jobs]
+    keys: dict = {}
     out: list = [None] * len(jobs)
     count = 0
+    drawn = 0
 
     def finished(i, data, fresh):
-        nonlocal count
+        nonlocal count, drawn
         out[i] = data
         if fresh:
             _store(cache, keys[i], data)
+            drawn += 1
         count += 1
         if progress is not None:
             progress(count, len(jobs))
 
-    todo = []
-    for i, k in enumerate(keys):
-        data = _cached(cache, k)
-        if data is None:
-            todo.append(i)
-        else:
-            finished(i, data, False)
+    def todo(given: dict) -> dict:
+        """The given jobs that are not in the cache (the others are finished)."""
+        left = {}
+        for i, job in given.items():
+            keys[i] = page_key(job, salt)
+            data = _cached(cache, keys[i])
+            if data is None:
+                left[i] = job
+            else:
+                finished(i, data, False)
+        return left
+
+    def later() -> dict:
+        assert rest is not None
+        given = rest()
+        if sorted(given) != [i for i, j in enumerate(jobs) if j is None]:
+            raise ValueError("rest() must give exactly the pages that are None in jobs")
+        return todo(given)
+
     pool = pool or PagePool(1)
-    used = pool.map(render_pdf, [jobs[i] for i in todo],
-                    lambda k, data: finished(todo[k], data, True),
-                    first=[k for k, i in enumerate(todo) if jobs[i].spec.fn in pool.first_pages])
-    _prune(cache, set(keys))
-    return out, {"drawn": len(todo), "reused": len(jobs) - len(todo),
-                 "workers": used if todo else 0}
+    now = todo({i: j for i, j in enumerate(jobs) if j is not None})
+    used = pool.map(render_pdf, now, lambda i, data: finished(i, data, True),
+                    first=[i for i, j in now.items() if j.spec.fn in pool.first_pages],
+                    more=later if rest is not None else None,
+                    expected=sum(j is None for j in jobs))
+    _prune(cache, set(keys.values()))
+    return out, {"drawn": drawn, "reused": len(jobs) - drawn,
+                 "workers": used if drawn else 0}
