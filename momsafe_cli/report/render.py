@@ -275,12 +275,12 @@ class PagePool:
             pool.shutdown(wait=exc_type is None, cancel_futures=True)
         return False
 
-    def map(self, fn, items: dict, done: Callable, first=(), more=None, expected: int = 0) -> int:
+    def map(self, fn, items: dict, done: Callable, first=(), more=None) -> int:
         """``done(key, fn(item))`` for every ``key: item`` of ``items``, as each finishes; the
         keys in ``first`` are drawn by the first worker, which takes them before the others.
         ``more() -> {key: item}``: further items, asked for once the first ones are with the
-        workers (so that this process computes them while those are drawn), ``expected`` of
-        them at most.  Returns the number of processes that drew them."""
+        workers (so that this process computes them while those are drawn).  Returns the
+        number of processes that drew them."""
         if not self._pools:
             for key, item in items.items():
                 done(key, fn(item))
@@ -289,14 +289,14 @@ class PagePool:
             return 1
         from concurrent.futures import FIRST_COMPLETED, wait
 
-        extra = min(self.workers, len(items) + expected) - sum(n for _, n in self._pools)
-        if extra > 0:
-            self._start(extra)
         first = set(first)
         queue = sorted(items.items(), key=lambda e: e[0] not in first)
         running: dict = {}                          # future -> (its pool, item key)
 
         def feed():
+            extra = min(self.workers, len(queue) + len(running)) - sum(n for _, n in self._pools)
+            if extra > 0:                           # the workers not started yet, if needed
+                self._start(extra)
             for k, (pool, n) in enumerate(self._pools):   # keep every worker busy, page by page
                 busy = sum(1 for p, _ in running.values() if p is pool)
                 mine = [e for e in queue if k == 0 or e[0] not in first][:max(0, n - busy)]
@@ -381,8 +381,7 @@ def render_pages(jobs: list, *, pool: PagePool | None = None, cache_dir=None,
     now = todo({i: j for i, j in enumerate(jobs) if j is not None})
     used = pool.map(render_pdf, now, lambda i, data: finished(i, data, True),
                     first=[i for i, j in now.items() if j.spec.fn in pool.first_pages],
-                    more=later if rest is not None else None,
-                    expected=sum(j is None for j in jobs))
+                    more=later if rest is not None else None)
     _prune(cache, set(keys.values()))
     return out, {"drawn": drawn, "reused": len(jobs) - drawn,
                  "workers": used if drawn else 0}
