@@ -1,8 +1,8 @@
 """Benchmark of ``momsafe report`` (not a test).
 
 Builds the report of an existing run directory (for the bundled study: ``python -m momsafe_cli
-run -o /tmp/rep_run``, 6 subjects x 4 cases, 17 pages) as a whole process, the way a user runs
-it, and prints the median of ``--repeat`` builds against the target:
+run -o /tmp/rep_run``, 6 subjects x 5 cases and a 200-run map, 28 pages) as a whole process,
+the way a user runs it, and prints the median of ``--repeat`` builds against the target:
 
 * first build: no page cache (every page drawn, in parallel worker processes);
 * rebuild: the page cache of the previous build present (only the pages whose content changed
@@ -11,7 +11,8 @@ it, and prints the median of ``--repeat`` builds against the target:
   exported with ``git archive``), interleaved with this one so that both see the same load.
 
 The run directory is copied to a temporary folder first and never modified.  The machine's
-load average is printed too: on a shared machine the figures vary with it.
+load average is printed too: on a shared machine the wall times vary with it, the CPU times
+(the process and its workers) much less, so the two checkouts are compared on both.
 
     python benchmarks/bench_report.py RUN_DIR [--repeat 3] [--target 3.0] [--source DIR]
 """
@@ -93,7 +94,12 @@ def main(argv=None):
                                                         "first build (no page cache)")])
         theirs = statistics.median(w for w, _ in results[(f"{args.source}",
                                                           "first build (no page cache)")])
-        print(f"  first build, {args.source} / this checkout: {theirs / ours:.2f} x")
+        cpu_ours = statistics.median(c for _, c in results[("this checkout",
+                                                            "first build (no page cache)")])
+        cpu_theirs = statistics.median(c for _, c in results[(f"{args.source}",
+                                                              "first build (no page cache)")])
+        print(f"  first build, {args.source} / this checkout: {theirs / ours:.2f} x wall, "
+              f"{cpu_theirs / cpu_ours:.2f} x cpu")
 
 
 if __name__ == "__main__":

@@ -186,6 +186,7 @@ def _prune(cache: Path | None, keep: set) -> None:
 # ---------------------------------------------------------------------------------- workers
 
 def _start_worker(modules: tuple = ()) -> None:
+    import gc
     import importlib
     import signal
 
@@ -200,6 +201,9 @@ def _start_worker(modules: tuple = ()) -> None:
 
     for name in modules:
         importlib.import_module(name)
+    # Out of the collector's sight: what the worker inherited and imported lives as long as it
+    # does, and each full collection while a page is drawn would walk all of it again.
+    gc.freeze()
 
 
 def _ready() -> bool:
