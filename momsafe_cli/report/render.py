@@ -74,8 +74,12 @@ def page_figure(job: PageJob) -> Figure:
 
 
 def render_pdf(job: PageJob) -> bytes:
-    """The page as a one-page PDF (deterministic: no date, no producer string)."""
-    from matplotlib.backends.backend_pdf import PdfPages
+    """The page as a one-page PDF (deterministic: no date, no producer string).
+
+    The PDF canvas prints the figure itself: ``savefig`` would first draw a figure that has a
+    layout engine (the map pages) once more without output, only to lay it out, and the draw
+    that follows lays it out again (the same bytes, a fifth less time for such a page)."""
+    from matplotlib.backends.backend_pdf import FigureCanvasPdf, PdfPages
 
     from momsafe_cli.report import figures as F
 
@@ -84,7 +88,7 @@ def render_pdf(job: PageJob) -> bytes:
         fig = page_figure(job)
         with PdfPages(buf, metadata={"CreationDate": None, "Creator": None,
                                      "Producer": None}) as pdf:
-            pdf.savefig(fig)
+            FigureCanvasPdf(fig).print_pdf(pdf)
     return buf.getvalue()
 
 
@@ -181,16 +185,25 @@ def _prune(cache: Path | None, keep: set) -> None:
 
 # ---------------------------------------------------------------------------------- workers
 
-def _start_worker() -> None:
+def _start_worker(modules: tuple = ()) -> None:
+    import gc
+    import importlib
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # the main process stops the build
-    # matplotlib is imported here, while the main process reads the run (0.5 s each).
+    # matplotlib is imported here, while the main process reads the run (0.5 s each), and so
+    # are the ``modules`` the run's pages need besides (the map pages': 0.35 s, pandas).
     import matplotlib.backends.backend_agg
     import matplotlib.backends.backend_pdf
     import matplotlib.figure  # noqa: F401
 
     from momsafe_cli.report import figures  # noqa: F401
+
+    for name in modules:
+        importlib.import_module(name)
+    # Out of the collector's sight: what the worker inherited and imported lives as long as it
+    # does, and each full collection while a page is drawn would walk all of it again.
+    gc.freeze()
 
 
 def _ready() -> bool:
@@ -229,21 +242,32 @@ class PagePool:
     others start when it is known how many pages must be drawn (none after a rebuild that
     reuses every page but the cover), or at once too when ``eager`` (no page cache to reuse).
     Without workers (one CPU, ``workers=1``, a daemon process) pages are drawn in this process.
-    A context manager."""
 
-    def __init__(self, workers: int | None = None, eager: bool = False):
+    ``first_pages``: page functions (``PageSpec.fn``) that only the first worker draws, after
+    importing the modules they need as it starts (:data:`~momsafe_cli.report.figures.PAGE_MODULES`:
+    the map pages' take 0.35 s, which one worker pays instead of each).  A context manager."""
+
+    def __init__(self, workers: int | None = None, eager: bool = False,
+                 first_pages: tuple = ()):
+        from momsafe_cli.report.figures import PAGE_MODULES
+
         self.workers = worker_count(workers)
+        self.first_pages = frozenset(first_pages) if self.workers > 1 else frozenset()
         self._pools: list = []
         if self.workers > 1:
             # Decided now, while this process has one thread: the first pool's own manager
             # thread (which holds nothing the workers use) must not turn later forks to spawns.
             self._context = _context()
-            self._start(self.workers if eager else 1)
+            self._start(1, tuple(m for fn in sorted(self.first_pages)
+                                 for m in PAGE_MODULES.get(fn, ())))
+            if eager:
+                self._start(self.workers - 1)
 
-    def _start(self, n: int):
+    def _start(self, n: int, preload: tuple = ()):
         from concurrent.futures import ProcessPoolExecutor
 
-        pool = ProcessPoolExecutor(n, mp_context=self._context, initializer=_start_worker)
+        pool = ProcessPoolExecutor(n, mp_context=self._context, initializer=_start_worker,
+                                   initargs=(preload,))
         pool.submit(_ready)                         # starts its processes now
         self._pools.append((pool, n))
 
@@ -255,30 +279,39 @@ class PagePool:
             pool.shutdown(wait=exc_type is None, cancel_futures=True)
         return False
 
-    def map(self, fn, items: list, done: Callable) -> int:
-        """``done(index, fn(item))`` for every item, as each finishes; returns the number of
-        processes that drew them."""
+    def map(self, fn, items: dict, done: Callable, first=(), more=None) -> int:
+        """``done(key, fn(item))`` for every ``key: item`` of ``items``, as each finishes; the
+        keys in ``first`` are drawn by the first worker, which takes them before the others.
+        ``more() -> {key: item}``: further items, asked for once the first ones are with the
+        workers (so that this process computes them while those are drawn).  Returns the
+        number of processes that drew them."""
         if not self._pools:
-            for i, item in enumerate(items):
-                done(i, fn(item))
+            for key, item in items.items():
+                done(key, fn(item))
+            for key, item in (more() if more is not None else {}).items():
+                done(key, fn(item))
             return 1
         from concurrent.futures import FIRST_COMPLETED, wait
 
-        more = min(self.workers, len(items)) - sum(n for _, n in self._pools)
-        if more > 0:
-            self._start(more)
-        queue = list(enumerate(items))
-        running: dict = {}                          # future -> (its pool, item index)
+        first = set(first)
+        queue = sorted(items.items(), key=lambda e: e[0] not in first)
+        running: dict = {}                          # future -> (its pool, item key)
 
         def feed():
-            for pool, n in self._pools:             # keep every worker busy, page by page
+            extra = min(self.workers, len(queue) + len(running)) - sum(n for _, n in self._pools)
+            if extra > 0:                           # the workers not started yet, if needed
+                self._start(extra)
+            for k, (pool, n) in enumerate(self._pools):   # keep every worker busy, page by page
                 busy = sum(1 for p, _ in running.values() if p is pool)
-                while queue and busy < n:
-                    i, item = queue.pop(0)
-                    running[pool.submit(fn, item)] = (pool, i)
-                    busy += 1
+                mine = [e for e in queue if k == 0 or e[0] not in first][:max(0, n - busy)]
+                for e in mine:
+                    queue.remove(e)
+                    running[pool.submit(fn, e[1])] = (pool, e[0])
 
         feed()
+        if more is not None:
+            queue += list(more().items())
+            feed()
         while running:
             finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
             for fut in finished:
@@ -288,18 +321,24 @@ class PagePool:
 
 
 def render_pages(jobs: list, *, pool: PagePool | None = None, cache_dir=None,
-                 progress: Callable[[int, int], None] | None = None) -> tuple[list, dict]:
+                 progress: Callable[[int, int], None] | None = None,
+                 rest: Callable[[], dict] | None = None) -> tuple[list, dict]:
     """Every job as a one-page PDF, in order, and what was done.
 
     Parameters
     ----------
-    jobs : list of PageJob
+    jobs : list of PageJob or None
+        The pages; None for a page that ``rest`` gives.
     pool : PagePool, optional
         Where pages are drawn (default: in this process).
     cache_dir : path-like, optional
         Page cache folder (None: no cache).
     progress : callable, optional
         ``progress(done, total)`` after each page (cached pages included).
+    rest : callable, optional
+        ``rest() -> {index: PageJob}``: the pages that are None in ``jobs``, asked for once
+        the others are with the workers, so that what they show is computed while those are
+        drawn.
 
     Returns
     -------
@@ -308,29 +347,45 @@ def render_pages(jobs: list, *, pool: PagePool | None = None, cache_dir=None,
     """
     cache = Path(cache_dir) if cache_dir is not None else None
     salt = code_salt()
-    keys = [page_key(j, salt) for j in jobs]
+    keys: dict = {}
     out: list = [None] * len(jobs)
     count = 0
+    drawn = 0
 
     def finished(i, data, fresh):
-        nonlocal count
+        nonlocal count, drawn
         out[i] = data
         if fresh:
             _store(cache, keys[i], data)
+            drawn += 1
         count += 1
         if progress is not None:
             progress(count, len(jobs))
 
-    todo = []
-    for i, k in enumerate(keys):
-        data = _cached(cache, k)
-        if data is None:
-            todo.append(i)
-        else:
-            finished(i, data, False)
+    def todo(given: dict) -> dict:
+        """The given jobs that are not in the cache (the others are finished)."""
+        left = {}
+        for i, job in given.items():
+            keys[i] = page_key(job, salt)
+            data = _cached(cache, keys[i])
+            if data is None:
+                left[i] = job
+            else:
+                finished(i, data, False)
+        return left
+
+    def later() -> dict:
+        assert rest is not None
+        given = rest()
+        if sorted(given) != [i for i, j in enumerate(jobs) if j is None]:
+            raise ValueError("rest() must give exactly the pages that are None in jobs")
+        return todo(given)
+
     pool = pool or PagePool(1)
-    used = pool.map(render_pdf, [jobs[i] for i in todo],
-                    lambda k, data: finished(todo[k], data, True))
-    _prune(cache, set(keys))
-    return out, {"drawn": len(todo), "reused": len(jobs) - len(todo),
-                 "workers": used if todo else 0}
+    now = todo({i: j for i, j in enumerate(jobs) if j is not None})
+    used = pool.map(render_pdf, now, lambda i, data: finished(i, data, True),
+                    first=[i for i, j in now.items() if j.spec.fn in pool.first_pages],
+                    more=later if rest is not None else None)
+    _prune(cache, set(keys.values()))
+    return out, {"drawn": drawn, "reused": len(jobs) - drawn,
+                 "workers": used if drawn else 0}
