@@ -21,6 +21,7 @@ A *case* names a strategy variant (``momsafe_cli.sim.config.CASES``): ``adjust``
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 STORE_NAME = "store.h5"
@@ -61,3 +62,17 @@ def report_summary_paths(pdf) -> tuple[Path, Path]:
     """``NAME.summary.json`` and ``NAME.summary.csv`` beside ``NAME.pdf``."""
     pdf = Path(pdf)
     return pdf.with_suffix(".summary.json"), pdf.with_suffix(".summary.csv")
+
+
+def default_report_path(run_dir) -> Path:
+    """Where the report of a run folder goes when no file is named: ``RUN_DIR/<name>.pdf``,
+    ``<name>`` the pipeline's (``RUN_DIR/pipeline.json``) or else the folder's own name —
+    the same file ``momsafe run`` writes into the folder."""
+    run_dir = Path(run_dir)
+    try:
+        name = json.loads((run_dir / PIPELINE_RECORD).read_text(encoding="utf-8"))["name"]
+    except (OSError, ValueError, KeyError, TypeError):
+        name = None
+    if not isinstance(name, str) or not name.strip() or "/" in name:
+        name = run_dir.resolve().name
+    return run_dir / f"{name}.pdf"

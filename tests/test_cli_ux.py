@@ -16,8 +16,8 @@ from click.testing import CliRunner
 from momsafe_cli.cli import COMMANDS, cli
 from momsafe_cli.cli.verdict import verdict_line
 from momsafe_cli.errors import ConfigError
-from momsafe_cli.layout import report_summary_paths
-from momsafe_cli.pipeline.spec import default_report_path, find_default_pipeline, load_spec
+from momsafe_cli.layout import default_report_path, report_summary_paths
+from momsafe_cli.pipeline.spec import find_default_pipeline, load_spec
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -458,7 +458,7 @@ def test_pinocchio_is_in_the_verify_extra_only():
 
 def test_report_progress_counts_pages():
     """The report is one item of many pages: its bar counts the pages as they are drawn."""
-    from momsafe_cli.pipeline.runner import PageProgress
+    from momsafe_cli.report.progress import PageProgress
 
     seen = []
 

@@ -39,7 +39,7 @@ def report(run_dir, out, title, as_json, strict):
     import logging
 
     from momsafe_cli.cli.verdict import all_passed, verdict_line
-    from momsafe_cli.pipeline.spec import default_report_path
+    from momsafe_cli.layout import default_report_path
     from momsafe_cli.report import build_report
 
     log = logging.getLogger(__name__)
@@ -70,7 +70,7 @@ def _page_bar():
     from tqdm import tqdm
 
     from momsafe_cli.cli.options import progress_kwargs
-    from momsafe_cli.pipeline.runner import PageProgress
+    from momsafe_cli.report.progress import PageProgress
 
     @contextlib.contextmanager
     def bar(name, total):

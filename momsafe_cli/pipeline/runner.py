@@ -41,7 +41,6 @@ import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 from momsafe_cli import layout
 from momsafe_cli.atomic import (
@@ -67,6 +66,7 @@ from momsafe_cli.rawdata import (
     trial_files,
 )
 from momsafe_cli.report.build import build_report
+from momsafe_cli.report.progress import PageProgress
 from momsafe_cli.stages.criteria import criteria as criteria_stage
 from momsafe_cli.stages.fit import fit_task
 from momsafe_cli.stages.ingest import ingest as ingest_stage
@@ -739,28 +739,6 @@ def _run_stages(spec, out, items, cache, executor, force, progress, interrupted)
                            functools.partial(_finished, batch, cache, bar, interrupted))
         seconds[stage] = round(time.perf_counter() - started, 3)
     return RunReport(out, items, spec.report_path(out), seconds)
-
-
-class PageProgress:
-    """``progress(done, total)`` of :func:`~momsafe_cli.report.build.build_report` shown as a
-    bar of pages (``factory(name, total)`` as for stages), opened at the first page."""
-
-    def __init__(self, factory: Callable, name: str = "pages"):
-        self.factory, self.name = factory, name
-        self._cm: Any = None
-        self._bar: Any = None
-        self._done = 0
-
-    def __call__(self, done: int, total: int) -> None:
-        if self._bar is None:
-            self._cm = self.factory(self.name, total)
-            self._bar = self._cm.__enter__()
-        self._bar.update(done - self._done)
-        self._done = done
-        if done >= total:
-            self._cm.__exit__(None, None, None)
-            self._bar = None
-            self._done = 0
 
 
 def _finished(batch: list, cache: Cache, bar, interrupted, index: int, outcome) -> None:

@@ -272,24 +272,6 @@ def _report_file(target, given: str, where: str, spec_path=None) -> Path:
         raise err(f"{where} {given!r} is under data/raw (raw data is read-only)") from None
 
 
-def default_report_path(run_dir) -> Path:
-    """Where the report of a run folder goes when no file is named: ``RUN_DIR/<name>.pdf``,
-    ``<name>`` the pipeline's (``RUN_DIR/pipeline.json``) or else the folder's own name —
-    the same file ``momsafe run`` writes into the folder."""
-    import json
-
-    from momsafe_cli.layout import PIPELINE_RECORD
-
-    run_dir = Path(run_dir)
-    try:
-        name = json.loads((run_dir / PIPELINE_RECORD).read_text(encoding="utf-8"))["name"]
-    except (OSError, ValueError, KeyError, TypeError):
-        name = None
-    if not isinstance(name, str) or not name.strip() or "/" in name:
-        name = run_dir.resolve().name
-    return run_dir / f"{name}.pdf"
-
-
 def find_default_pipeline(start=None) -> Path:
     """The default study (:data:`DEFAULT_PIPELINE`) of the project holding ``start`` (the
     current folder by default): looked up in ``start`` and each of its parents.
