@@ -31,7 +31,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from momsafe_cli.errors import ConfigError, FitError, InputError
 from momsafe_cli.jsonsafe import json_ready
@@ -244,6 +243,10 @@ def _initial_guess(series) -> np.ndarray:
 
 
 def _least_squares(series, model, x0, max_nfev, exponents):
+    # Imported here, the one place that fits: scipy.optimize takes about 0.5 s to import, and
+    # everything that only reads a fit (the report, simulate, planning a run) imports this module.
+    from scipy.optimize import least_squares
+
     lo, hi = _log_bounds()
     forces = [s.force if s.keep is None else s.force[s.keep] for s in series]
 
