@@ -295,7 +295,7 @@ def test_store_does_not_import_rawdata(tree, tmp_path):
 @pytest.mark.parametrize("module", ["rawdata.py", "store.py", "tissue/fit.py"])
 def test_imports_are_top_level(module):
     """No function-local imports (which hid the rawdata <-> store cycle), except the optional
-    openpyxl."""
+    openpyxl and scipy.optimize where the fit runs (0.5 s to import; reading a fit must not)."""
     tree = ast.parse((REPO / "momsafe_cli" / module).read_text())
     local = []
     for fn in ast.walk(tree):
@@ -305,7 +305,7 @@ def test_imports_are_top_level(module):
                     local += [a.name for a in node.names]
                 elif isinstance(node, ast.ImportFrom):
                     local.append(node.module)
-    assert [m for m in local if not m.startswith("openpyxl")] == []
+    assert [m for m in local if not m.startswith("openpyxl") and m != "scipy.optimize"] == []
 
 
 def test_ingest_error_is_an_ingest_error_for_library_callers(subj):
