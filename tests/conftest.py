@@ -42,6 +42,15 @@ LONGEST_FIRST = ("test_report.py", "test_pipeline_run.py", "test_faults_processe
                  "test_subjects.py", "test_faults.py", "test_ingest_exports.py", "test_map.py")
 
 
+#: Fixtures that make a test slow (the finished study: ~10 s a process; a Dask cluster): a test
+#: that uses one, directly or through another fixture, is marked ``slow``, so that
+#: ``-m "not slow"`` is a quick loop without anyone keeping a list.
+SLOW_FIXTURES = frozenset({"study", "dask_executor"})
+
+
 def pytest_collection_modifyitems(config, items):
     rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: order kept
+    for item in items:
+        if SLOW_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.slow)

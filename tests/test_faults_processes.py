@@ -20,6 +20,9 @@ from pathlib import Path
 import pytest
 from study_helpers import small_project
 
+#: Every test here runs momsafe as real processes (a tmpfs, signals, another user, Dask).
+pytestmark = pytest.mark.slow
+
 REPO = Path(__file__).resolve().parents[1]
 THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
