@@ -18,6 +18,7 @@ and shown as "not run" when absent.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 from dataclasses import dataclass, field
@@ -345,6 +346,12 @@ def criteria_command(crit: dict, out: str) -> str | None:
     return None if flags.startswith("--l-index") else f"momsafe criteria {flags} -o {out}"
 
 
+@functools.cache
+def _default_config(scenario: str) -> dict:
+    """``momsafe simulate``'s configuration of ``scenario`` when no option is given (read only)."""
+    return SimConfig(scenario=get_scenario(scenario)).to_dict()
+
+
 def simulate_flags(sim: dict | None, crit: dict) -> str:
     """The ``momsafe simulate`` options, besides the tissue, strategy and output, that repeat a
     run of configuration ``sim`` (a run file's ``config``; None: only the criterion's).
@@ -362,6 +369,8 @@ def simulate_flags(sim: dict | None, crit: dict) -> str:
     inputs = crit.get("inputs") or {}
     v_c = inputs.get("velocity_m_s", crit.get("v_c_m_s"))
     approach = sc.get("approach_speed_m_s")
+    default = _default_config(name)
+    ds = default["scenario"]
     out = []
     if name != "paper-clamp":
         out.append(f"--scenario {name}")
@@ -372,15 +381,13 @@ def simulate_flags(sim: dict | None, crit: dict) -> str:
         out.append("--l-index " + ",".join(f"{x:g}" for x in li))
         if sim.get("body_region"):
             out.append(f"--body-region {sim['body_region']}")
-        if abs(approach - get_scenario(name).approach_speed) > 1e-12:
+        if abs(approach - ds["approach_speed_m_s"]) > 1e-12:
             out.append(f"--velocity {approach:g}")
     else:
         out.append(flags)
         region = sim.get("body_region")
         if region and region != inputs.get("body_region", DEFAULT_BODY_REGION):
             out.append(f"--body-region {region}")     # the environment's, not the criterion's
-    default = SimConfig(scenario=get_scenario(name)).to_dict()
-    ds = default["scenario"]
     if sc.get("duration_s") not in (None, ds["duration_s"]):
         out.append(f"--duration {sc['duration_s']:g}")
     for key, flag in (("dt_s", "--dt"), ("record_dt_s", "--record-dt"),
@@ -416,7 +423,14 @@ def _read_runs(run_dir: Path, subjects, crit: dict) -> dict:
         for case, (strategy, comp) in CASES.items():
             p = sim_path(run_dir, sid, case)
             flags = f"--strategy {strategy}" + ("" if comp else " --no-compensator")
-            hint = f"`momsafe simulate --tissue {fitp} {flags} {criterion_flags(crit)} -o {p}`"
+
+            def rerun(config=None, fitp=fitp, flags=flags, p=p):
+                """The repair: this case under the study's criterion, with the run's own
+                settings when its file could be read (built only for an error)."""
+                return (f"`momsafe simulate --tissue {fitp} {flags} "
+                        f"{simulate_flags(config, crit)} -o {p}`")
+
+            hint = rerun()
             if not p.is_file():
                 if case == REQUIRED_CASE:
                     what = ("the simulate stage has not run" if not (run_dir / SIMS_DIR).is_dir()
@@ -425,20 +439,17 @@ def _read_runs(run_dir: Path, subjects, crit: dict) -> dict:
                                             path=run_dir)
                 continue
             res = _read_run(p, hint)
-            # the repair repeats this run's own settings, under the study's criterion
-            hint = (f"`momsafe simulate --tissue {fitp} {flags} "
-                    f"{simulate_flags(res.get('config'), crit)} -o {p}`")
             s = res["summary"]
             if s.get("strategy") != strategy or bool(s.get("compensator")) != comp:
                 raise InputError(f"run file is strategy {s.get('strategy')!r}, compensator "
                                  f"{s.get('compensator')!r}, not the {case} case; re-run "
-                                 f"{hint}", path=p)
+                                 f"{rerun(res.get('config'))}", path=p)
             used = [float(x) for x in s.get("L_index_Ns", expected)]
             if any(abs(a - b) > 1e-9 * max(abs(b), 1.0) for a, b in zip(used, expected)):
                 raise InputError(
                     f"simulated with L_index {used[0]:g} N*s but criteria.json says "
                     f"{expected[0]:g} N*s ({crit.get('source', '')}): the report would judge "
-                    f"runs of different criteria; re-run {hint}", path=p)
+                    f"runs of different criteria; re-run {rerun(res.get('config'))}", path=p)
             runs[sid][case] = CaseRun(case=case, path=p, **res)
     return runs
 
