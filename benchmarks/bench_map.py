@@ -91,6 +91,18 @@ def _prefix_placement(spec, strategy) -> None:
           f"most {t_prefixes:.2f} s of each worker's time, in parallel with the cells")
 
 
+def _compile_in_another_process() -> None:
+    """Compile the kernel into its on-disk cache without loading it here: a forked pool
+    worker would inherit a kernel loaded in this process, while a Dask worker (a fresh
+    interpreter) loads its own in its first task; each loads it, as in ``momsafe map``."""
+    import subprocess
+    import sys
+
+    subprocess.run([sys.executable, "-c", "from momsafe_cli.sim import SimConfig, simulate; "
+                    "from momsafe_cli.maps.snapshot import run_prefix; "
+                    "simulate(SimConfig()); run_prefix(SimConfig())"], check=True)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cells", type=int, default=10_000)
@@ -107,7 +119,7 @@ def main(argv=None) -> int:
     from momsafe_cli.maps.axes import parse_axis
     from momsafe_cli.maps.grid import MapSpec
     from momsafe_cli.pipeline.executor import Executor
-    from momsafe_cli.sim import SimConfig, simulate
+    from momsafe_cli.sim import SimConfig
     from momsafe_cli.stages.map_files import run_map
 
     strategies = ("adjust", "bounded", "none") if args.strategy == "all" else (args.strategy,)
@@ -115,7 +127,7 @@ def main(argv=None) -> int:
     axes = (parse_axis(f"tissue_scale=0.5:20:{ns}:log"), parse_axis(f"velocity=0.05:0.5:{nv}"),
             parse_axis(f"l_index=5:20:{nl}"))
     cfg = SimConfig()
-    simulate(cfg)
+    _compile_in_another_process()
     run_lean(cfg)
     lean = statistics.median(_time(run_lean, cfg) for _ in range(7))
     lean_cpu = min(_time(run_lean, cfg, clock=time.thread_time) for _ in range(7))
@@ -129,8 +141,6 @@ def main(argv=None) -> int:
     snaps = {"on": (True,), "off": (False,), "both": (True, False)}[args.snapshot]
     for strategy in strategies:
         spec = MapSpec(axes=axes, strategies=(strategy,))
-        if True in snaps:
-            _prefix_placement(spec, strategy)
         runs = ([("local", s) for s in snaps] + ([("dask", True)] if args.dask else [])) \
             * args.repeat                  # interleaved: a load change hits every kind alike
         tables: dict = {}
@@ -159,6 +169,8 @@ def main(argv=None) -> int:
                   f"{cpu / (n_cells * lean_cpu):.2f} x the lean loop's CPU; workers' start, "
                   f"cells, the files)")
         best = {key: min(w) for key, w in walls.items()}
+        if True in snaps:        # after the maps: it loads the kernel into this process
+            _prefix_placement(spec, strategy)
         if args.repeat > 1:
             for kind, snap in walls:
                 print(f"    best of {args.repeat}, {kind} {'snapshot' if snap else 'full runs'}"
