@@ -216,6 +216,25 @@ def test_a_report_no_longer_built_is_kept_and_said_to_be(finished, tmp_path):
     assert _reasons(spec, out)["report/small"] == decided
 
 
+def test_a_report_moved_by_its_output_is_kept_and_said_to_be(finished, tmp_path):
+    """Only ``[report] output`` changes: the report is built at the new path, and the earlier
+    PDF, kept, is said to be no longer rebuilt by status and by every run after."""
+    root, spec, out = _copy(finished, tmp_path)
+    old = out / "small.pdf"
+    before = old.read_bytes()
+    spec.write_text(spec.read_text().replace("[report]\n", '[report]\noutput = "out/moved.pdf"\n',
+                                             1))
+    line = ("report small.pdf is no longer rebuilt (the report is now moved.pdf): kept, but "
+            "it shows the run that built it, not later changes")
+    assert line in _cli("status", spec, out).output
+    for _ in range(2):               # the run that moves it, and the next one
+        result = _cli("run", spec, out)
+        assert result.exit_code == 0 and line in result.output, result.output
+    assert (out / "moved.pdf").is_file() and old.read_bytes() == before
+    assert json.loads(_cli("status", spec, out, "--json").stdout)["not_rebuilt"] == {
+        "small.pdf": "the report is now moved.pdf"}
+
+
 def test_status_of_a_run_named_by_a_relative_folder_reads_it_as_the_run_did(finished,
                                                                            monkeypatch):
     root, spec, out = finished

@@ -106,6 +106,7 @@ class Item:
     status: str = "pending"  # would run | up to date | ran | reused | failed | skipped
     message: str = ""
     value: object = None
+    stamp_name: str = ""  # its stamp's name when not its name (a report: also its path)
 
     @property
     def id(self) -> str:
@@ -114,7 +115,15 @@ class Item:
     @property
     def stamp(self) -> str:
         """The item's name in the stamps (:class:`~momsafe_cli.pipeline.cache.Cache`)."""
-        return self.name.replace("/", "__")
+        return self.stamp_name or self.name.replace("/", "__")
+
+
+def report_stamp(name: str, pdf: Path, out: Path) -> str:
+    """The stamp of a report: its pipeline's name and where it goes, so that a report written
+    elsewhere by a later run (``[report] output`` changed) leaves the earlier one stamped, to
+    be listed as no longer rebuilt (:func:`unbuilt_reports`)."""
+    where = Cache(out).relative(pdf)
+    return f"{name.replace('/', '__')}__{zlib.crc32(where.encode()):08x}"
 
 
 @dataclass
@@ -352,7 +361,7 @@ def _plan(spec: PipelineSpec, out: Path) -> list[Item]:
                                                                       "simulate")]
                           + [it.id for it in items if it.stage in ("sweep-summary",
                                                                       "map-summary")],
-                          local=True))
+                          local=True, stamp_name=report_stamp(spec.name, pdf, out)))
     return items
 
 
@@ -516,12 +525,15 @@ def unbuilt_reports(items: list[Item], cache: Cache) -> dict[str, str]:
     """Reports an earlier run built that this pipeline no longer builds: PDF (relative to the run
     folder when inside it) -> why (``[report] enabled = false``, or another report is built).
 
-    They are kept, not removed: a report is what a study hands on, it may lie outside the run
-    folder (``[report] output``), and turning the report off to iterate faster and on again
-    reuses it when nothing changed.  But it no longer follows the run, so every run and status
-    says so (:func:`unbuilt_line`).  One whose files are all gone is not listed.
+    A report is such when it was turned off, when the pipeline was renamed or when its
+    ``[report] output`` moved it (:func:`report_stamp`).  They are kept, not removed: a report
+    is what a study hands on, it may lie outside the run folder (``[report] output``), and
+    turning the report off to iterate faster and on again reuses it when nothing changed.  But
+    it no longer follows the run, so every run and status says so (:func:`unbuilt_line`).  One
+    whose files are all gone is not listed.
     """
     planned = [it for it in items if it.stage == "report"]
+    building = {Path(it.outputs[0]).resolve() for it in planned}
     out = {}
     for name in cache.stamped("report"):
         if any(it.stamp == name for it in planned):
@@ -530,6 +542,8 @@ def unbuilt_reports(items: list[Item], cache: Cache) -> dict[str, str]:
         if not any(p.is_file() for p in files):
             continue
         pdf = next((p for p in files if p.suffix == ".pdf"), files[0])
+        if pdf.resolve() in building:   # the same report under an earlier stamp: rebuilt
+            continue
         out[cache.relative(pdf)] = (f"the report is now {cache.relative(planned[0].outputs[0])}"
                                     if planned else "[report] enabled = false")
     return out
