@@ -8,6 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from click.testing import CliRunner
+from report_helpers import layout_problems
 
 from momsafe_cli.cli import cli
 from momsafe_cli.errors import ConfigError
@@ -42,6 +43,9 @@ def test_axis_forms():
     assert parse_axis("delay=0,1,2").values == (0.0, 1.0, 2.0)
     assert len(parse_axis("body_region=all").values) == 12
     assert parse_axis("velocity=0.1,0.2").label == "velocity [m/s]"
+    # as a reader sees them (files keep N*s, 1/s^2: the HDF5 units, tests below)
+    assert parse_axis("l_index=5,10").label == "l_index [N·s]"
+    assert parse_axis("k1=100,200").label == "k1 [1/s²]"
 
 
 @pytest.mark.parametrize("text,match", [
@@ -148,6 +152,10 @@ def test_heat_map_pages_have_labelled_axes_with_units(axes):
             if not ax.get_visible() or ax.get_label() == "<colorbar>":
                 continue
             assert ax.get_xlabel() and ("[" in ax.get_xlabel() or axes == "2")
+    # no overlapping or clipped text, every axis labelled, the report's unit style: a page of
+    # each kind (a metric, the outcome, the difference; the other strategy's are alike)
+    for fig in (figs[1], figs[3], figs[-1]):
+        assert layout_problems(fig) == [], (axes, fig.texts[0].get_text())
 
 
 def test_same_map_with_one_and_two_workers(tmp_path):

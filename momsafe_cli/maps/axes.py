@@ -14,6 +14,7 @@ import numpy as np
 
 from momsafe_cli.criteria import ISO_TS_15066_BODY_MODEL
 from momsafe_cli.errors import ConfigError
+from momsafe_cli.units import unit
 
 #: Axis name -> (unit, description, integer?).  ``body_region`` is categorical.
 AXES = {
@@ -48,9 +49,8 @@ class Axis:
 
     @property
     def label(self) -> str:
-        """Axis label with its unit, e.g. ``velocity [m/s]``."""
-        unit = self.unit
-        return f"{self.name} [{unit}]" if unit else self.name
+        """Axis label with its unit as a reader sees it, e.g. ``l_index [N·s]``."""
+        return f"{self.name} [{unit(self.unit)}]" if self.unit else self.name
 
     def to_dict(self) -> dict:
         return {"name": self.name, "values": list(self.values), "log": self.log,

@@ -17,6 +17,7 @@ from matplotlib.layout_engine import ConstrainedLayoutEngine
 from momsafe_cli.atomic import atomic_path
 from momsafe_cli.maps.axes import Axis
 from momsafe_cli.maps.grid import MapSpec
+from momsafe_cli.units import unit
 
 OUTCOME_COLOURS = {"escaped": "#1a9850", "moving": "#a6d96a", "clamped": "#fdae61",
                    "diverged": "#d73027", "failed": "#404040"}
@@ -73,7 +74,8 @@ def _panels(spec: MapSpec):
     third = spec.axes[2]
     idx = np.unique(np.linspace(0, len(third.values) - 1, min(MAX_PANELS, len(third.values)))
                     .round().astype(int))
-    return [(f"{third.name} = {_value(third, i)} {third.unit}".rstrip(), int(i)) for i in idx]
+    return [(f"{third.name} = {_value(third, i)} {unit(third.unit)}".rstrip(), int(i))
+            for i in idx]
 
 
 def _value(axis: Axis, i: int) -> str:
@@ -177,6 +179,7 @@ def outcome_page(spec: MapSpec, frame: pd.DataFrame, strategy: str, **page) -> F
             ax.scatter(x, vals, c=[OUTCOME_COLOURS[names[int(v)]] for v in vals], s=30)
             ax.set_yticks(range(len(names)), names)
             ax.set_ylim(-0.5, len(names) - 0.5)
+            ax.set_ylabel("outcome")
             _format_axis(ax, spec.axes[0], "x")
             return None
         return _draw(ax, spec, vals, _slice(safe, k), cmap, norm)

@@ -490,13 +490,8 @@ def _flat(doc: dict, prefix: str = "") -> list:
 def _appendix_blocks(data, summary) -> list:
     """The appendix as tables: [{"heading", "header", "rows", "widths"}, ...]."""
     from momsafe_cli.report.checks import fmt
-    from momsafe_cli.report.figures import (
-        PARAMS,
-        param_label,
-        param_unit,
-        unit,
-        value_text,
-    )
+    from momsafe_cli.report.figures import PARAMS, param_label, param_unit, value_text
+    from momsafe_cli.units import unit
 
     def kv(doc, special=None):
         special = special or {}

@@ -24,6 +24,7 @@ import numpy as np
 
 from momsafe_cli.report.analysis import decimate
 from momsafe_cli.report.checks import CHECKS, ESCAPE_FORCE_N, OP_SYMBOLS, RATIONALE, fmt
+from momsafe_cli.units import unit
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -82,26 +83,6 @@ def signed(v, digits: int = 4) -> str:
     if v is None or not math.isfinite(float(v)):
         return "n/a"
     return ("+" if v >= 0 else "−") + num(abs(v), digits)
-
-
-_SUPER = str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻")
-
-
-def unit(u: str) -> str:
-    """A unit as the report prints it: ``N*s`` -> ``N·s``, ``N/mm^3`` -> ``N/mm³``."""
-    out, i = [], 0
-    u = u.replace("*", "·")
-    while i < len(u):
-        if u[i] == "^":
-            j = i + 1
-            while j < len(u) and (u[j].isdigit() or u[j] == "-"):
-                j += 1
-            out.append(u[i + 1:j].translate(_SUPER))
-            i = j
-        else:
-            out.append(u[i])
-            i += 1
-    return "".join(out)
 
 
 def page(title: str, section: str = "") -> Figure:
