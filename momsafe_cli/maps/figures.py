@@ -12,7 +12,6 @@ import pandas as pd
 from matplotlib.backends.backend_pdf import PdfPages
 from matplotlib.colors import BoundaryNorm, ListedColormap, TwoSlopeNorm
 from matplotlib.figure import Figure
-from matplotlib.layout_engine import ConstrainedLayoutEngine
 
 from momsafe_cli.atomic import atomic_path
 from momsafe_cli.maps.axes import Axis
@@ -54,7 +53,7 @@ def _format_axis(ax, axis: Axis, which: str) -> None:
     if axis.categorical:
         ticks = (ax.set_xticks if which == "x" else ax.set_yticks)
         ticks(range(len(axis.values)), [v.replace("_", " ") for v in axis.values],
-              rotation=45 if which == "x" else 0, fontsize=7)
+              rotation=90 if which == "x" else 0, fontsize=7)
     elif axis.log:
         (ax.set_xscale if which == "x" else ax.set_yscale)("log")
 
@@ -111,28 +110,70 @@ def _draw(ax, spec: MapSpec, values: np.ndarray, safe: np.ndarray, cmap, norm):
     return mesh
 
 
-def _page(spec: MapSpec, title: str, fill, size=PAGE,
-          margin: float = 0.0) -> tuple[Figure, np.ndarray, Any]:
+#: Room around a map's panels [in]: a panel's tick labels and label left of it and below it,
+#: its title above it, the gap to the next panel; the page title; the colour bar and its
+#: labels to the right.  Fixed, not found by a layout engine (which measured every page's text
+#: twice: half of a page's drawing time): the labels of a map are of few kinds, and the
+#: figures pass the report's layout check for 1, 2 and 3 axes (tests/test_map.py).
+PANEL_LEFT, PANEL_BOTTOM, PANEL_TITLE, PANEL_GAP = 0.78, 0.5, 0.24, 0.2
+PAGE_TITLE, BAR_ROOM, BAR_WIDTH = 0.62, 1.25, 0.22
+#: Width of one character of a tick label, and of a number's [in] (7 pt, with room).
+CHAR_IN, NUMBER_IN = 0.058, 0.3
+
+
+def _names_room(names, which: str) -> float:
+    """Room tick labels that are names take beyond a number's [in] (``which`` "x": turned
+    upright below the panel)."""
+    if not names:
+        return 0.0
+    longest = max(len(str(v)) for v in names) * CHAR_IN
+    return longest if which == "x" else max(0.0, longest - NUMBER_IN)
+
+
+def _names(axis: Axis) -> tuple:
+    return axis.values if axis.categorical else ()
+
+
+def _page(spec: MapSpec, title: str, fill, size=PAGE, margin: float = 0.0,
+          y_names: tuple = (), bar_names: tuple = ()) -> tuple[Figure, np.ndarray, Any, Any]:
     """A page of panels; ``fill(ax, k)`` draws panel k and returns its mappable (or None).
     ``size`` [in]; ``margin``: the share of the page kept free at the top and the bottom (a
-    report's header and footer)."""
+    report's header and footer); ``y_names``, ``bar_names``: the tick labels of a map of one
+    axis (its y axis) and of the colour bar when they are names (the outcomes).  Returns the
+    figure, its panels, the first mappable and the axes for its colour bar (None for a map of
+    one axis: a curve, no colours)."""
     panels = _panels(spec)
     n = len(panels)
     cols = min(n, 3 if size[0] > size[1] else 2)
     rows = int(np.ceil(n / cols))
-    engine = ConstrainedLayoutEngine(rect=(0.0, margin, 1.0, 1.0 - 2 * margin))
-    fig = Figure(figsize=size, layout=engine)
-    axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False)).ravel()
+    width, height = size
+    bar = len(spec.axes) >= 2
+    x0, x1 = 0.0, width - (BAR_ROOM + _names_room(bar_names, "y") if bar else PANEL_GAP)
+    y0, y1 = height * margin, height * (1 - margin) - PAGE_TITLE
+    left = PANEL_LEFT + _names_room(_names(spec.axes[1]) if len(spec.axes) > 1 else y_names, "y")
+    bottom = PANEL_BOTTOM + _names_room(_names(spec.axes[0]), "x")
+    top = PANEL_TITLE if panels[0][0] else PANEL_GAP
+    cw, ch = (x1 - x0) / cols, (y1 - y0) / rows
+    fig = Figure(figsize=size)
+    axes = []
+    for k in range(n):
+        r, c = divmod(k, cols)
+        cx, cy = x0 + c * cw, y1 - (r + 1) * ch
+        axes.append(fig.add_axes(((cx + left) / width, (cy + bottom) / height,
+                                  (cw - left - PANEL_GAP) / width, (ch - bottom - top) / height)))
     mappable = None
     for ax, (sub, k) in zip(axes, panels):
         m = fill(ax, k)
         mappable = mappable or m
         if sub:
             ax.set_title(sub, fontsize=9)
-    for ax in axes[n:]:
-        ax.set_visible(False)
+    cax = None
+    if bar:
+        tall = 0.85 * (y1 - y0 - bottom - top)
+        cax = fig.add_axes(((x1 + 0.15) / width, (y0 + bottom + 0.075 * (y1 - y0)) / height,
+                            BAR_WIDTH / width, tall / height), label="<colorbar>")
     fig.suptitle(title, fontsize=13)
-    return fig, axes[:n], mappable
+    return fig, np.array(axes, dtype=object), mappable, cax
 
 
 def metric_page(spec: MapSpec, frame: pd.DataFrame, strategy: str, metric: str,
@@ -155,10 +196,10 @@ def metric_page(spec: MapSpec, frame: pd.DataFrame, strategy: str, metric: str,
             ax.set_ylabel(label)
         return m
 
-    fig, axes, mappable = _page(spec, f"{title} — {strategy} ({spec.scenario})\nblack line: "
-                                      "boundary of the safe region", fill, **page)
+    fig, axes, mappable, cax = _page(spec, f"{title} — {strategy} ({spec.scenario})\nblack "
+                                           "line: boundary of the safe region", fill, **page)
     if mappable is not None:
-        fig.colorbar(mappable, ax=list(axes), label=label, shrink=0.85)
+        fig.colorbar(mappable, cax=cax, label=label)
     return fig
 
 
@@ -184,11 +225,12 @@ def outcome_page(spec: MapSpec, frame: pd.DataFrame, strategy: str, **page) -> F
             return None
         return _draw(ax, spec, vals, _slice(safe, k), cmap, norm)
 
-    fig, axes, mappable = _page(spec, f"Outcome — {strategy} ({spec.scenario})\nblack line: "
-                                      "boundary of the safe region", fill, **page)
+    fig, axes, mappable, cax = _page(spec, f"Outcome — {strategy} ({spec.scenario})\nblack "
+                                           "line: boundary of the safe region", fill,
+                                     y_names=tuple(names) if len(spec.axes) == 1 else (),
+                                     bar_names=tuple(names), **page)
     if mappable is not None:
-        bar = fig.colorbar(mappable, ax=list(axes), ticks=range(len(names)), shrink=0.85,
-                           label="outcome")
+        bar = fig.colorbar(mappable, cax=cax, ticks=range(len(names)), label="outcome")
         bar.ax.set_yticklabels(names)
     return fig
 
@@ -213,10 +255,11 @@ def difference_page(spec: MapSpec, frame: pd.DataFrame, a: str, b: str, **page) 
             ax.set_ylabel(label)
         return m
 
-    fig, axes, mappable = _page(spec, f"Difference: {b} − {a}, delivered momentum / L_index\n"
-                                      f"black line: {b}'s safe region", fill, **page)
+    fig, axes, mappable, cax = _page(spec, f"Difference: {b} − {a}, delivered momentum / "
+                                           f"L_index\nblack line: {b}'s safe region", fill,
+                                     **page)
     if mappable is not None:
-        fig.colorbar(mappable, ax=list(axes), label=label, shrink=0.85)
+        fig.colorbar(mappable, cax=cax, label=label)
     return fig
 
 
