@@ -137,13 +137,15 @@ def _fake_frame(spec):
     return map_frame(spec, rows)
 
 
-@pytest.mark.parametrize("axes", ["1", "2", "3"])
+@pytest.mark.parametrize("axes", ["1", "2", "2x", "3"])
 def test_heat_map_pages_have_labelled_axes_with_units(axes):
     spec = {"1": MapSpec(axes=(parse_axis("velocity=0.1,0.2,0.3"),), strategies=("adjust",
                                                                                  "none")),
             "2": MapSpec(axes=(parse_axis("tissue_scale=0.5:4:4:log"),
                                parse_axis("body_region=chest,hand_finger")),
                          strategies=("adjust", "none")),
+            "2x": MapSpec(axes=(parse_axis("body_region=all"), parse_axis("velocity=0.1:0.4:3")),
+                          strategies=("adjust", "none")),
             "3": _spec3()}[axes]
     figs = map_figures(spec, _fake_frame(spec))
     assert len(figs) == 1 + 3 * 2 + 1                      # cover, 3 per strategy, difference
@@ -151,7 +153,7 @@ def test_heat_map_pages_have_labelled_axes_with_units(axes):
         for ax in fig.axes:
             if not ax.get_visible() or ax.get_label() == "<colorbar>":
                 continue
-            assert ax.get_xlabel() and ("[" in ax.get_xlabel() or axes == "2")
+            assert ax.get_xlabel() and ("[" in ax.get_xlabel() or axes.startswith("2"))
     # no overlapping or clipped text, every axis labelled, the report's unit style: a page of
     # each kind (a metric, the outcome, the difference; the other strategy's are alike)
     for fig in (figs[1], figs[3], figs[-1]):
