@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from momsafe_cli.cli.options import common_options, out_dir_option, progress_kwargs
+from momsafe_cli.cli.options import common_options, out_dir_option, progress_bar
 
 
 def _table(doc: dict) -> str:
@@ -63,12 +63,10 @@ def fit(path, out_dir, model, n_bootstrap, bootstrap_method, seed, decimate, max
     """
     import json
 
-    from tqdm import tqdm
-
     from momsafe_cli.stages.fit import fit as fit_stage
 
     def bar(items):
-        return tqdm(items, desc="fit", unit="subject", **progress_kwargs())
+        return progress_bar(items, desc="fit", unit="subject")
 
     report = fit_stage(path, out_dir, model=model, n_bootstrap=n_bootstrap,
                      bootstrap_method=bootstrap_method, seed=seed, max_nfev=max_nfev,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from momsafe_cli.cli.options import common_options, contact_option, out_dir_option, progress_kwargs
+from momsafe_cli.cli.options import common_options, contact_option, out_dir_option, progress_bar
 
 
 @click.command(name="map")
@@ -59,8 +59,6 @@ def map_command(scenario, strategies, vary, l_index, body_region, contact, veloc
     """
     import json
 
-    from tqdm import tqdm
-
     from momsafe_cli.maps.axes import parse_axis
     from momsafe_cli.maps.grid import MapSpec
     from momsafe_cli.pipeline.executor import Executor
@@ -72,7 +70,7 @@ def map_command(scenario, strategies, vary, l_index, body_region, contact, veloc
                    velocity=velocity, tissue=tissue, tissue_scale=tissue_scale, dt=dt)
     total = spec.n_cells * len(spec.strategies)
     with Executor(executor, workers, scheduler) as ex, \
-            tqdm(total=total, desc="map", unit="cell", **progress_kwargs()) as bar:
+            progress_bar(total=total, desc="map", unit="cell") as bar:
         result = run_map(spec, out_dir or "out/map", ex, progress=bar.update)
     s = result.summary
     if as_json:

@@ -61,9 +61,19 @@ def verbosity() -> int:
     return ctx.find_root().meta.get(_VERBOSITY, 0) if ctx is not None else 0
 
 
-def progress_kwargs() -> dict:
-    """tqdm options: on stderr, shown on a terminal only, never with ``-q``, gone when done."""
-    return {"file": sys.stderr, "disable": True if verbosity() < 0 else None, "leave": False}
+def progress_bar(iterable=None, **kwargs):
+    """A tqdm progress bar: on stderr, shown on a terminal only, never with ``-q``, gone when
+    done.
+
+    Without tqdm's monitor thread (started by the first bar, shown or not, and alive long
+    after): a process with a second thread starts the report's page workers by spawn instead
+    of fork (:class:`momsafe_cli.report.render.PagePool`), and every report ``momsafe run``
+    built after its other stages' bars took seconds longer, each worker importing anew."""
+    from tqdm import tqdm
+
+    tqdm.monitor_interval = 0
+    return tqdm(iterable, file=sys.stderr, disable=True if verbosity() < 0 else None,
+                leave=False, **kwargs)
 
 
 def common_options(f):

@@ -67,14 +67,12 @@ def _page_bar():
     """A progress bar of the pages drawn (on a terminal; none with -q)."""
     import contextlib
 
-    from tqdm import tqdm
-
-    from momsafe_cli.cli.options import progress_kwargs
+    from momsafe_cli.cli.options import progress_bar
     from momsafe_cli.report.progress import PageProgress
 
     @contextlib.contextmanager
     def bar(name, total):
-        with tqdm(total=total, desc=name, unit="page", **progress_kwargs()) as b:
+        with progress_bar(total=total, desc=name, unit="page") as b:
             yield b
 
     return PageProgress(bar)

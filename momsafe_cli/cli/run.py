@@ -6,7 +6,7 @@ import contextlib
 
 import click
 
-from momsafe_cli.cli.options import common_options, out_dir_option, progress_kwargs, verbosity
+from momsafe_cli.cli.options import common_options, out_dir_option, progress_bar, verbosity
 
 _pipeline_arg = click.argument("pipeline", required=False, default=None,
                                type=click.Path(dir_okay=False))
@@ -74,13 +74,9 @@ def _status_table(report) -> str:
 
 
 def _progress_factory():
-    from tqdm import tqdm
-
-    options = progress_kwargs()
-
     @contextlib.contextmanager
     def progress(stage, total):
-        with tqdm(total=total, desc=f"{stage:<9}", unit="item", **options) as bar:
+        with progress_bar(total=total, desc=f"{stage:<9}", unit="item") as bar:
             yield bar
 
     return progress

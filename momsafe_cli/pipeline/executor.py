@@ -240,6 +240,14 @@ class Executor:
         self._stack.close()
         return False
 
+    def release(self) -> None:
+        """Shut the local pool's workers down (the next :meth:`map` starts new ones), before
+        work in this process that starts processes of its own: the report's page workers are
+        forked only from a process with one thread, and a pool keeps two."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
     def map(self, fn: Callable, arg_list: Sequence[tuple], on_done=None) -> list[Outcome]:
         """Run ``fn(*args)`` for each args tuple, results in submission order.
 
@@ -252,6 +260,8 @@ class Executor:
                 on_done(i, results[i])
 
         results: list[Outcome | None] = [None] * len(arg_list)
+        if self._client is None and self._pool is None and self.workers > 1 and arg_list:
+            self._start_pool()                      # after release()
         if self._client is not None:
             from dask.distributed import as_completed as dask_completed
 

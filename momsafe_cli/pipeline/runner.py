@@ -743,9 +743,11 @@ def _run_stages(spec, out, items, cache, executor, force, progress, interrupted)
             log.info("%s: running %d of %d", stage, len(todo), len(stage_items))
             local = [it for it in todo if it.local]
             remote = [it for it in todo if not it.local]
-            if stage == "report" and progress is not None:
-                for it in todo:  # one item of many pages: the bar counts the pages
-                    it.task = functools.partial(it.task, progress=PageProgress(progress))
+            if stage == "report":
+                executor.release()   # its pool's threads would make the page workers spawn
+                if progress is not None:
+                    for it in todo:  # one item of many pages: the bar counts the pages
+                        it.task = functools.partial(it.task, progress=PageProgress(progress))
             bar_cm = progress(stage, len(todo)) if progress else contextlib.nullcontext()
             with bar_cm as bar:
                 for batch, ex in ((local, Executor("local", 1)), (remote, executor)):
