@@ -32,3 +32,26 @@ def test_a_released_pool_leaves_no_thread_and_restarts_when_needed():
         again = ex.map(_square, [(4,), (5,)])
     assert [o.value[0] for o in first + again] == [4, 9, 16, 25]
     assert {o.value[1] for o in first + again} != {os.getpid()}   # in worker processes
+
+
+def _parent(_item):
+    return os.getppid()
+
+
+def test_with_a_second_thread_page_workers_come_from_a_fork_server():
+    """Not spawned (each importing matplotlib anew), not forked from a process with threads:
+    forked by a server that has imported what they need."""
+    from momsafe_cli.report.render import PagePool
+
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait)
+    other.start()
+    try:
+        got: dict = {}
+        with PagePool(2, eager=True) as pool:
+            assert pool._context.get_start_method() == "forkserver"
+            pool.map(_parent, {0: None, 1: None, 2: None}, got.__setitem__)
+    finally:
+        stop.set()
+        other.join()
+    assert len(got) == 3 and os.getpid() not in got.values()   # the server is their parent

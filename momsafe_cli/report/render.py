@@ -192,14 +192,9 @@ def _start_worker(modules: tuple = ()) -> None:
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # the main process stops the build
     # matplotlib is imported here, while the main process reads the run (0.5 s each), and so
-    # are the ``modules`` the run's pages need besides (the map pages': 0.35 s, pandas).
-    import matplotlib.backends.backend_agg
-    import matplotlib.backends.backend_pdf
-    import matplotlib.figure  # noqa: F401
-
-    from momsafe_cli.report import figures  # noqa: F401
-
-    for name in modules:
+    # are the ``modules`` the run's pages need besides (the map pages': 0.35 s, pandas); a
+    # worker from a fork server has them already.
+    for name in (*WORKER_MODULES, *modules):
         importlib.import_module(name)
     # Out of the collector's sight: what the worker inherited and imported lives as long as it
     # does, and each full collection while a page is drawn would walk all of it again.
@@ -210,14 +205,32 @@ def _ready() -> bool:
     return True
 
 
+#: What a page worker imports as it starts (:func:`_start_worker`): a fork server imports it
+#: once (:func:`_context`).
+WORKER_MODULES = ("matplotlib.backends.backend_agg", "matplotlib.backends.backend_pdf",
+                  "matplotlib.figure", "momsafe_cli.report.figures")
+
+
 def _context():
-    """Fork when it is safe (POSIX, this process has one thread, not macOS), else spawn."""
+    """Fork when it is safe (POSIX, this process has one thread, not macOS).  Else, on Linux,
+    from a fork server: one process, started once for this process's life, that has imported
+    what a worker needs (:data:`WORKER_MODULES` and the pages' own), so that a worker starts
+    at once, not after importing it all as a spawned one does (a second or two each: a Dask
+    client's threads, or a test runner's, would cost that for every report).  Else spawn."""
     import multiprocessing as mp
     import threading
 
-    if "fork" in mp.get_all_start_methods() and sys.platform != "darwin" \
-            and threading.active_count() == 1:
+    from momsafe_cli.report.figures import PAGE_MODULES
+
+    methods = mp.get_all_start_methods()
+    if "fork" in methods and sys.platform != "darwin" and threading.active_count() == 1:
         return mp.get_context("fork")
+    if "forkserver" in methods and sys.platform.startswith("linux"):
+        ctx = mp.get_context("forkserver")
+        # read when the server starts (the first time only)
+        ctx.set_forkserver_preload([*WORKER_MODULES, *sorted({m for ms in PAGE_MODULES.values()
+                                                              for m in ms})])
+        return ctx
     return mp.get_context("spawn")
 
 
