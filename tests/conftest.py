@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import fcntl
 import os
+import pickle
+from pathlib import Path
 
 # One BLAS thread, set before numpy loads (no test module has imported it yet).  The tissue
 # fits' least squares are small (5 parameters), where OpenBLAS's thread pool costs more than it
@@ -18,20 +21,38 @@ from study_helpers import make_study, run_study  # noqa: E402
 STUDY_TITLE = "Test study"
 
 
+def _build_study(root: Path):
+    # Named as the report tests title their own build of it: the two summaries must match.
+    study = run_study(make_study(root / "proj", name=STUDY_TITLE))
+    assert study.name == STUDY_TITLE
+    assert not study.first.failures, [(it.id, it.message) for it in study.first.failures]
+    return study
+
+
 @pytest.fixture(scope="session")
 def study(tmp_path_factory):
     """The bundled study (pipelines/upper_arm_validation.toml) on S01 and S02 — ingest, fit,
     the upper-arm criterion, the five cases, a 4 x 4 map and the report — run cold once for
-    the session (once per worker process when the suite runs on several).
+    the whole test run: when the suite runs on several worker processes (pytest-xdist), the
+    first that needs it builds it under a lock file in their common temporary folder and the
+    others wait for it and read the same one.
 
     Shared by every test that only reads a finished run: do not change it (work on a
-    ``study_helpers.copy_study`` of it).
+    ``study_helpers.copy_study`` of it, which waits for a run in progress on it).
     """
-    # Named as the report tests title their own build of it: the two summaries must match.
-    study = run_study(make_study(tmp_path_factory.mktemp("study") / "proj", name=STUDY_TITLE))
-    assert study.name == STUDY_TITLE
-    assert not study.first.failures, [(it.id, it.message) for it in study.first.failures]
-    return study
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        return _build_study(tmp_path_factory.mktemp("study"))
+    shared = tmp_path_factory.getbasetemp().parent / "shared-study"
+    shared.mkdir(exist_ok=True)
+    done = shared / "study.pickle"      # written last: the study is complete when it exists
+    with open(shared / "build.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)   # released when the file closes (or the worker dies)
+        if not done.exists():
+            built = _build_study(shared)
+            tmp = done.with_suffix(".tmp")
+            tmp.write_bytes(pickle.dumps(built))
+            tmp.replace(done)
+    return pickle.loads(done.read_bytes())
 
 
 #: The test files that take longest (a finished study or subprocesses each), longest first.

@@ -79,10 +79,26 @@ def run_study(study: Study, **kw) -> Study:
 def copy_study(study: Study, dst) -> Study:
     """A writable copy of a study's project and run: same folder names and modification times
     (the pipeline cache compares outputs by size and mtime), so its items stay up to date —
-    except the report, whose stamp records the PDF's absolute path."""
+    except the report, whose stamp records the PDF's absolute path.  Taken under the run's
+    lock: a test that runs the shared study again in place (another worker process) cannot
+    change it halfway through the copy."""
+    from momsafe_cli.pipeline.lock import run_lock
+
     dst = Path(dst)
-    shutil.copytree(study.root, dst, copy_function=shutil.copy2)
+    with run_lock(study.out):
+        shutil.copytree(study.root, dst, copy_function=shutil.copy2)
     return _study(dst, dst / study.spec.relative_to(study.root))
+
+
+def copy_run(study: Study, dst) -> Path:
+    """A writable copy of a study's run directory alone at ``dst`` (modification times kept,
+    under the run's lock as :func:`copy_study`); give it the same folder name as the run's to
+    keep the report's footers, and so its page cache, the same."""
+    from momsafe_cli.pipeline.lock import run_lock
+
+    with run_lock(study.out):
+        shutil.copytree(study.out, dst, copy_function=shutil.copy2)
+    return Path(dst)
 
 
 def small_project(tmp_path, subjects=("S01", "S02"), cases=("adjust", "none"), *, extra="",

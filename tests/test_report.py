@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from report_helpers import layout_problems, make_run_dir
+from study_helpers import copy_run
 
 from momsafe_cli.layout import report_summary_paths
 
@@ -20,10 +21,12 @@ SECTIONS = ("Verdict", "Tissue identification", "Injury criterion", "Closed loop
 
 
 @pytest.fixture(scope="module")
-def run_dir(study):
-    """Two subjects of the bundled data, all four cases, the upper-arm criterion: the shared
-    study's run (read-only; tests that change it work on a copy)."""
-    return study.out
+def run_dir(study, tmp_path_factory):
+    """Two subjects of the bundled data, all four cases, the upper-arm criterion: a copy of the
+    shared study's run (under its folder name, page cache and all), so that the reports built
+    here write their pages into this module's copy, not into the study another test module
+    reads (read-only; tests that change it work on a copy of this)."""
+    return copy_run(study, tmp_path_factory.mktemp("study_run") / study.out.name)
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +34,8 @@ def built(run_dir, tmp_path_factory):
     from momsafe_cli.report import build_report
 
     out = tmp_path_factory.mktemp("reports") / "study.pdf"
-    summary = build_report(run_dir, out, title="Test study")
+    # One process: every page but the cover is the pipeline's, from the page cache.
+    summary = build_report(run_dir, out, title="Test study", workers=1)
     return out, summary
 
 
@@ -230,7 +234,7 @@ def test_same_inputs_same_summary(study, run_dir, built, tmp_path):
     for i in (0, 1):
         assert report_summary_paths(again_pdf)[i].read_bytes() == \
             report_summary_paths(pdf)[i].read_bytes()
-    again = build_report(run_dir, tmp_path / "again.pdf", title="Test study")
+    again = build_report(run_dir, tmp_path / "again.pdf", title="Test study", workers=1)
     for i in (0, 1):
         assert report_summary_paths(tmp_path / "again.pdf")[i].read_bytes() == \
             report_summary_paths(pdf)[i].read_bytes()
@@ -259,7 +263,7 @@ def test_a_changed_input_redraws_its_pages_only(run_dir, built, tmp_path):
     doc["r2"] = 0.97531
     fp.write_text(json.dumps(doc))
     seen = []
-    s = build_report(rd, tmp_path / "changed.pdf", title=title,
+    s = build_report(rd, tmp_path / "changed.pdf", title=title, workers=1,
                      progress=lambda done, total: seen.append((done, total)))
     assert seen == [(i, len(s["pages"])) for i in range(1, len(s["pages"]) + 1)]
     assert 2 <= s["outputs"]["page_cache"]["drawn"] <= 5 < len(s["pages"])
@@ -379,7 +383,7 @@ def test_page_details(run_dir, failing_run, tmp_path):
         "cases": ["adjust", "none"], "criteria": {"velocity_m_s": 0.25}}))
     from momsafe_cli.report import build_report
 
-    s = build_report(rd, tmp_path / "r.pdf")
+    s = build_report(rd, tmp_path / "r.pdf", workers=1)
     page_texts = _pages_text(tmp_path / "r.pdf")
     text = _norm(" ".join(page_texts))
     by = {(r["subject"], r["case"]): r for r in
@@ -553,7 +557,8 @@ def _copy(run_dir, tmp_path, name="rd"):
 def _build(rd, tmp_path):
     from momsafe_cli.report import build_report
 
-    return build_report(rd, tmp_path / "out" / "r.pdf")
+    # One process: these fail reading the run, before any page (no page workers to start).
+    return build_report(rd, tmp_path / "out" / "r.pdf", workers=1)
 
 
 def test_empty_and_missing_directory(tmp_path):
