@@ -103,6 +103,21 @@ def test_residual_step_response_and_its_lag_free_impulse():
     assert np.all(np.abs(h[-1] - impulse) > 0.9 * np.abs(step) / KO)   # ∫r alone lags
 
 
+def _lag(u, t):
+    """K_O/(s + K_O) applied to ``u`` sampled at the uniform times ``t`` from rest: the transfer
+    function's first-order-hold discretization, the one ``signal.lsim`` steps through (to
+    rounding, checked on the first 2 s; lsim's step-by-step loop takes 0.6 s for the 200,001
+    samples of a 20 s run at 0.1 ms)."""
+    dt = t[1] - t[0]
+    np.testing.assert_allclose(np.diff(t), dt, rtol=1e-9)
+    num, den, _ = signal.cont2discrete(([KO], [1.0, KO]), dt, method="foh")
+    y = signal.lfilter(np.ravel(num), den, u)
+    n = min(len(t), round(2.0 / dt) + 1)
+    _, ref, _ = signal.lsim(signal.lti([KO], [1.0, KO]), u[:n], t[:n])   # causal: a prefix
+    np.testing.assert_allclose(y[:n], ref, rtol=0, atol=1e-9 * max(np.abs(u).max(), 1.0))
+    return y
+
+
 @pytest.mark.parametrize("name", ["paper-clamp", "link-clamp", "iso-clamp"])
 def test_run_residual_follows_the_true_tau_ext(name):
     """In the closed loop the recorded residual is K_O/(s + K_O) applied to the recorded true
@@ -111,10 +126,9 @@ def test_run_residual_follows_the_true_tau_ext(name):
         scenario=get_scenario(name), observer="residual", record_dt=1e-4,
         residual=ResidualParams(model_uncertainty=0.0))))     # the observer alone, no fit
     t = res.t
-    lag = signal.lti([KO], [1.0, KO])
     scale = np.abs(res.signals["tau_ext"]).max()
     for j in range(2):
-        _, pred, _ = signal.lsim(lag, res.signals["tau_ext"][:, j], t)
+        pred = _lag(res.signals["tau_ext"][:, j], t)
         err = res.signals["tau_hat"][:, j] - pred
         assert np.sqrt(np.mean(err ** 2)) < 1e-3 * scale, (name, j)
         assert np.abs(err).max() < 1e-2 * scale, (name, j)
