@@ -220,48 +220,6 @@ def test_killed_run_resumes_to_the_same_results(small, tmp_path):
     assert _results(out) == _results(reference_out)
 
 
-@pytest.fixture(scope="module")
-def dask_executor():
-    """`--executor dask --workers 2`: the local cluster momsafe starts itself, started once for
-    the module (spawning Dask workers takes seconds) and shut down after it."""
-    with Executor("dask", 2) as ex:
-        yield ex
-
-
-@pytest.mark.slow
-def test_parallel_and_dask_give_identical_results(small, dask_executor, tmp_path):
-    _root, spec, reference_out, _ = small
-    _run(spec, tmp_path / "two", workers=2)
-    assert _results(tmp_path / "two") == _results(reference_out)
-    runner.run(load_spec(spec), tmp_path / "dask", dask_executor)
-    assert _results(tmp_path / "dask") == _results(reference_out)
-
-
-def test_dask_workers_start_with_the_modules_a_pool_worker_inherits(dask_executor):
-    """A forked pool worker has the runner's modules imported; Dask workers get them imported
-    when the executor starts, not inside their first task."""
-    from momsafe_cli.pipeline.executor import _momsafe_modules
-
-    per_worker = dask_executor._client.run(_momsafe_modules)
-    assert len(per_worker) == 2
-    for names in per_worker.values():
-        assert {"momsafe_cli.pipeline.runner", "momsafe_cli.stages.map",
-                "momsafe_cli.stages.simulate", "momsafe_cli.sim.kernel"} <= set(names)
-
-
-@pytest.mark.slow
-def test_dask_scheduler_address(small, dask_executor, tmp_path):
-    """--scheduler: connect to a running cluster (here the local one the module's Dask
-    executor started; its client is the default one)."""
-    from dask.distributed import default_client
-
-    _root, spec, reference_out, _ = small
-    address = default_client().scheduler_info()["address"]
-    with Executor("dask", 1, scheduler=address) as ex:
-        runner.run(load_spec(spec), tmp_path / "remote", ex)
-    assert _results(tmp_path / "remote") == _results(reference_out)
-
-
 def test_sweep_chunks_and_monte_carlo_are_deterministic(tmp_path):
     sweep = """
 [sweep]
@@ -368,3 +326,50 @@ def test_ctrl_c_exits_130_with_a_resume_hint(tmp_path):
     assert "Traceback" not in err
     resumed = _statuses(_run(spec, out))
     assert resumed["fit/S01"] == "reused" and "failed" not in resumed.values()
+
+
+# ------------------------------------------------------------------------------- Dask, last
+# The module's Dask cluster runs from its first test to the end of the module, and its
+# client's threads make every later report in this process start its page workers by spawn
+# (a fresh interpreter each) instead of fork: its tests come last.
+
+@pytest.fixture(scope="module")
+def dask_executor():
+    """`--executor dask --workers 2`: the local cluster momsafe starts itself, started once for
+    the module (spawning Dask workers takes seconds) and shut down after it."""
+    with Executor("dask", 2) as ex:
+        yield ex
+
+
+@pytest.mark.slow
+def test_parallel_and_dask_give_identical_results(small, dask_executor, tmp_path):
+    _root, spec, reference_out, _ = small
+    _run(spec, tmp_path / "two", workers=2)
+    assert _results(tmp_path / "two") == _results(reference_out)
+    runner.run(load_spec(spec), tmp_path / "dask", dask_executor)
+    assert _results(tmp_path / "dask") == _results(reference_out)
+
+
+def test_dask_workers_start_with_the_modules_a_pool_worker_inherits(dask_executor):
+    """A forked pool worker has the runner's modules imported; Dask workers get them imported
+    when the executor starts, not inside their first task."""
+    from momsafe_cli.pipeline.executor import _momsafe_modules
+
+    per_worker = dask_executor._client.run(_momsafe_modules)
+    assert len(per_worker) == 2
+    for names in per_worker.values():
+        assert {"momsafe_cli.pipeline.runner", "momsafe_cli.stages.map",
+                "momsafe_cli.stages.simulate", "momsafe_cli.sim.kernel"} <= set(names)
+
+
+@pytest.mark.slow
+def test_dask_scheduler_address(small, dask_executor, tmp_path):
+    """--scheduler: connect to a running cluster (here the local one the module's Dask
+    executor started; its client is the default one)."""
+    from dask.distributed import default_client
+
+    _root, spec, reference_out, _ = small
+    address = default_client().scheduler_info()["address"]
+    with Executor("dask", 1, scheduler=address) as ex:
+        runner.run(load_spec(spec), tmp_path / "remote", ex)
+    assert _results(tmp_path / "remote") == _results(reference_out)
