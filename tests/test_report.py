@@ -34,8 +34,9 @@ def built(run_dir, tmp_path_factory):
     from momsafe_cli.report import build_report
 
     out = tmp_path_factory.mktemp("reports") / "study.pdf"
-    # One process: every page but the cover is the pipeline's, from the page cache.
-    summary = build_report(run_dir, out, title="Test study", workers=1)
+    # Every page drawn afresh in this process (the page cache, the pipeline's, neither read nor
+    # written): test_same_inputs_same_summary compares the cached pages with these.
+    summary = build_report(run_dir, out, title="Test study", workers=1, cache=False)
     return out, summary
 
 
@@ -69,6 +70,11 @@ def _pages_text(pdf, first=None):
     """The text of each page, or of the ``first`` pages only (extraction is the slow part)."""
     reader = pypdf.PdfReader(str(pdf))
     return [p.extract_text() for p in reader.pages[:first]]
+
+
+def _page_text(pdf, index):
+    """The text of one page (extracting every page's takes a second on the study's report)."""
+    return pypdf.PdfReader(str(pdf)).pages[index].extract_text()
 
 
 def _norm(text):
@@ -224,9 +230,10 @@ def test_failing_check_is_shown_failed(failing_report):
 
 
 def test_same_inputs_same_summary(study, run_dir, built, tmp_path):
-    """`built`, the report the pipeline itself built of the same run directory (the study
-    is named "Test study", the pipeline's report title) and a rebuild: byte-identical
-    summaries, the rebuild from the page cache, a fresh build the same pages."""
+    """`built` (a fresh build in this process), the report the pipeline itself built of the
+    same run directory (the study is named "Test study", the pipeline's report title) and a
+    rebuild: byte-identical summaries, the rebuild from the page cache (the pipeline's pages,
+    drawn by its page workers), the same pages as the fresh build."""
     from momsafe_cli.report import build_report
 
     pdf, _ = built
@@ -240,9 +247,8 @@ def test_same_inputs_same_summary(study, run_dir, built, tmp_path):
             report_summary_paths(pdf)[i].read_bytes()
     # every page but the cover (which shows the date) came from the page cache ...
     assert again["outputs"]["page_cache"]["reused"] >= len(again["pages"]) - 1
-    # ... and is the page a fresh build in this process draws, to the byte
-    build_report(run_dir, tmp_path / "fresh.pdf", title="Test study", workers=1, cache=False)
-    for a, b in zip(_page_streams(tmp_path / "fresh.pdf")[1:], _page_streams(pdf)[1:]):
+    # ... and is the page a fresh build in this process draws (`built`), to the byte
+    for a, b in zip(_page_streams(tmp_path / "again.pdf")[1:], _page_streams(pdf)[1:]):
         assert a == b
 
 
@@ -267,9 +273,8 @@ def test_a_changed_input_redraws_its_pages_only(run_dir, built, tmp_path):
                      progress=lambda done, total: seen.append((done, total)))
     assert seen == [(i, len(s["pages"])) for i in range(1, len(s["pages"]) + 1)]
     assert 2 <= s["outputs"]["page_cache"]["drawn"] <= 5 < len(s["pages"])
-    texts = _pages_text(tmp_path / "changed.pdf")
-    assert "0.9753" in texts[s["pages"].index("Tissue identification — S02")]
-    assert "0.9753" in texts[s["pages"].index("Verdict")]
+    for page in ("Tissue identification — S02", "Verdict"):
+        assert "0.9753" in _page_text(tmp_path / "changed.pdf", s["pages"].index(page)), page
     old, new = _page_streams(pdf), _page_streams(tmp_path / "changed.pdf")
     same = s["pages"].index("Tissue identification — S01")
     assert old[same] == new[same]
@@ -723,7 +728,7 @@ def test_a_scenario_beyond_the_paper_gets_its_page(tmp_path):
                       scenario="rigid-clamp")
     s = build_report(rd, tmp_path / "r.pdf", workers=1)
     assert "Scenario: rigid-clamp" in s["pages"]
-    text = _norm(_pages_text(tmp_path / "r.pdf")[s["pages"].index("Scenario: rigid-clamp")])
+    text = _norm(_page_text(tmp_path / "r.pdf", s["pages"].index("Scenario: rigid-clamp")))
     assert "rigid" in text and "diverged" in text and "escaped" in text
     [(_, page)] = _report_pages(rd, only="Scenario: rigid-clamp")
     assert layout_problems(page) == []
