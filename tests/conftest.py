@@ -18,12 +18,39 @@ for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import pytest  # noqa: E402 (after the BLAS setting above)
 from study_helpers import make_study, run_study  # noqa: E402
 
+from momsafe_cli.report import render  # noqa: E402
+
 STUDY_TITLE = "Test study"
+
+
+#: The library's default cap on a report's page workers (momsafe_cli.report.render), read
+#: before ``_report_pages_in_process`` lowers it.
+PAGE_WORKERS = render.MAX_WORKERS
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _report_pages_in_process():
+    """Reports built without naming their page workers (a pipeline's report item, `momsafe
+    report`) draw their pages in the test process: each such build would fork two workers
+    (spawn them, once the process has a thread, as after a Dask client) that import matplotlib
+    and the report's modules again for a few pages, 1-3 s of CPU a build.
+
+    The page pool is what is tested in the shared study's run (``study``, built with the
+    library's default: its pages drawn by two forked workers, compared byte for byte with a
+    fresh build in one process by test_report.py::test_same_inputs_same_summary); a test that
+    names ``workers`` gets them.
+    """
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(render, "MAX_WORKERS", 1)
+        yield
 
 
 def _build_study(root: Path):
     # Named as the report tests title their own build of it: the two summaries must match.
-    study = run_study(make_study(root / "proj", name=STUDY_TITLE))
+    # Its report is drawn by the page pool, as `momsafe run` does (see above).
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(render, "MAX_WORKERS", PAGE_WORKERS)
+        study = run_study(make_study(root / "proj", name=STUDY_TITLE))
     assert study.name == STUDY_TITLE
     assert not study.first.failures, [(it.id, it.message) for it in study.first.failures]
     return study
