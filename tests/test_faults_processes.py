@@ -18,7 +18,10 @@ import time
 from pathlib import Path
 
 import pytest
+from click.testing import CliRunner
 from study_helpers import small_project
+
+from momsafe_cli.cli import cli
 
 #: Every test here runs momsafe as real processes (a tmpfs, signals, another user, Dask).
 pytestmark = pytest.mark.slow
@@ -249,7 +252,9 @@ def test_a_second_run_waits_for_the_first_and_reuses_its_work(tmp_path):
                 f'"pid": {first.pid}' not in (lock.read_text() if lock.exists() else ""):
             time.sleep(0.01)
         os.kill(first.pid, signal.SIGSTOP)  # holding the lock, for as long as the test needs
-        refused = _momsafe("run", spec, "--out-dir", out, "--no-wait")
+        # Refused by a lock another process holds: asked from this one (the CLI in process).
+        refused = CliRunner().invoke(cli, ["run", str(spec), "--out-dir", str(out),
+                                           "--no-wait"])
         with open(err2, "w") as fh:
             second = subprocess.Popen([sys.executable, "-m", "momsafe_cli", "run", str(spec),
                                        "--out-dir", str(out), "--json"], env=_env(),
@@ -262,7 +267,7 @@ def test_a_second_run_waits_for_the_first_and_reuses_its_work(tmp_path):
             os.kill(first.pid, signal.SIGCONT)
     out1, err1 = first.communicate(timeout=600)
     out2, _ = second.communicate(timeout=600)
-    assert refused.returncode == 1, refused.stderr
+    assert refused.exit_code == 1, refused.output
     assert f"in use by momsafe run PID {first.pid} on " in _one_error_line(refused.stderr)
     assert first.returncode == 0 and second.returncode == 0, (err1, err2.read_text())
     waited = err2.read_text()
