@@ -82,12 +82,14 @@ def study(tmp_path_factory):
     return pickle.loads(done.read_bytes())
 
 
-#: The test files that take longest (a finished study or subprocesses each), longest first.
-#: They run first, so that the workers of a parallel run (pytest-xdist, one file per worker at
-#: a time) end together instead of one finishing a long file alone; the order of the tests
-#: within a file is kept.
-LONGEST_FIRST = ("test_report.py", "test_pipeline_run.py", "test_faults_processes.py",
-                 "test_subjects.py", "test_faults.py", "test_ingest_exports.py", "test_map.py")
+#: The test files that take longest (a finished study, subprocesses or many simulations each),
+#: about longest first.  They run first, so that the workers of a parallel run (pytest-xdist,
+#: one file per worker at a time) end together instead of one finishing a long file alone;
+#: the order of the tests within a file is kept.  The second worker starts on a file that does
+#: not need the study, which the first builds meanwhile (test_pipeline_run.py would wait).
+LONGEST_FIRST = ("test_report.py", "test_faults_processes.py", "test_pipeline_run.py",
+                 "test_map.py", "test_ingest_exports.py", "test_subjects.py", "test_faults.py",
+                 "test_pipeline_sources.py", "test_sim_closed_loop.py")
 
 
 #: Fixtures that make a test slow (the finished study: ~10 s a process; a Dask cluster): a test
