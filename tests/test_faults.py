@@ -100,10 +100,27 @@ def test_full_disk_stops_the_run_in_one_line_and_it_resumes(tmp_path, monkeypatc
     assert "failed" not in resumed.values() and "skipped" not in resumed.values()
 
 
-def test_full_disk_during_a_forced_rerun_loses_nothing(tmp_path, monkeypatch):
-    root, spec = _project(tmp_path)
+@pytest.fixture(scope="module")
+def finished_pair(tmp_path_factory):
+    """A finished run of S01 and S02 (adjust, no report): where the tests that fault a later
+    run start from, each on a :func:`_copy_finished` of it."""
+    root, spec = _project(tmp_path_factory.mktemp("pair"))
+    assert not _run(spec, root / "out").failures
+    return root, spec
+
+
+def _copy_finished(finished, tmp_path):
+    """A writable copy at ``tmp_path/proj`` (where ``_project`` puts a project), times kept:
+    its items stay up to date."""
+    root, spec = finished
+    dst = tmp_path / root.name
+    shutil.copytree(root, dst, copy_function=shutil.copy2)
+    return dst, dst / spec.relative_to(root)
+
+
+def test_full_disk_during_a_forced_rerun_loses_nothing(finished_pair, tmp_path, monkeypatch):
+    root, spec = _copy_finished(finished_pair, tmp_path)
     out = root / "out"
-    _run(spec, out)
     before = _files(out)
     with monkeypatch.context() as m:
         _full_disk_for(m, "S01/.fit.json.")
@@ -230,10 +247,10 @@ def _unreadable(monkeypatch, *paths: Path):
 
 
 @pytest.mark.parametrize("what", ["file", "folder"])
-def test_an_unreadable_subject_is_rejected_and_keeps_its_outputs(tmp_path, monkeypatch, what):
-    root, spec = _project(tmp_path)
+def test_an_unreadable_subject_is_rejected_and_keeps_its_outputs(finished_pair, tmp_path,
+                                                                monkeypatch, what):
+    root, spec = _copy_finished(finished_pair, tmp_path)
     out = root / "out"
-    _run(spec, out)
     kept = {k: v for k, v in _files(out).items() if "S02" in k}
     csv = sorted((root / "data/raw/S02").glob("*.csv"))[0]
     with monkeypatch.context() as m:
