@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from report_helpers import layout_problems, make_run_dir
+from study_helpers import copy_run
 
 from momsafe_cli.layout import report_summary_paths
 
@@ -20,10 +21,12 @@ SECTIONS = ("Verdict", "Tissue identification", "Injury criterion", "Closed loop
 
 
 @pytest.fixture(scope="module")
-def run_dir(study):
-    """Two subjects of the bundled data, all four cases, the upper-arm criterion: the shared
-    study's run (read-only; tests that change it work on a copy)."""
-    return study.out
+def run_dir(study, tmp_path_factory):
+    """Two subjects of the bundled data, all four cases, the upper-arm criterion: a copy of the
+    shared study's run (under its folder name, page cache and all), so that the reports built
+    here write their pages into this module's copy, not into the study another test module
+    reads (read-only; tests that change it work on a copy of this)."""
+    return copy_run(study, tmp_path_factory.mktemp("study_run") / study.out.name)
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +34,9 @@ def built(run_dir, tmp_path_factory):
     from momsafe_cli.report import build_report
 
     out = tmp_path_factory.mktemp("reports") / "study.pdf"
-    summary = build_report(run_dir, out, title="Test study")
+    # Every page drawn afresh in this process (the page cache, the pipeline's, neither read nor
+    # written): test_same_inputs_same_summary compares the cached pages with these.
+    summary = build_report(run_dir, out, title="Test study", workers=1, cache=False)
     return out, summary
 
 
@@ -65,6 +70,11 @@ def _pages_text(pdf, first=None):
     """The text of each page, or of the ``first`` pages only (extraction is the slow part)."""
     reader = pypdf.PdfReader(str(pdf))
     return [p.extract_text() for p in reader.pages[:first]]
+
+
+def _page_text(pdf, index):
+    """The text of one page (extracting every page's takes a second on the study's report)."""
+    return pypdf.PdfReader(str(pdf)).pages[index].extract_text()
 
 
 def _norm(text):
@@ -220,9 +230,10 @@ def test_failing_check_is_shown_failed(failing_report):
 
 
 def test_same_inputs_same_summary(study, run_dir, built, tmp_path):
-    """`built`, the report the pipeline itself built of the same run directory (the study
-    is named "Test study", the pipeline's report title) and a rebuild: byte-identical
-    summaries, the rebuild from the page cache, a fresh build the same pages."""
+    """`built` (a fresh build in this process), the report the pipeline itself built of the
+    same run directory (the study is named "Test study", the pipeline's report title) and a
+    rebuild: byte-identical summaries, the rebuild from the page cache (the pipeline's pages,
+    drawn by its page workers), the same pages as the fresh build."""
     from momsafe_cli.report import build_report
 
     pdf, _ = built
@@ -230,15 +241,14 @@ def test_same_inputs_same_summary(study, run_dir, built, tmp_path):
     for i in (0, 1):
         assert report_summary_paths(again_pdf)[i].read_bytes() == \
             report_summary_paths(pdf)[i].read_bytes()
-    again = build_report(run_dir, tmp_path / "again.pdf", title="Test study")
+    again = build_report(run_dir, tmp_path / "again.pdf", title="Test study", workers=1)
     for i in (0, 1):
         assert report_summary_paths(tmp_path / "again.pdf")[i].read_bytes() == \
             report_summary_paths(pdf)[i].read_bytes()
     # every page but the cover (which shows the date) came from the page cache ...
     assert again["outputs"]["page_cache"]["reused"] >= len(again["pages"]) - 1
-    # ... and is the page a fresh build in this process draws, to the byte
-    build_report(run_dir, tmp_path / "fresh.pdf", title="Test study", workers=1, cache=False)
-    for a, b in zip(_page_streams(tmp_path / "fresh.pdf")[1:], _page_streams(pdf)[1:]):
+    # ... and is the page a fresh build in this process draws (`built`), to the byte
+    for a, b in zip(_page_streams(tmp_path / "again.pdf")[1:], _page_streams(pdf)[1:]):
         assert a == b
 
 
@@ -259,13 +269,12 @@ def test_a_changed_input_redraws_its_pages_only(run_dir, built, tmp_path):
     doc["r2"] = 0.97531
     fp.write_text(json.dumps(doc))
     seen = []
-    s = build_report(rd, tmp_path / "changed.pdf", title=title,
+    s = build_report(rd, tmp_path / "changed.pdf", title=title, workers=1,
                      progress=lambda done, total: seen.append((done, total)))
     assert seen == [(i, len(s["pages"])) for i in range(1, len(s["pages"]) + 1)]
     assert 2 <= s["outputs"]["page_cache"]["drawn"] <= 5 < len(s["pages"])
-    texts = _pages_text(tmp_path / "changed.pdf")
-    assert "0.9753" in texts[s["pages"].index("Tissue identification — S02")]
-    assert "0.9753" in texts[s["pages"].index("Verdict")]
+    for page in ("Tissue identification — S02", "Verdict"):
+        assert "0.9753" in _page_text(tmp_path / "changed.pdf", s["pages"].index(page)), page
     old, new = _page_streams(pdf), _page_streams(tmp_path / "changed.pdf")
     same = s["pages"].index("Tissue identification — S01")
     assert old[same] == new[same]
@@ -379,7 +388,7 @@ def test_page_details(run_dir, failing_run, tmp_path):
         "cases": ["adjust", "none"], "criteria": {"velocity_m_s": 0.25}}))
     from momsafe_cli.report import build_report
 
-    s = build_report(rd, tmp_path / "r.pdf")
+    s = build_report(rd, tmp_path / "r.pdf", workers=1)
     page_texts = _pages_text(tmp_path / "r.pdf")
     text = _norm(" ".join(page_texts))
     by = {(r["subject"], r["case"]): r for r in
@@ -553,7 +562,8 @@ def _copy(run_dir, tmp_path, name="rd"):
 def _build(rd, tmp_path):
     from momsafe_cli.report import build_report
 
-    return build_report(rd, tmp_path / "out" / "r.pdf")
+    # One process: these fail reading the run, before any page (no page workers to start).
+    return build_report(rd, tmp_path / "out" / "r.pdf", workers=1)
 
 
 def test_empty_and_missing_directory(tmp_path):
@@ -718,7 +728,7 @@ def test_a_scenario_beyond_the_paper_gets_its_page(tmp_path):
                       scenario="rigid-clamp")
     s = build_report(rd, tmp_path / "r.pdf", workers=1)
     assert "Scenario: rigid-clamp" in s["pages"]
-    text = _norm(_pages_text(tmp_path / "r.pdf")[s["pages"].index("Scenario: rigid-clamp")])
+    text = _norm(_page_text(tmp_path / "r.pdf", s["pages"].index("Scenario: rigid-clamp")))
     assert "rigid" in text and "diverged" in text and "escaped" in text
     [(_, page)] = _report_pages(rd, only="Scenario: rigid-clamp")
     assert layout_problems(page) == []
