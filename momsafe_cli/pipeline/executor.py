@@ -40,6 +40,11 @@ EXECUTORS = ("local", "dask")
 #: Environment variables that size the numeric libraries' thread pools when they load.
 THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
+#: Dask settings of the local cluster momsafe starts (not of a cluster given by address).
+LOCAL_CLUSTER_CONFIG = {"distributed.worker.profile.enabled": False,
+                        "distributed.admin.system-monitor.interval": "5s",
+                        "distributed.worker.memory.monitor-interval": "1s"}
+
 #: The error of an item whose worker process died under it (or while it waited in the pool).
 WORKER_DIED = ("a worker process died (killed, or crashed in native code) before this item "
                "finished; run again to retry it")
@@ -217,6 +222,13 @@ class Executor:
                     raise ConfigError(f"cannot reach Dask scheduler {self.scheduler}: {exc}") \
                         from None
             else:
+                import dask
+
+                # Its dashboard is off, so Dask's own monitors only take CPU from the work on
+                # a machine with a worker per core (about 5 % of a map's time on 2 cores): the
+                # statistical profiler (every 10 ms), the system monitor (0.5 s), the memory
+                # monitor (0.1 s; it still stops a runaway worker, within a second).
+                self._stack.enter_context(dask.config.set(LOCAL_CLUSTER_CONFIG))
                 cluster = self._stack.enter_context(LocalCluster(
                     n_workers=self.workers, threads_per_worker=1, processes=True,
                     dashboard_address=None,
