@@ -239,23 +239,17 @@ class Executor:
             # small machine, billed to the work): import them on every worker now, where a
             # worker without momsafe also fails at once rather than in a task.
             self._client.run(_import_modules, _momsafe_modules())
-        elif self.workers > 1:
-            self._start_pool()
         return self
 
-    def _start_pool(self) -> None:
-        self._pool = self._stack.enter_context(
-            ProcessPoolExecutor(self.workers, initializer=_worker_init,
-                                initargs=(os.getpid(),)))
-
     def __exit__(self, *exc):
+        self.release()
         self._stack.close()
         return False
 
     def release(self) -> None:
-        """Shut the local pool's workers down (the next :meth:`map` starts new ones), before
-        work in this process that starts processes of its own: the report's page workers are
-        forked only from a process with one thread, and a pool keeps two."""
+        """Shut the local pool's workers down (the next :meth:`map` that needs them starts new
+        ones), before work in this process that starts processes of its own: the report's page
+        workers are forked only from a process with one thread, and a pool keeps two."""
         if self._pool is not None:
             self._pool.shutdown(wait=True)
             self._pool = None
@@ -273,7 +267,9 @@ class Executor:
 
         results: list[Outcome | None] = [None] * len(arg_list)
         if self._client is None and self._pool is None and self.workers > 1 and arg_list:
-            self._start_pool()                      # after release()
+            # started by the first batch that needs it (again after release() or a death)
+            self._pool = ProcessPoolExecutor(self.workers, initializer=_worker_init,
+                                             initargs=(os.getpid(),))
         if self._client is not None:
             from dask.distributed import as_completed as dask_completed
 
@@ -303,8 +299,8 @@ class Executor:
                 raise
             finally:
                 if broken:  # unusable from now on: the next batch gets a new pool
-                    log.warning("a worker process died; starting new workers")
-                    self._start_pool()
+                    log.warning("a worker process died; the next batch starts new workers")
+                    self.release()
         else:
             for i, args in enumerate(arg_list):
                 results[i] = _guarded(fn, args)

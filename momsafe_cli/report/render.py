@@ -77,8 +77,9 @@ def render_pdf(job: PageJob) -> bytes:
     """The page as a one-page PDF (deterministic: no date, no producer string).
 
     The PDF canvas prints the figure itself: ``savefig`` would first draw a figure that has a
-    layout engine (the map pages) once more without output, only to lay it out, and the draw
-    that follows lays it out again (the same bytes, a fifth less time for such a page)."""
+    layout engine once more without output, only to lay it out, and the draw that follows lays
+    it out again (the same bytes).  No page has one now (the map pages are laid out by
+    :mod:`momsafe_cli.maps.figures` itself), but a page that gets one costs no second draw."""
     from matplotlib.backends.backend_pdf import FigureCanvasPdf, PdfPages
 
     from momsafe_cli.report import figures as F
@@ -185,6 +186,12 @@ def _prune(cache: Path | None, keep: set) -> None:
 
 # ---------------------------------------------------------------------------------- workers
 
+#: What a page worker imports as it starts (:func:`_start_worker`): a fork server imports it
+#: once (:func:`_context`).
+WORKER_MODULES = ("matplotlib.backends.backend_agg", "matplotlib.backends.backend_pdf",
+                  "matplotlib.figure", "momsafe_cli.report.figures")
+
+
 def _start_worker(modules: tuple = ()) -> None:
     import gc
     import importlib
@@ -203,12 +210,6 @@ def _start_worker(modules: tuple = ()) -> None:
 
 def _ready() -> bool:
     return True
-
-
-#: What a page worker imports as it starts (:func:`_start_worker`): a fork server imports it
-#: once (:func:`_context`).
-WORKER_MODULES = ("matplotlib.backends.backend_agg", "matplotlib.backends.backend_pdf",
-                  "matplotlib.figure", "momsafe_cli.report.figures")
 
 
 def _context():
