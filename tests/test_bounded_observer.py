@@ -7,7 +7,6 @@ import math
 
 import numpy as np
 import pytest
-from scipy import signal
 
 from momsafe_cli.control.residual import (
     FIT_FLOOR,
@@ -78,6 +77,8 @@ def _pd(tt, q, w):
 
 def test_residual_is_a_first_order_lag_of_tau_ext():
     """r = K_O/(s + K_O) τ_ext per joint while the arm moves: M(θ), C, G all varying."""
+    from scipy import signal  # here: importing it takes a second, on every worker
+
     def text(tt):
         return np.array([0.8 * math.sin(5 * tt) + (0.5 if tt > 0.6 else 0.0),
                          -0.6 * (1 - math.cos(7 * tt))])
@@ -108,6 +109,8 @@ def _lag(u, t):
     function's first-order-hold discretization, the one ``signal.lsim`` steps through (to
     rounding, checked on the first 2 s; lsim's step-by-step loop takes 0.6 s for the 200,001
     samples of a 20 s run at 0.1 ms)."""
+    from scipy import signal
+
     dt = t[1] - t[0]
     np.testing.assert_allclose(np.diff(t), dt, rtol=1e-9)
     num, den, _ = signal.cont2discrete(([KO], [1.0, KO]), dt, method="foh")

@@ -1,7 +1,6 @@
 """The external-momentum observer block alone against eqs. 16 and 17 (MODEL.md §4)."""
 
 import numpy as np
-from scipy import signal
 
 from momsafe_cli.control.observer import observer_outputs, observer_rates
 
@@ -40,6 +39,8 @@ def _drive(L_of_t, T=2.0, dt=5e-5, vcmd=(0.05, -0.02)):
 def test_matches_eq16_transfer_function():
     def L_of_t(t):
         return np.array([-3.0 * np.sin(2.0 * t) - 2.0 * min(t, 1.0), 1.5 * (1 - np.cos(3 * t))])
+    from scipy import signal  # here: importing it takes a second, on every worker
+
     t, L, Lhat, _ = _drive(L_of_t)
     sys = signal.lti([K1], [1.0, K2, K1])
     for i in range(2):

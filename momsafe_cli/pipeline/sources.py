@@ -40,8 +40,11 @@ def _is_package(name: str, root: Path) -> bool:
     return f is not None and f.name == "__init__.py"
 
 
-def _imported(name: str, root: Path) -> set[str]:
-    """momsafe modules named by the import statements of module ``name``."""
+@functools.cache
+def _imported(name: str, root: Path) -> frozenset[str]:
+    """momsafe modules named by the import statements of module ``name``.  Read once per
+    process, as :func:`reached_modules` (the stages reach mostly the same modules: parsing
+    each once halves the first plan of a process)."""
     path = module_file(name, root)
     assert path is not None, name  # only modules module_file found are followed
     tree = ast.parse(path.read_bytes(), filename=str(path))
@@ -60,7 +63,7 @@ def _imported(name: str, root: Path) -> set[str]:
             found.add(mod)
             # ``from pkg import sub`` imports the submodule ``pkg.sub`` when there is one.
             found.update(f"{mod}.{a.name}" for a in node.names)
-    return {m for m in found if module_file(m, root) is not None}
+    return frozenset(m for m in found if module_file(m, root) is not None)
 
 
 def _with_parents(name: str) -> list[str]:
