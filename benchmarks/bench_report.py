@@ -89,6 +89,9 @@ def main(argv=None):
         verdict = "within target" if wall <= args.target else "over target"
         print(f"  {name:>14}  {label:40s} {wall:6.2f} s  (cpu {cpu:5.2f} s; "
               f"{wall / args.target:4.2f} x target, {verdict})")
+        # The build is CPU-bound: no schedule of its work on these CPUs beats cpu / CPUs.
+        print(f"  {'':>14}  {'':40s} floor  {cpu / cpus:5.2f} s  (its cpu spread over "
+              f"{cpus} CPUs)")
     if args.source is not None:
         ours = statistics.median(w for w, _ in results[("this checkout",
                                                         "first build (no page cache)")])
