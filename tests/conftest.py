@@ -84,8 +84,9 @@ def study(tmp_path_factory):
 
 #: The test files that take longest (a finished study, subprocesses or many simulations each),
 #: about longest first.  They run first, so that the workers of a parallel run (pytest-xdist,
-#: one file per worker at a time) end together instead of one finishing a long file alone;
-#: the order of the tests within a file is kept.  The second worker starts on a file that does
+#: one file per worker at a time, in this order: ``--no-loadscope-reorder`` in pyproject.toml)
+#: end together instead of one finishing a long file alone; the order of the tests within a
+#: file is kept.  The second worker starts on a file that does
 #: not need the study, which the first builds meanwhile (test_pipeline_run.py would wait).
 LONGEST_FIRST = ("test_report.py", "test_faults_processes.py", "test_pipeline_run.py",
                  "test_map.py", "test_ingest_exports.py", "test_subjects.py", "test_faults.py",

@@ -373,3 +373,16 @@ def test_dask_scheduler_address(small, dask_executor, tmp_path):
     with Executor("dask", 1, scheduler=address) as ex:
         runner.run(load_spec(spec), tmp_path / "remote", ex)
     assert _results(tmp_path / "remote") == _results(reference_out)
+
+
+@pytest.mark.slow
+def test_a_second_local_cluster_on_the_machine_starts_without_a_warning(dask_executor):
+    """Two momsafe runs with `--executor dask` at once (here the module's cluster and this
+    one): the second's scheduler does not ask for the port the first one holds (Dask's
+    8787, and a "Port 8787 is already in use" warning)."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with Executor("dask", 1) as ex:
+            assert ex.map(abs, [(-3,)])[0].value == 3

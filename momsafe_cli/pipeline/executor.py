@@ -232,6 +232,9 @@ class Executor:
                 cluster = self._stack.enter_context(LocalCluster(
                     n_workers=self.workers, threads_per_worker=1, processes=True,
                     dashboard_address=None,
+                    # The scheduler's HTTP server (health checks only, without the dashboard)
+                    # on a free port: on 8787 a second cluster on the machine would warn.
+                    scheduler_kwargs={"dashboard_address": ":0"},
                     silence_logs=logging.WARNING if quiet else logging.INFO))
                 self._client = self._stack.enter_context(Client(cluster))
             # A forked pool worker starts with this process's modules imported; a Dask worker is
