@@ -6,21 +6,12 @@ everything a reader sees uses :func:`unit` (the report's style, docs/report.md).
 
 from __future__ import annotations
 
+import re
+
 _SUPER = str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻")
+_POWER = re.compile(r"\^([-\d]*)")
 
 
 def unit(u: str) -> str:
     """A unit as a reader sees it: ``N*s`` -> ``N·s``, ``N/mm^3`` -> ``N/mm³``."""
-    out, i = [], 0
-    u = u.replace("*", "·")
-    while i < len(u):
-        if u[i] == "^":
-            j = i + 1
-            while j < len(u) and (u[j].isdigit() or u[j] == "-"):
-                j += 1
-            out.append(u[i + 1:j].translate(_SUPER))
-            i = j
-        else:
-            out.append(u[i])
-            i += 1
-    return "".join(out)
+    return _POWER.sub(lambda m: m.group(1).translate(_SUPER), u.replace("*", "·"))

@@ -76,18 +76,23 @@ def run_study(study: Study, **kw) -> Study:
     return _study(study.root, study.spec, report)
 
 
+def copy_project(root, spec, dst) -> tuple[Path, Path]:
+    """A writable copy at ``dst`` of a project and its runs, and its pipeline file: same folder
+    names and modification times (the pipeline cache compares outputs by size and mtime), so
+    its items stay up to date — except a report, whose stamp records the PDF's path."""
+    dst = Path(dst)
+    shutil.copytree(root, dst, copy_function=shutil.copy2)
+    return dst, dst / Path(spec).relative_to(root)
+
+
 def copy_study(study: Study, dst) -> Study:
-    """A writable copy of a study's project and run: same folder names and modification times
-    (the pipeline cache compares outputs by size and mtime), so its items stay up to date —
-    except the report, whose stamp records the PDF's absolute path.  Taken under the run's
-    lock: a test that runs the shared study again in place (another worker process) cannot
-    change it halfway through the copy."""
+    """A writable copy of a study's project and run (:func:`copy_project`), taken under the
+    run's lock: a test that runs the shared study again in place (another worker process)
+    cannot change it halfway through the copy."""
     from momsafe_cli.pipeline.lock import run_lock
 
-    dst = Path(dst)
     with run_lock(study.out):
-        shutil.copytree(study.root, dst, copy_function=shutil.copy2)
-    return _study(dst, dst / study.spec.relative_to(study.root))
+        return _study(*copy_project(study.root, study.spec, dst))
 
 
 def copy_run(study: Study, dst) -> Path:

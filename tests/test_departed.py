@@ -8,13 +8,12 @@ from __future__ import annotations
 
 import json
 import re
-import shutil
 from pathlib import Path
 
 import pandas as pd
 import pytest
 from click.testing import CliRunner
-from study_helpers import small_project
+from study_helpers import copy_project, small_project
 
 from momsafe_cli.cli import cli
 from momsafe_cli.pipeline import runner
@@ -49,10 +48,8 @@ def finished(tmp_path_factory):
 
 def _copy(finished, tmp_path):
     """A writable copy of the finished run (times kept: its items stay up to date)."""
-    root, spec, _ = finished
-    dst = tmp_path / "proj"
-    shutil.copytree(root, dst, copy_function=shutil.copy2)
-    return dst / spec.relative_to(root), dst / "out"
+    root, spec = copy_project(finished[0], finished[1], tmp_path / "proj")
+    return spec, root / "out"
 
 
 def _cli(command, spec, out, *args):

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
-from study_helpers import small_project
+from study_helpers import copy_project, small_project
 
 from momsafe_cli.atomic import atomic_path, is_temp_name, remove_temp_files, write_text_atomic
 from momsafe_cli.cli import cli
@@ -110,12 +110,9 @@ def finished_pair(tmp_path_factory):
 
 
 def _copy_finished(finished, tmp_path):
-    """A writable copy at ``tmp_path/proj`` (where ``_project`` puts a project), times kept:
-    its items stay up to date."""
+    """A writable copy at ``tmp_path/proj`` (where ``_project`` puts a project)."""
     root, spec = finished
-    dst = tmp_path / root.name
-    shutil.copytree(root, dst, copy_function=shutil.copy2)
-    return dst, dst / spec.relative_to(root)
+    return copy_project(root, spec, tmp_path / root.name)
 
 
 def test_full_disk_during_a_forced_rerun_loses_nothing(finished_pair, tmp_path, monkeypatch):

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
-from study_helpers import copy_study, small_project
+from study_helpers import copy_project, copy_study, small_project
 
 from momsafe_cli.cli import cli
 from momsafe_cli.layout import report_summary_paths
@@ -55,12 +55,6 @@ def _results(out: Path) -> dict:
 
 def _statuses(report):
     return {it.id: it.status for it in report.items}
-
-
-def _copy_project(root, dst):
-    """A writable copy of a project and its runs; ``copy2`` keeps the mtimes the cache checks."""
-    shutil.copytree(root, dst, copy_function=shutil.copy2)
-    return dst, dst / "pipelines" / "small.toml"
 
 
 @pytest.fixture(scope="module")
@@ -109,7 +103,7 @@ def test_warm_rerun_recomputes_nothing(study):
 
 
 def test_changed_raw_file_reruns_only_that_subject_and_says_why(small, tmp_path):
-    root, spec = _copy_project(small[0], tmp_path / "proj")  # a finished run of the project
+    root, spec = copy_project(small[0], small[1], tmp_path / "proj")  # a finished run of it
     out = root / "out"
     csv = sorted((root / "data/raw/S02").glob("*.csv"))[0]
     lines = csv.read_text().splitlines()
