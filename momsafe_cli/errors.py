@@ -57,6 +57,11 @@ class ParameterError(InputError):
     """A non-physical model parameter (negative mass, zero gain, L_index <= 0, ...)."""
 
 
+class URDFError(ParameterError):
+    """A robot description (URDF) that cannot be read or is not a supported serial chain:
+    names the file, the line and the element (``joint 'elbow'``) and says why."""
+
+
 class FitError(MomsafeError, RuntimeError):
     """The optimiser failed or did not converge; carries the optimiser's message."""
 
