@@ -24,6 +24,7 @@ COMMANDS = {
     "status": "momsafe_cli.cli.run:status",
     "report": "momsafe_cli.cli.report:report",
     "map": "momsafe_cli.cli.map:map_command",
+    "robots": "momsafe_cli.cli.robots:robots",
 }
 
 

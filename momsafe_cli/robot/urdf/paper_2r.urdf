@@ -10,7 +10,7 @@
   vertical plane of the paper; other URDF arms get -z.  The joints are continuous: the paper's
   arm has no joint limits.  The link named "tool" is the end effector (the controller's point).
 
-  Source: written for momsafe from the paper's Table II (MIT, as the rest of momsafe).
+  Source: written for momsafe from the paper's Table II.  Licence: MIT (momsafe's).
 -->
 <robot name="paper_2r">
   <link name="base"/>
