@@ -116,6 +116,11 @@ def test_an_unknown_tool_link(tmp_path):
              tool_link="flange")
 
 
+def test_a_tool_link_with_no_moving_joint_above_it(tmp_path):
+    _refused(_write(tmp_path, _arm()), ["no moving joint", "tool link 'base'"],
+             tool_link="base")
+
+
 def test_a_link_with_two_parents(tmp_path):
     extra = ('<joint name="j3" type="fixed"><parent link="base"/><child link="l2"/>'
              '</joint>')

@@ -15,8 +15,9 @@ of every element, so each refusal names the file, the line and the element.
   their zero position and merged the same way (listed in ``locked_joints``);
 * ``floating`` and ``planar`` joints, XML that does not parse, a link on two parents, a file
   whose links are not one tree (no path from the base to the tool link), an unknown tool
-  link, and a moving body with no mass (nor any mass fixed to it: M(q) singular) are refused
-  with one :class:`~momsafe_cli.errors.URDFError` line.
+  link or one with no moving joint above it, and a moving body with no mass (nor any mass
+  fixed to it: M(q) singular) are refused with one :class:`~momsafe_cli.errors.URDFError`
+  line.
 
 The base is the root link (no joint has it as child), fixed at the world origin.  A URDF
 states no gravity: the caller gives it (URDF arms −z, the paper's 2R −y: the registry).
@@ -280,6 +281,9 @@ def read_urdf(path, tool_link: str | None = None, gravity=URDF_GRAVITY) -> Chain
                 f"is one tree with one base link{lost}")
     path_joints.reverse()
     chain = [j for j in path_joints if j.kind in _MOVING]
+    if not chain:
+        raise URDFError(f"no moving joint on the path from the base link '{base}' to the tool "
+                        f"link '{tool_link}': nothing to simulate", path=path)
     on_chain = {j.name for j in chain}
     body_of_joint = {j.name: k for k, j in enumerate(chain)}
 
