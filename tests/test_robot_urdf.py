@@ -6,6 +6,8 @@ import json
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from momsafe_cli.cli import cli
 from momsafe_cli.errors import ConfigError, InputError, URDFError
@@ -167,6 +169,41 @@ def test_continuous_joints_have_no_position_limits(tmp_path):
 def test_an_unknown_robot_name_lists_the_shipped_ones():
     with pytest.raises(ConfigError, match="paper-2r, panda, ur5"):
         load_robot("kuka")
+
+
+@settings(max_examples=150, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_any_damaged_file_reads_or_is_refused_in_one_line(tmp_path, data):
+    """A valid arm cut, spliced or with an attribute value replaced anywhere: it reads, or
+    the reader raises its one-line URDFError naming the file; never another exception."""
+    text = _arm(extra=f'<joint name="fx" type="fixed"><parent link="l2"/><child link="m"/>'
+                      f'<origin xyz="0 0 0.1" rpy="0.1 0.2 0.3"/></joint>'
+                      f'<link name="m">{INERTIAL.format(m="0.5")}</link>')
+    how = data.draw(st.sampled_from(["cut", "splice", "value"]))
+    if how == "value":
+        quotes = [i for i, c in enumerate(text) if c == '"']
+        k = data.draw(st.integers(0, len(quotes) // 2 - 1))
+        a, b = quotes[2 * k], quotes[2 * k + 1]
+        value = data.draw(st.sampled_from(["", "x", "1 2", "nan", "-1", "1e400", "0 0 0",
+                                           "revolute", "planar", "l9", "base", "1 2 3 4"]))
+        text = text[:a + 1] + value + text[b:]
+    else:
+        a = data.draw(st.integers(0, len(text) - 1))
+        b = data.draw(st.integers(a, min(len(text), a + 40)))
+        piece = text[a:b] if how == "splice" else ""
+        at = data.draw(st.integers(0, len(text)))
+        text = (text[:a] + text[b:]) if how == "cut" else text[:at] + piece + text[at:]
+    path = _write(tmp_path, text)
+    try:
+        chain = read_urdf(path, tool_link=data.draw(st.sampled_from([None, "tool", "m"])))
+    except URDFError as exc:
+        msg = str(exc)
+        assert "\n" not in msg and msg.startswith(str(path)), msg
+        return
+    assert chain.n >= 1 and np.all(chain.mass > 0)
+    M = chain.mass_matrix(np.zeros(chain.n))
+    assert np.all(np.isfinite(M)) and np.allclose(M, M.T)
 
 
 # ------------------------------------------------------------------------- momsafe robots
