@@ -45,7 +45,7 @@ def test_every_scenario_runs_with_every_strategy(name, case):
     assert s["first_contact_s"] is not None
     assert res.t[-1] == pytest.approx(s["end_s"], abs=0.002)
     assert (s["outcome"] == "diverged") == (not res.success)
-    assert (s["outcome_reason"] != "") == (s["outcome"] == "diverged")
+    assert (s["outcome_reason"] != "") == (s["outcome"] in ("diverged", "pinned"))
 
 
 def test_paper_clamp_unchanged():
@@ -232,7 +232,8 @@ def test_bad_non_idealities(kw, match):
 def test_outcome_rules():
     assert outcome(1, 0.0, 0.0, 0.0) == "diverged"
     assert outcome(OK, 0.6, 0.0, 0.0) == "clamped"
-    assert outcome(OK, 0.4, 0.001, 0.01) == "escaped"
+    assert outcome(OK, 0.0, 0.001, 0.01) == "escaped"
+    assert outcome(OK, 0.4, 0.001, 0.01) == "pinned"   # force left, depth unknown: in contact
     assert outcome(OK, 0.0, 0.1, 0.01) == "moving"
 
 

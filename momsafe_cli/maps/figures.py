@@ -18,8 +18,9 @@ from momsafe_cli.maps.axes import Axis
 from momsafe_cli.maps.grid import MapSpec
 from momsafe_cli.units import unit
 
-OUTCOME_COLOURS = {"escaped": "#1a9850", "moving": "#a6d96a", "clamped": "#fdae61",
-                   "diverged": "#d73027", "failed": "#404040"}
+#: Every outcome of a run (``sim.closed_loop.OUTCOMES``) and a failed cell, in legend order.
+OUTCOME_COLOURS = {"escaped": "#1a9850", "moving": "#a6d96a", "pinned": "#fee08b",
+                   "clamped": "#fdae61", "diverged": "#d73027", "failed": "#404040"}
 #: metric -> (title, colour-bar label, centre of the diverging map)
 METRICS = {"delivered_over_L_index": ("Delivered momentum / L_index",
                                       "peak |∫F dt| / L_index [-]", 1.0),
@@ -204,7 +205,8 @@ def metric_page(spec: MapSpec, frame: pd.DataFrame, strategy: str, metric: str,
 
 
 def outcome_page(spec: MapSpec, frame: pd.DataFrame, strategy: str, **page) -> Figure:
-    """The outcome of every cell as categories (escaped, moving, clamped, diverged, failed)."""
+    """The outcome of every cell as categories (escaped, moving, pinned, clamped, diverged,
+    failed)."""
     part = frame[frame["strategy"] == strategy]
     names = list(OUTCOME_COLOURS)
     codes = part["outcome"].map({n: i for i, n in enumerate(names)}).to_numpy(float) \

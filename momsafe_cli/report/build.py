@@ -136,7 +136,10 @@ def _strategy_entry(sid, case, run) -> dict:
             "peak_force_N": s.get("peak_force_N"),
             "peak_contact_momentum_Ns": s.get("peak_contact_momentum_Ns"),
             "peak_estimated_momentum_Ns": s.get("peak_estimated_momentum_Ns"),
-            "final_force_N": ff, "escaped": ff is not None and ff < ESCAPE_FORCE_N,
+            "final_force_N": ff,
+            # the run's outcome (docs/model.md §5.6); run files without one: the force alone
+            "escaped": (s["outcome"] == "escaped" if "outcome" in s
+                        else ff is not None and ff < ESCAPE_FORCE_N),
             "adjust_engaged_s": s.get("adjust_engaged_s"), "safe_stop_s": d.get("safe_stop_s"),
             "engaged_s": s.get("engaged_s"),
             "first_contact_s": d.get("first_contact_s"),

@@ -1072,7 +1072,7 @@ def strategy_page(rows: list, cases: list, l_index: float, part: str = "",
     thr = ("the threshold" if safe_stop_force_N is None
            else f"the {num(safe_stop_force_N)} N threshold")
     y = caption(fig, y - 0.012,
-                "Escaped: final force below the escape bound. Adjust at: first engagement of "
+                "Escaped: the run's outcome (docs/model.md §5.6). Adjust at: first engagement of "
                 "eq. 18 (adjust); stop at: the instant the safe stop froze the setpoint "
                 "(safe-stop; '—': not applicable). Peak est. |F̂|: the largest estimated contact "
                 "force once the safe stop is armed, which the safe stop compares with "
@@ -1117,10 +1117,11 @@ def scenario_page(scenario: dict, rows: list) -> Figure:
               "met" if r["criterion_met"] else "NOT met",
               "met" if r["force_criterion_met"] else "NOT met"] for r in rows]
     y = table(fig, LEFT, y - 0.02, RIGHT - LEFT, header, cells, fontsize=7)
-    caption(fig, y - 0.01, "Outcome (docs/model.md §5.6): escaped (final force < 0.5 N, the arm "
-            "at rest), clamped, diverged (the loop stopped: non-finite state, joint speed, "
-            "setpoint outside the workspace, elbow flip) or moving. A diverged run's figures "
-            "are those up to the time it stopped.")
+    caption(fig, y - 0.01, "Outcome (docs/model.md §5.6): escaped (the arm at rest and the "
+            "contact ended, or within 1 mm of the surface), pinned (at rest under 0.5 N but "
+            "still inside), clamped (≥ 0.5 N), diverged (the loop stopped: non-finite "
+            "state, joint speed, setpoint outside the workspace, elbow flip) or moving. A "
+            "diverged run's figures are those up to the time it stopped.")
     return fig
 
 

@@ -51,28 +51,76 @@ def _run_arrays(config: SimConfig, record: bool = True, state: np.ndarray | None
     return int(status), int(step), rec, summ, wall
 
 
-#: Final contact force below which the human has escaped [N] (MODEL.md §7).
+#: Final contact force below which the human is no longer clamped [N] (MODEL.md §7).
 ESCAPE_FORCE = 0.5
+#: Final penetration [mm] within which an arm at rest under ESCAPE_FORCE has withdrawn: it
+#: touches the surface, it does not hold the human (docs/model.md §5.6).
+ESCAPE_DEPTH_MM = 1.0
 #: Final end-effector speed [m/s] and joint speed [rad/s] below which the arm is at rest.
 REST_SPEED = 0.005
 REST_JOINT_SPEED = 0.05
-#: Outcomes of a run (MODEL.md §7; ``moving``: no contact force at the end, but the arm has
-#: not come to rest within the run: lengthen it).
-OUTCOMES = ("escaped", "clamped", "diverged", "moving")
+#: Outcomes of a run (docs/model.md §5.6; ``pinned``: at rest under ESCAPE_FORCE but still in
+#: contact, deeper than ESCAPE_DEPTH_MM, as in a tissue that relaxed under the arm; ``moving``:
+#: under ESCAPE_FORCE, but the arm has not come to rest within the run: lengthen it).
+OUTCOMES = ("escaped", "pinned", "clamped", "diverged", "moving")
 
 
 def outcome(status: int, final_force: float | None, final_speed: float | None,
-            final_joint_speed: float | None) -> str:
-    """The outcome of a run from its status and its final contact force [N], end-effector speed
-    [m/s] and largest joint speed [rad/s]."""
+            final_joint_speed: float | None, final_depth_mm: float | None = None) -> str:
+    """The outcome of a run (docs/model.md §5.6).
+
+    Parameters
+    ----------
+    status : int
+        The kernel's status (``OK`` or why it stopped).
+    final_force : float or None
+        Final contact force [N] (exactly 0 once the contact has ended: the arm left the
+        environment, or a recovering tissue came off it).
+    final_speed : float or None
+        Final end-effector speed [m/s].
+    final_joint_speed : float or None
+        Final largest joint speed [rad/s].
+    final_depth_mm : float or None
+        Final penetration of the arm past the undeformed surface [mm] (None: not known, as
+        for a limb contact; then any force left means the contact goes on).
+
+    Returns
+    -------
+    str
+        One of :data:`OUTCOMES`.
+    """
     if status != OK:
         return "diverged"
     if final_force is not None and final_force >= ESCAPE_FORCE:
         return "clamped"
-    if (final_speed is not None and final_speed < REST_SPEED and final_joint_speed is not None
-            and final_joint_speed < REST_JOINT_SPEED):
+    if not (final_speed is not None and final_speed < REST_SPEED
+            and final_joint_speed is not None and final_joint_speed < REST_JOINT_SPEED):
+        return "moving"
+    if not final_force or (final_depth_mm is not None and final_depth_mm <= ESCAPE_DEPTH_MM):
         return "escaped"
-    return "moving"
+    return "pinned"
+
+
+def final_depth_mm(config: SimConfig, final_position_mm) -> float | None:
+    """Final penetration of the end effector past the undeformed plane [mm], from the run's
+    final position: (x − s)·u (docs/model.md §5.1).  None where the final position does not
+    give it: a limb contact (on either link) or a free human (whose surface moved)."""
+    sc = config.scenario
+    if sc.geometry != "plane" or sc.human != "clamped" or None in final_position_mm:
+        return None
+    x, y = (v / 1000.0 for v in final_position_mm)
+    return 1000.0 * ((x - sc.surface_x) * sc.normal[0] + (y - sc.surface_y) * sc.normal[1])
+
+
+def _outcome_reason(result: str, summ: np.ndarray, final_force, depth) -> str:
+    """Why a run diverged, or where a pinned arm rests; empty for the other outcomes."""
+    if result == "diverged":
+        return DIVERGE_REASONS.get(int(summ[S_INDEX["diverge_reason"]]), "")
+    if result == "pinned":
+        where = "in contact" if depth is None else f"{depth:.3g} mm inside"
+        return (f"at rest {where} with a final force of {final_force:.3g} N: the force "
+                "relaxed, the contact did not end")
+    return ""
 
 
 def force_limit(config: SimConfig) -> float:
@@ -90,7 +138,9 @@ def _summaries(config: SimConfig, summ: np.ndarray, status: int = OK):
     peak_axes = [g("peak_Lc_x"), g("peak_Lc_y")]
     peak = g("peak_L")
     f_lim = force_limit(config)
-    result = outcome(status, g("final_F"), g("final_speed"), g("final_joint_speed"))
+    final_position = [g("final_x_mm"), g("final_y_mm")]
+    depth = final_depth_mm(config, final_position)
+    result = outcome(status, g("final_F"), g("final_speed"), g("final_joint_speed"), depth)
     engaged = {"adjust": g("adjust_t"), "safe-stop": g("safe_stop_t"),
                "bounded": g("bounded_t")}.get(config.strategy)
     summary = {
@@ -105,13 +155,12 @@ def _summaries(config: SimConfig, summ: np.ndarray, status: int = OK):
         "adjust_engaged_s": g("adjust_t"),
         "peak_force_N": g("peak_F"),
         "final_force_N": g("final_F"),
-        "final_position_mm": [g("final_x_mm"), g("final_y_mm")],
+        "final_position_mm": final_position,
         "observer_rms_error_Ns": g("obs_rms"),
         "free_motion_peak_estimated_momentum_Ns": g("free_peak_Lhat"),
         "steady_contact_error_mm": g("steady_err_mm"),
         "outcome": result,
-        "outcome_reason": (DIVERGE_REASONS.get(int(summ[S_INDEX["diverge_reason"]]), "")
-                           if result == "diverged" else ""),
+        "outcome_reason": _outcome_reason(result, summ, g("final_F"), depth),
         "end_s": g("end_t"),
         "first_contact_s": g("first_contact_t"),
         "engaged_s": engaged,
@@ -139,6 +188,7 @@ def _summaries(config: SimConfig, summ: np.ndarray, status: int = OK):
         "free_motion_peak_estimated_force_N": g("free_peak_Fhat"),
         "final_speed_m_s": g("final_speed"),
         "final_joint_speed_rad_s": g("final_joint_speed"),
+        "final_depth_mm": depth,
         "peak_external_momentum_Ns": g("peak_L_ext"),
         "human_final_velocity_m_s": g("human_velocity"),
         "observer": config.observer_name,
