@@ -1,6 +1,7 @@
 """Outcomes that mean what they say (docs/model.md §5.6): a human is `escaped` only once the
-contact has ended (or the arm rests within ESCAPE_DEPTH_MM of the surface), and an arm at rest
-inside a tissue that relaxed under it is `pinned`, whatever its force."""
+contact has ended or the arm has withdrawn at least half-way out of the clamp's commanded
+compression, and an arm at rest deeper inside a tissue that relaxed under it is `pinned`,
+whatever its force."""
 
 import pytest
 
@@ -9,9 +10,10 @@ from momsafe_cli.maps.grid import _row
 from momsafe_cli.report.checks import subject_checks
 from momsafe_cli.sim import SimConfig, case_config, get_scenario
 from momsafe_cli.sim.closed_loop import (
-    ESCAPE_DEPTH_MM,
+    ESCAPE_DEPTH_FRACTION,
     ESCAPE_FORCE,
     OUTCOMES,
+    commanded_depth_mm,
     final_depth_mm,
     outcome,
     summary_of,
@@ -33,16 +35,16 @@ def _summary(case, tissue=TABLE_I, scale=1.0, velocity=0.25, scenario="paper-cla
 
 
 @pytest.mark.parametrize("force", [1e-6, 0.01, 0.2, 0.49])
-@pytest.mark.parametrize("depth", [1.5, 10.0, 32.0, None])
-def test_at_rest_with_force_left_and_deeper_than_the_bound_is_pinned(force, depth):
-    assert outcome(OK, force, 0.001, 0.01, depth) == "pinned"
+@pytest.mark.parametrize("fraction", [0.51, 0.75, 1.0, 1.02, None])
+def test_at_rest_with_force_left_and_not_withdrawn_is_pinned(force, fraction):
+    assert outcome(OK, force, 0.001, 0.01, fraction) == "pinned"
 
 
-@pytest.mark.parametrize("depth", [-20.0, 0.0, 0.5, ESCAPE_DEPTH_MM, 32.0, None])
-def test_no_force_left_is_escaped_and_so_is_resting_at_the_surface(depth):
-    assert outcome(OK, 0.0, 0.001, 0.01, depth) == "escaped"
-    if depth is not None and depth <= ESCAPE_DEPTH_MM:
-        assert outcome(OK, 0.3, 0.001, 0.01, depth) == "escaped"
+@pytest.mark.parametrize("fraction", [-0.5, 0.0, 0.03, 0.35, ESCAPE_DEPTH_FRACTION, 1.0, None])
+def test_no_force_left_is_escaped_and_so_is_an_arm_withdrawn_half_way(fraction):
+    assert outcome(OK, 0.0, 0.001, 0.01, fraction) == "escaped"
+    if fraction is not None and fraction <= ESCAPE_DEPTH_FRACTION:
+        assert outcome(OK, 0.3, 0.001, 0.01, fraction) == "escaped"
 
 
 def test_the_other_outcomes_come_first():
@@ -57,13 +59,13 @@ def test_the_other_outcomes_come_first():
 @pytest.mark.parametrize("scale, velocity", [(0.5, 0.1), (1.0, 0.25), (2.0, 0.4), (1.0, 0.4)])
 def test_a_relaxing_tissue_leaves_the_human_pinned_not_escaped(case, scale, velocity):
     """The arm ends ~32 mm inside, at rest, with the force relaxed under 0.5 N: every
-    strategy, tissue scale and speed."""
+    strategy, tissue scale and speed (reported `escaped` before: the force alone decided)."""
     s = _summary(case, RELAXING, scale, velocity)
     depth = s["diagnostics"]["final_depth_mm"]
     assert 0.0 < s["final_force_N"] < ESCAPE_FORCE
-    assert depth > 30.0
+    assert depth > 30.0 and s["diagnostics"]["commanded_depth_mm"] == pytest.approx(32.4)
     assert s["outcome"] == "pinned", (s["outcome"], s["outcome_reason"])
-    assert f"{depth:.3g} mm inside" in s["outcome_reason"]
+    assert f"{depth:.3g} mm inside (of 32.4 mm commanded)" in s["outcome_reason"]
     assert not _row(s)["safe"]  # a map counts a pinned human unsafe
 
 
@@ -78,6 +80,16 @@ def test_a_contact_that_ended_stays_escaped(case, scale, velocity):
     assert s["outcome"] == "escaped" and s["outcome_reason"] == ""
 
 
+@pytest.mark.parametrize("velocity", [0.1, 0.25, 0.4])
+def test_an_arm_that_withdrew_half_way_is_escaped_with_force_left(velocity):
+    """Table I × 0.5 under adjust: the arm backs off from 32 mm to about 11 mm and rests there
+    with a few mN of relaxed tissue force (as the bundled subject S02): released, not held."""
+    s = _summary("adjust", TABLE_I, 0.5, velocity)
+    depth = s["diagnostics"]["final_depth_mm"]
+    assert 0.0 < s["final_force_N"] < 0.05 and 5.0 < depth < ESCAPE_DEPTH_FRACTION * 32.4
+    assert s["outcome"] == "escaped"
+
+
 @pytest.mark.parametrize("case", ["adjust", "none", "bounded"])
 def test_a_free_limb_pushed_away_escapes(case):
     s = _summary(case, scenario="free-bump")
@@ -88,7 +100,12 @@ def test_final_depth_is_the_penetration_past_the_plane():
     cfg = SimConfig()  # paper-clamp: the plane x = 250 mm, normal (1, 0)
     assert final_depth_mm(cfg, [282.4, 0.0]) == pytest.approx(32.4)
     assert final_depth_mm(cfg, [240.0, 5.0]) == pytest.approx(-10.0)
-    assert final_depth_mm(cfg.replace(scenario=get_scenario("link-clamp")), [282.4, 0.0]) is None
+    assert commanded_depth_mm(cfg) == pytest.approx(32.4)
+    oblique = cfg.replace(scenario=get_scenario("oblique-clamp"))
+    assert commanded_depth_mm(oblique) == pytest.approx(32.4)
+    for name in ("link-clamp", "free-bump"):
+        other = cfg.replace(scenario=get_scenario(name))
+        assert final_depth_mm(other, [282.4, 0.0]) is None and commanded_depth_mm(other) is None
 
 
 def test_the_report_fails_the_outcome_check_of_a_pinned_subject():

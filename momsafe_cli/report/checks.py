@@ -86,9 +86,10 @@ RATIONALE = {
               "(the rule by which the fit flags a parameter poorly identified)",
     "convergence": "halving the control step changes the peak true contact momentum by less "
                    "than 1 % (MODEL.md §6): the numbers are not an artefact of the step",
-    "outcome": "the run ends escaped (the arm at rest and the contact ended, or the arm within "
-               "1 mm of the surface), not pinned (at rest under 0.5 N but still inside), "
-               "clamped, moving or diverged (docs/model.md §5.6)",
+    "outcome": "the run ends escaped (the arm at rest, and the contact ended or the arm "
+               "withdrawn at least half-way out of the commanded compression), not pinned "
+               "(at rest under 0.5 N but still held), clamped, moving or diverged "
+               "(docs/model.md §5.6)",
     "force_criterion": "the peak contact force stays within the body region's F_max (ISO/TS "
                        "15066; 2 F_max for a free limb)",
     "bounded_peak_true": "the strategy built to bound the delivered momentum (docs/model.md §9) "

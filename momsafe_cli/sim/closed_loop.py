@@ -6,9 +6,13 @@ The loop itself is :func:`momsafe_cli.sim.kernel.run_closed_loop` (numba, cached
 
 from __future__ import annotations
 
+import logging
 import os
+import sys
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
+from typing import Any
 
 import numpy as np
 
@@ -31,8 +35,35 @@ from momsafe_cli.sim.result import SUMMARY_KEYS, SimResult, json_ready
 from momsafe_cli.sim.scenario import with_approach_speed
 from momsafe_cli.tissue.model import TissueParams
 
+#: What a fresh install's first run says before the compiled core is built (measured: 26 s
+#: wall, 15 s CPU, on a shared two-core machine; ``momsafe_cli.sim.kernel``, cached on disk).
+COMPILE_NOTICE = ("momsafe: compiling the simulation core for its first use (about 30 s, "
+                  "once: it is cached on disk for every later run)")
+_compile_checked = threading.Event()
+
+
+def announce_compile() -> None:
+    """Say on stderr, once per process, that the compiled core is about to be built, when its
+    on-disk cache holds nothing this process can load (a fresh install, or a changed model
+    source: ``kernel._stamp_with_dependencies``).  Silent with ``-q`` (momsafe's loggers
+    above WARNING) and when the cache cannot be inspected (another numba layout)."""
+    if _compile_checked.is_set():
+        return
+    _compile_checked.set()
+    if logging.getLogger("momsafe_cli").getEffectiveLevel() > logging.WARNING:
+        return
+    dispatchers: tuple[Any, ...] = (run_closed_loop, run_steps)
+    try:
+        cold = any(not d.signatures and not d._cache._cache_file._load_index()
+                   for d in dispatchers)
+    except Exception:  # noqa: BLE001 - numba internals: never fail a run over a notice
+        return
+    if cold:
+        print(COMPILE_NOTICE, file=sys.stderr, flush=True)
+
 
 def _run_arrays(config: SimConfig, record: bool = True, state: np.ndarray | None = None):
+    announce_compile()
     n = config.n_steps
     stride = config.stride if record else n + 1
     rec = np.zeros((N_SIG, n // stride + 1))
@@ -53,20 +84,21 @@ def _run_arrays(config: SimConfig, record: bool = True, state: np.ndarray | None
 
 #: Final contact force below which the human is no longer clamped [N] (MODEL.md §7).
 ESCAPE_FORCE = 0.5
-#: Final penetration [mm] within which an arm at rest under ESCAPE_FORCE has withdrawn: it
-#: touches the surface, it does not hold the human (docs/model.md §5.6).
-ESCAPE_DEPTH_MM = 1.0
+#: Largest final penetration, as a fraction of the clamp's commanded compression, of an arm at
+#: rest under ESCAPE_FORCE that has withdrawn: backed at least half-way out, it releases the
+#: human rather than holds them (docs/model.md §5.6) [-].
+ESCAPE_DEPTH_FRACTION = 0.5
 #: Final end-effector speed [m/s] and joint speed [rad/s] below which the arm is at rest.
 REST_SPEED = 0.005
 REST_JOINT_SPEED = 0.05
 #: Outcomes of a run (docs/model.md §5.6; ``pinned``: at rest under ESCAPE_FORCE but still in
-#: contact, deeper than ESCAPE_DEPTH_MM, as in a tissue that relaxed under the arm; ``moving``:
-#: under ESCAPE_FORCE, but the arm has not come to rest within the run: lengthen it).
+#: contact and not withdrawn, as in a tissue that relaxed under the arm; ``moving``: under
+#: ESCAPE_FORCE, but the arm has not come to rest within the run: lengthen it).
 OUTCOMES = ("escaped", "pinned", "clamped", "diverged", "moving")
 
 
 def outcome(status: int, final_force: float | None, final_speed: float | None,
-            final_joint_speed: float | None, final_depth_mm: float | None = None) -> str:
+            final_joint_speed: float | None, depth_fraction: float | None = None) -> str:
     """The outcome of a run (docs/model.md §5.6).
 
     Parameters
@@ -80,9 +112,10 @@ def outcome(status: int, final_force: float | None, final_speed: float | None,
         Final end-effector speed [m/s].
     final_joint_speed : float or None
         Final largest joint speed [rad/s].
-    final_depth_mm : float or None
-        Final penetration of the arm past the undeformed surface [mm] (None: not known, as
-        for a limb contact; then any force left means the contact goes on).
+    depth_fraction : float or None
+        Final penetration past the undeformed surface over the commanded compression [-]
+        (:func:`depth_fraction`; None where it is not known, as for a limb contact: then any
+        force left means the contact goes on).
 
     Returns
     -------
@@ -96,7 +129,8 @@ def outcome(status: int, final_force: float | None, final_speed: float | None,
     if not (final_speed is not None and final_speed < REST_SPEED
             and final_joint_speed is not None and final_joint_speed < REST_JOINT_SPEED):
         return "moving"
-    if not final_force or (final_depth_mm is not None and final_depth_mm <= ESCAPE_DEPTH_MM):
+    if not final_force or (depth_fraction is not None
+                           and depth_fraction <= ESCAPE_DEPTH_FRACTION):
         return "escaped"
     return "pinned"
 
@@ -108,18 +142,40 @@ def final_depth_mm(config: SimConfig, final_position_mm) -> float | None:
     sc = config.scenario
     if sc.geometry != "plane" or sc.human != "clamped" or None in final_position_mm:
         return None
-    x, y = (v / 1000.0 for v in final_position_mm)
-    return 1000.0 * ((x - sc.surface_x) * sc.normal[0] + (y - sc.surface_y) * sc.normal[1])
+    return _plane_depth_mm(sc, [v / 1000.0 for v in final_position_mm])
 
 
-def _outcome_reason(result: str, summ: np.ndarray, final_force, depth) -> str:
+def commanded_depth_mm(config: SimConfig) -> float | None:
+    """The clamp's commanded compression [mm]: the penetration of the path's last point past
+    the plane (32.4 mm in ``paper-clamp``); None as for :func:`final_depth_mm`."""
+    sc = config.scenario
+    if sc.geometry != "plane" or sc.human != "clamped" or not sc.segments:
+        return None
+    return _plane_depth_mm(sc, sc.segments[-1].end)
+
+
+def _plane_depth_mm(sc, point_m) -> float:
+    return 1000.0 * ((point_m[0] - sc.surface_x) * sc.normal[0]
+                     + (point_m[1] - sc.surface_y) * sc.normal[1])
+
+
+def depth_fraction(depth_mm: float | None, commanded_mm: float | None) -> float | None:
+    """Final penetration over the commanded compression [-] (None if either is unknown or the
+    path commands none)."""
+    if depth_mm is None or commanded_mm is None or commanded_mm <= 0.0:
+        return None
+    return depth_mm / commanded_mm
+
+
+def _outcome_reason(result: str, summ: np.ndarray, final_force, depth, commanded) -> str:
     """Why a run diverged, or where a pinned arm rests; empty for the other outcomes."""
     if result == "diverged":
         return DIVERGE_REASONS.get(int(summ[S_INDEX["diverge_reason"]]), "")
     if result == "pinned":
-        where = "in contact" if depth is None else f"{depth:.3g} mm inside"
+        where = ("in contact" if depth is None or commanded is None else
+                 f"{depth:.3g} mm inside (of {commanded:.3g} mm commanded)")
         return (f"at rest {where} with a final force of {final_force:.3g} N: the force "
-                "relaxed, the contact did not end")
+                "relaxed, the arm did not withdraw")
     return ""
 
 
@@ -140,7 +196,9 @@ def _summaries(config: SimConfig, summ: np.ndarray, status: int = OK):
     f_lim = force_limit(config)
     final_position = [g("final_x_mm"), g("final_y_mm")]
     depth = final_depth_mm(config, final_position)
-    result = outcome(status, g("final_F"), g("final_speed"), g("final_joint_speed"), depth)
+    commanded = commanded_depth_mm(config)
+    result = outcome(status, g("final_F"), g("final_speed"), g("final_joint_speed"),
+                     depth_fraction(depth, commanded))
     engaged = {"adjust": g("adjust_t"), "safe-stop": g("safe_stop_t"),
                "bounded": g("bounded_t")}.get(config.strategy)
     summary = {
@@ -160,7 +218,7 @@ def _summaries(config: SimConfig, summ: np.ndarray, status: int = OK):
         "free_motion_peak_estimated_momentum_Ns": g("free_peak_Lhat"),
         "steady_contact_error_mm": g("steady_err_mm"),
         "outcome": result,
-        "outcome_reason": _outcome_reason(result, summ, g("final_F"), depth),
+        "outcome_reason": _outcome_reason(result, summ, g("final_F"), depth, commanded),
         "end_s": g("end_t"),
         "first_contact_s": g("first_contact_t"),
         "engaged_s": engaged,
@@ -189,6 +247,7 @@ def _summaries(config: SimConfig, summ: np.ndarray, status: int = OK):
         "final_speed_m_s": g("final_speed"),
         "final_joint_speed_rad_s": g("final_joint_speed"),
         "final_depth_mm": depth,
+        "commanded_depth_mm": commanded,
         "peak_external_momentum_Ns": g("peak_L_ext"),
         "human_final_velocity_m_s": g("human_velocity"),
         "observer": config.observer_name,
