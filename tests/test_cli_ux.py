@@ -171,7 +171,7 @@ def test_run_dash_v_logs_every_stage_on_stderr(tiny):
     root, spec, result = tiny
     assert result.exit_code == 0, result.output
     err = result.stderr
-    for needle in ("momsafe_cli.stages.ingest: read 1 subject(s), 3 trial(s) from",
+    for needle in ("momsafe_cli.stages.ingest: read 1 subject, 3 trials from",
                    "momsafe_cli.stages.ingest: store ",
                    "momsafe_cli.stages.fit: fitted S01 (3 trials): R^2",
                    "momsafe_cli.stages.criteria: v_c 0.25 m/s -> L_index [10.0, 10.0] N*s",
@@ -190,7 +190,7 @@ def test_stage_commands_log_what_they_read_and_wrote(tmp_path):
     store = tmp_path / "store.h5"
     result = invoke("ingest", "-v", REPO / "data/raw/S01", "-o", store)
     assert result.exit_code == 0, result.output
-    assert "read 1 subject(s), 3 trial(s)" in result.stderr and f"store {store}" in result.stderr
+    assert "read 1 subject, 3 trials" in result.stderr and f"store {store}" in result.stderr
     result = invoke("criteria", "-v", "--energy", "1.25", "-o", tmp_path / "c.json")
     assert f"wrote {tmp_path / 'c.json'}" in result.stderr
 
@@ -478,3 +478,187 @@ def test_report_progress_counts_pages():
     for done in range(1, 5):
         p(done, 4)
     assert opened == [("pages", 4)] and seen == [1, 1, 1, 1]
+
+
+# ------------------------------------------------------------ one vocabulary of strategies
+
+def test_simulate_takes_the_strategy_cases_of_map_and_the_pipeline_file():
+    from momsafe_cli.cli.options import STRATEGY_CASES
+    from momsafe_cli.sim.config import CASES
+
+    assert STRATEGY_CASES == tuple(CASES)
+    case = json.loads(invoke("simulate", "--strategy", "no-compensator", "--duration", "12",
+                             "--json").stdout)
+    flag = json.loads(invoke("simulate", "--strategy", "none", "--no-compensator",
+                             "--duration", "12", "--json").stdout)
+    assert case == flag and case["strategy"] == "none" and case["compensator"] is False
+    bad = invoke("map", "--strategy", "nocomp", "--vary", "velocity=0.1,0.2")
+    assert bad.exit_code == 2 and "'no-compensator'" in bad.output  # click lists the choices
+
+
+@pytest.mark.parametrize("command", ["simulate", "map", "criteria"])
+def test_l_index_is_one_type_in_every_command(command):
+    from momsafe_cli.cli.options import LIndex
+
+    param = next(p for p in cli.get_command(None, command).params if p.name == "l_index")
+    assert isinstance(param.type, LIndex)
+    extra = {"map": ["--vary", "velocity=0.1,0.2"], "simulate": [], "criteria": []}[command]
+    for bad in ("0", "-1", "a,b", "1,2,3", "inf"):
+        result = invoke(command, "--l-index", bad, *extra)
+        assert result.exit_code == 2 and "Traceback" not in result.output, (bad, result.output)
+        assert result.output.count("\n") == 1
+        assert "--l-index must be one number or LX,LY, each a finite L_index > 0" in result.output
+
+
+def test_criteria_takes_the_l_index_its_own_error_names():
+    result = invoke("criteria", "--l-index", "12", "--json")
+    assert result.exit_code == 0, result.output
+    rec = json.loads(result.stdout)
+    assert rec["L_index_Ns"] == [12.0, 12.0] and rec["source"] == "L_index given directly"
+    both = invoke("criteria", "--l-index", "12", "--energy", "1")
+    assert both.exit_code == 2
+    assert "give exactly one of an L_index [N*s], an energy [J] or a body region" in both.output
+    assert invoke("criteria", "--l-index", "9,11").stdout.startswith("L_index = 9, 11 N*s")
+    pair = invoke("map", "--vary", "velocity=0.1,0.2", "--l-index", "9,11")
+    assert pair.exit_code == 2 and "a map takes one L_index for both axes" in pair.output
+
+
+def test_status_reasons_name_the_pipeline_file_keys(tiny):
+    root, spec, _ = tiny
+    other = spec.with_name("tiny_faster.toml")  # the same run (name), another velocity
+    other.write_text(spec.read_text().replace("l_index = 10.0\n",
+                                              "l_index = 10.0\nvelocity = 0.3\n"))
+    result = invoke("status", other)
+    assert result.exit_code == 0, result.output
+    row = next(r for r in result.stdout.splitlines() if r.startswith("criteria/L_index"))
+    assert row.endswith("option [criteria] velocity changed (0.25 -> 0.3)"), row
+    assert "velocity_m_s" not in result.stdout and "_Ns" not in result.stdout
+
+
+def test_a_reason_names_an_option_by_its_key_and_hides_hashes(tmp_path):
+    from momsafe_cli.pipeline.cache import Cache
+
+    cache = Cache(tmp_path)
+    out = tmp_path / "x.json"
+    out.write_text("{}")
+    cache.record("sweep", "S01__0000", {}, {"points": "a" * 64, "dt_s": None}, [out])
+    decision = cache.decide("sweep", "S01__0000", {}, {"points": "b" * 64, "dt_s": None},
+                            [out], names={"points": "[sweep] points of the chunk"})
+    assert decision.reason == "option [sweep] points of the chunk changed"
+
+
+# --------------------------------------------------------------------- -q and no arguments
+
+def test_quiet_leaves_errors_the_verdict_and_json_only(tiny, tmp_path):
+    from momsafe_cli.cli.options import QUIET_HELP
+
+    root, spec, _ = tiny
+    quiet = invoke("run", spec, "-q")
+    summary = json.loads(report_summary_paths(root / "out/tiny/tiny.pdf")[0].read_text())
+    assert quiet.exit_code == 0 and quiet.stderr == ""
+    assert quiet.stdout == f"verdict: {verdict_line(summary)}\n"
+    assert invoke("status", spec, "-q").output == ""
+    assert invoke("criteria", "-q", "--energy", "1").output == ""
+    assert json.loads(invoke("-q", "criteria", "--energy", "1", "--json").stdout)["E_index_J"] == 1
+    assert invoke("simulate", "-q", "--duration", "12").output == ""
+    old = invoke("criteria", "-q", "--body-region", "chest", "--transient")
+    assert old.exit_code == 0 and old.output == ""      # a warning is not an error
+    bad = invoke("criteria", "-q", "--energy", "-1")
+    assert bad.exit_code == 2 and "energy must be a finite number > 0" in bad.output
+    assert QUIET_HELP in " ".join(invoke("run", "--help").output.split())
+    docs = " ".join((REPO / "docs" / "cli.md").read_text(encoding="utf-8").split())
+    assert "errors only, and the verdict line of `run` and `report`" in docs
+
+
+def test_momsafe_alone_prints_the_help_and_exits_0():
+    result = invoke()
+    assert result.exit_code == 0
+    assert result.output == invoke("--help").output and "Commands:" in result.output
+
+
+# ------------------------------------------------------------------------------ plurals
+
+def test_counts_are_singular_for_one():
+    from momsafe_cli.wording import counted
+
+    assert [counted(n, "strategy") for n in (0, 1, 2)] == ["0 strategies", "1 strategy",
+                                                          "2 strategies"]
+    assert counted(1, "cell") == "1 cell" and counted(1200, "cell") == "1,200 cells"
+    assert counted(2, "pass") == "2 passes" and counted(3, "day") == "3 days"
+
+
+def test_no_count_message_says_item_s():
+    """Every count goes through wording.counted: no "subject(s)" left in a message."""
+    import re
+
+    pattern = re.compile(r"(?:\}|%d|\d) [a-z.]+\(s\)")  # "{n} item(s)", "%d subject(s)"
+    hits = [f"{p.relative_to(REPO)}:{i}" for p in sorted((REPO / "momsafe_cli").rglob("*.py"))
+            for i, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1)
+            if pattern.search(line)]
+    assert hits == []
+
+
+def test_one_strategy_one_cell(tmp_path):
+    result = invoke("map", "--vary", "velocity=0.25", "--l-index", "10",
+                    "--out-dir", tmp_path / "m")
+    assert result.exit_code == 0, result.output
+    assert result.stdout.startswith("map: 1 cell x 1 strategy in ")
+
+
+# ----------------------------------------------------------------------------- completion
+
+def test_completion_offers_regions_scenarios_strategies_and_axes():
+    from momsafe_cli.criteria import ISO_TS_15066_BODY_MODEL
+    from momsafe_cli.maps.axes import AXES
+    from momsafe_cli.sim.scenario import SCENARIOS
+
+    regions = _complete("momsafe simulate --body-region ", 3)
+    assert regions == [f"plain,{r}" for r in ISO_TS_15066_BODY_MODEL]
+    assert _complete("momsafe criteria --body-region up", 3) == ["plain,upper_arm_elbow"]
+    assert _complete("momsafe map --body-region lower_", 3) == ["plain,lower_arm_wrist",
+                                                                "plain,lower_leg"]
+    scenarios = _complete("momsafe simulate --scenario ", 3)
+    assert [s.split(",")[1] for s in scenarios] == list(SCENARIOS)
+    assert _complete("momsafe map --scenario link", 3) == ["plain,link-clamp"]
+    assert _complete("momsafe simulate --strategy no", 3) == ["plain,none",
+                                                              "plain,no-compensator"]
+    assert _complete("momsafe map --vary ", 3) == [f"plain,{a}=" for a in AXES]
+    assert _complete("momsafe map --vary body_region=ch", 3) == ["plain,body_region=chest"]
+
+
+# ------------------------------------------------------------ the first run is not silent
+
+def test_a_cold_compiled_core_is_announced_once_with_its_time(tmp_path):
+    """A fresh cache (an empty NUMBA_CACHE_DIR): one line on stderr before compiling, with
+    the expected time; none with -q, none once the core is cached (this process's)."""
+    from momsafe_cli.sim import closed_loop
+
+    code = ("from momsafe_cli.sim.closed_loop import announce_compile as a; a(); a(); "
+            "import logging; logging.getLogger('momsafe_cli').setLevel(logging.ERROR)")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path), PYTHONPATH=str(REPO))
+    cold = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                          text=True, timeout=120)
+    assert cold.returncode == 0 and cold.stderr == closed_loop.COMPILE_NOTICE + "\n"
+    assert "about 30 s" in cold.stderr
+    quiet = subprocess.run([sys.executable, "-c", "import logging; logging.getLogger("
+                            "'momsafe_cli').setLevel(logging.ERROR); " + code], env=env,
+                           capture_output=True, text=True, timeout=120)
+    assert quiet.stderr == ""
+
+
+def test_a_compiled_core_is_not_announced(capsys, monkeypatch):
+    from momsafe_cli.sim import closed_loop, simulate
+
+    simulate()                             # compiled or loaded in this process now
+    monkeypatch.setattr(closed_loop, "_compile_checked", __import__("threading").Event())
+    closed_loop.announce_compile()
+    assert capsys.readouterr().err == ""
+
+
+def test_run_off_a_terminal_says_each_stage_as_it_finishes(tiny):
+    root, spec, result = tiny  # its stderr is not a terminal
+    assert result.exit_code == 0, result.output
+    lines = [ln for ln in result.stderr.splitlines() if " finished in " in ln]
+    assert [ln.split(":")[0] for ln in lines] == ["ingest", "fit", "criteria", "simulate",
+                                                  "report"], result.stderr
+    assert lines[3].startswith("simulate: 1 item finished in ")

@@ -75,7 +75,7 @@ def test_simulate_flags_followed_reproduce_the_configuration(name, tmp_path):
 
 
 def test_the_criteria_command_is_the_one_that_wrote_the_record(tmp_path):
-    for crit in (UPPER_ARM, ENERGY):
+    for crit in (UPPER_ARM, ENERGY, DIRECT):  # criteria takes --l-index too
         cmd = criteria_command(crit, str(tmp_path / "c.json"))
         res = CliRunner().invoke(cli, shlex.split(cmd)[1:])
         assert res.exit_code == 0, (cmd, res.output)
@@ -83,4 +83,3 @@ def test_the_criteria_command_is_the_one_that_wrote_the_record(tmp_path):
         for key in ("E_index_J", "v_c_m_s", "L_index_Ns", "source"):
             assert written[key] == pytest.approx(crit[key]) if isinstance(crit[key], float) \
                 else written[key] == crit[key], (cmd, key)
-    assert criteria_command(DIRECT, "c.json") is None   # no criteria stage to repeat

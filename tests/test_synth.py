@@ -67,9 +67,9 @@ def test_rejects_bad_settings_and_real_data(tmp_path):
 def test_bundled_data_matches_its_command(tmp_path):
     """data/raw is exactly what the command in data/raw/README.md produces."""
     readme = (RAW / "README.md").read_text()
-    assert "momsafe synth data/raw --subjects 6 --seed 2026" in readme
+    assert "momsafe synth --out-dir data/raw --subjects 6 --seed 2026" in readme
     write_synth(tmp_path / "raw", 6, 2026,
-                command="momsafe synth data/raw --subjects 6 --seed 2026")
+                command="momsafe synth --out-dir data/raw --subjects 6 --seed 2026")
     assert snapshot(RAW).keys() == snapshot(tmp_path / "raw").keys()
     for rel in snapshot(RAW):
         a, b = RAW / rel, tmp_path / "raw" / rel

@@ -91,9 +91,11 @@ def _os_error(exc: OSError) -> tuple[str, int]:
     return text, 2 if isinstance(exc, user) else 1
 
 
-@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]},
+             invoke_without_command=True)
 @common_options
-def cli() -> None:
+@click.pass_context
+def cli(ctx: click.Context) -> None:
     """momsafe: is a clamped human kept safe by a momentum-bounding robot controller?
 
     \b
@@ -111,6 +113,8 @@ def cli() -> None:
 
     -v, -q and --version work on every command; `momsafe COMMAND -h` shows its options.
     """
+    if ctx.invoked_subcommand is None:  # `momsafe` alone: the help, and exit 0
+        click.echo(ctx.get_help())
 
 
 def main() -> None:

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import click
 
-from momsafe_cli.cli.options import common_options, out_dir_option, progress_bar
+from momsafe_cli.cli.options import common_options, out_dir_option, progress_bar, say
+from momsafe_cli.wording import counted
 
 
 def _table(doc: dict) -> str:
@@ -79,9 +80,9 @@ def fit(path, out_dir, model, n_bootstrap, bootstrap_method, seed, decimate, max
         click.echo(json.dumps(docs[0] if single else docs, indent=2))
     else:
         for doc in docs:
-            click.echo(_table(doc))
+            say(_table(doc))
         if report.written:
-            click.echo(f"wrote {len(report.results)} fit.json file(s)")
+            say(f"wrote {counted(len(report.results), 'fit.json file')}")
     for line in report.failure_lines():
         click.echo(line, err=True)
     report.raise_for_failures("fit")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from momsafe_cli.cli.options import common_options
+from momsafe_cli.cli.options import common_options, say
 
 
 @click.command()
@@ -62,20 +62,22 @@ def ingest(raw, out, check, as_json):
 
         for s in report.subjects:
             for t in s.trials:
-                click.echo(describe_trial(t))
+                say(describe_trial(t))
         for name, block in suggestions.items():
-            click.echo(f"{name}: the files do not match its subject.toml; a [columns] table "
-                       f"that reads them:\n\n{block}\n")
+            say(f"{name}: the files do not match its subject.toml; a [columns] table "
+                f"that reads them:\n\n{block}\n")
     if check and not report.failures:
-        click.echo(f"OK: {_n(len(report.subjects), 'subject')}, {_n(n_trials, 'trial')} valid")
+        say(f"OK: {_n(len(report.subjects), 'subject')}, {_n(n_trials, 'trial')} valid")
     elif check and report.subjects:
-        click.echo(f"{_n(len(report.subjects), 'subject')} valid, "
-                   f"{len(report.failures)} invalid")
+        say(f"{_n(len(report.subjects), 'subject')} valid, "
+            f"{_n(len(report.failures), 'subject')} invalid")
     elif target:
-        click.echo(f"{report.status}: {target} ({_n(len(report.subjects), 'subject')}, "
-                   f"{_n(n_trials, 'trial')})")
+        say(f"{report.status}: {target} ({_n(len(report.subjects), 'subject')}, "
+            f"{_n(n_trials, 'trial')})")
     report.raise_for_failures("ingest")
 
 
 def _n(count: int, noun: str) -> str:
-    return f"{count} {noun}{'' if count == 1 else 's'}"
+    from momsafe_cli.wording import counted
+
+    return counted(count, noun)

@@ -4,25 +4,35 @@ from __future__ import annotations
 
 import click
 
-from momsafe_cli.cli.options import common_options, contact_option, out_dir_option, progress_bar
+from momsafe_cli.cli.options import (
+    STRATEGY_CASES,
+    body_region_option,
+    common_options,
+    contact_option,
+    l_index_option,
+    out_dir_option,
+    progress_bar,
+    say,
+    scenario_option,
+    vary_option,
+)
+from momsafe_cli.wording import counted
 
 
 @click.command(name="map")
 @common_options
-@click.option("--scenario", default="paper-clamp", show_default=True,
-              help="Scenario (momsafe simulate --list-scenarios).")
-@click.option("--strategy", "strategies", multiple=True, metavar="CASE",
-              help="Strategy case, repeatable (adjust, none, no-compensator, safe-stop, ...) "
-                   "[default: adjust].")
-@click.option("--vary", "vary", multiple=True, required=True, metavar="AXIS=SPEC",
-              help="An axis, repeatable (1 to 3): NAME=START:STOP:NUM[:log] or NAME=V1,V2,... "
+@scenario_option("Scenario (momsafe simulate --list-scenarios).")
+@click.option("--strategy", "strategies", multiple=True, type=click.Choice(STRATEGY_CASES),
+              help="Strategy case, repeatable, named as in simulate and the pipeline file's "
+                   "cases [default: adjust].")
+@vary_option("An axis, repeatable (1 to 3): NAME=START:STOP:NUM[:log] or NAME=V1,V2,... "
                    "with NAME one of tissue_scale, velocity [m/s], l_index [N*s], body_region "
                    "(=all or names), k1 [1/s^2], k2 [1/s], encoder_noise [rad], model_error, "
                    "delay [steps].")
-@click.option("--l-index", "l_index", type=float, default=None,
-              help="Momentum limit [N*s] (both axes) [default: from the body region, 2E/v_c].")
-@click.option("--body-region", default="upper_arm_elbow", show_default=True,
-              help="ISO/TS 15066 region where no body_region axis sets it.")
+@l_index_option("Momentum limit [N*s], one for both axes (L, or LX,LY with LX = LY) "
+                "[default: from the body region, 2E/v_c].")
+@body_region_option("ISO/TS 15066 region where no body_region axis sets it.",
+                    default="upper_arm_elbow", show_default=True, dest="body_region")
 @contact_option("Contact type of the region's criterion.")
 @click.option("--velocity", type=float, default=0.25, show_default=True,
               help="Approach velocity [m/s] where no velocity axis sets it.")
@@ -59,6 +69,11 @@ def map_command(scenario, strategies, vary, l_index, body_region, contact, veloc
     """
     import json
 
+    if l_index is not None and len(set(l_index)) != 1:
+        from momsafe_cli.errors import ConfigError
+
+        raise ConfigError(f"--l-index: a map takes one L_index for both axes, got "
+                          f"{','.join(f'{v:g}' for v in l_index)}")
     from momsafe_cli.maps.axes import parse_axis
     from momsafe_cli.maps.grid import MapSpec
     from momsafe_cli.pipeline.executor import Executor
@@ -66,7 +81,8 @@ def map_command(scenario, strategies, vary, l_index, body_region, contact, veloc
 
     spec = MapSpec(axes=tuple(parse_axis(v) for v in vary),
                    strategies=tuple(strategies) or ("adjust",), scenario=scenario,
-                   l_index=l_index, body_region=body_region, contact=contact,
+                   l_index=None if l_index is None else l_index[0],
+                   body_region=body_region, contact=contact,
                    velocity=velocity, tissue=tissue, tissue_scale=tissue_scale, dt=dt)
     total = spec.n_cells * len(spec.strategies)
     with Executor(executor, workers, scheduler) as ex, \
@@ -78,8 +94,9 @@ def map_command(scenario, strategies, vary, l_index, body_region, contact, veloc
         return
     shares = ", ".join(f"{k} {v:.0%}" for k, v in s["safe_share"].items())
     rate = total / result.seconds if result.seconds > 0 else float("inf")
-    click.echo(f"map: {spec.n_cells:,} cells x {len(spec.strategies)} strategies in "
-               f"{result.seconds:.1f} s ({rate:.0f} cells/s); safe: {shares}"
-               + (f"; {s['failed_cells']} cells failed (reason in map.csv)"
-                  if s["failed_cells"] else ""))
-    click.echo(f"wrote {', '.join(str(f) for f in result.files)}")
+    say(f"map: {counted(spec.n_cells, 'cell')} x "
+        f"{counted(len(spec.strategies), 'strategy')} in "
+        f"{result.seconds:.1f} s ({rate:.0f} cells/s); safe: {shares}"
+        + (f"; {counted(s['failed_cells'], 'cell')} failed (reason in map.csv)"
+           if s["failed_cells"] else ""))
+    say(f"wrote {', '.join(str(f) for f in result.files)}")

@@ -76,10 +76,27 @@ def progress_bar(iterable=None, **kwargs):
                 leave=False, **kwargs)
 
 
+def quiet() -> bool:
+    """Whether ``-q`` was given (and not outweighed by ``-v``)."""
+    return verbosity() < 0
+
+
+def say(message: str = "", err: bool = False) -> None:
+    """Print what a command tells the user along the way (tables, "wrote ...", warnings):
+    nothing with ``-q``, which keeps only errors, ``--json`` output and the verdict line."""
+    if not quiet():
+        click.echo(message, err=err)
+
+
+#: What ``-q`` leaves (the help of every command and docs/cli.md say the same).
+QUIET_HELP = ("Quiet: errors only (and the verdict line of run and report; --json output "
+              "is still printed); no progress bars, warnings or tables.")
+
+
 def common_options(f):
     """``-v``/``-vv``, ``-q`` and ``--version``: the same on the group and on every command."""
     f = click.option("-q", "--quiet", count=True, expose_value=False, callback=_count,
-                     help="Less output: errors only, no progress bars.")(f)
+                     help=QUIET_HELP)(f)
     f = click.option("-v", "--verbose", count=True, expose_value=False, callback=_count,
                      help="More logging: -v what each stage read, wrote and how long it took; "
                           "-vv debug.")(f)
@@ -88,8 +105,8 @@ def common_options(f):
 
 def warn_deprecated(old: str, new: str) -> None:
     """One line on stderr: ``old`` still works in this release; say what to write instead."""
-    click.echo(f"warning: {old} is deprecated and will be removed in the next release; "
-               f"use {new}", err=True)
+    say(f"warning: {old} is deprecated and will be removed in the next release; use {new}",
+        err=True)
 
 
 def renamed(param_decorator, hidden_name: str, *, old: str, new: str, dest: str,
@@ -142,3 +159,82 @@ def contact_option(help: str):
         return click.option("--contact", type=click.Choice(["transient", "quasi-static"]),
                             default="transient", show_default=True, help=help)(f)
     return decorate
+
+
+#: The strategy cases every command names the same way (``sim.config.CASES``, the pipeline
+#: file's ``[simulate] cases`` and ``map --strategy``): here too so that the help and the shell
+#: completion need no numpy (a test keeps the two equal).
+STRATEGY_CASES = ("adjust", "none", "no-compensator", "safe-stop", "bounded")
+
+
+class LIndex(click.ParamType):
+    """``--l-index``: the momentum limit [N*s], one number for both axes or ``LX,LY``; the same
+    type in every command that takes it (a tuple of one or two positive numbers)."""
+
+    name = "l_index"
+
+    def get_metavar(self, param, ctx=None):  # click >= 8.2 passes ctx
+        return "L|LX,LY"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, tuple):
+            return value
+        try:
+            vals = tuple(float(v) for v in str(value).split(","))
+        except ValueError:
+            vals = ()
+        if len(vals) not in (1, 2) or not all(v > 0 and v < float("inf") for v in vals):
+            from momsafe_cli.errors import ConfigError  # one line, as every bad input
+
+            raise ConfigError(f"--l-index must be one number or LX,LY, each a finite L_index "
+                              f"> 0 [N*s], got {value!r}")
+        return vals
+
+
+def l_index_option(help: str):
+    """``--l-index L|LX,LY`` [N*s] (the pipeline file's ``l_index``)."""
+    return click.option("--l-index", "l_index", type=LIndex(), default=None, help=help)
+
+
+def _complete_regions(ctx, param, incomplete):
+    from momsafe_cli.criteria import ISO_TS_15066_BODY_MODEL
+
+    return [n for n in ISO_TS_15066_BODY_MODEL if n.startswith(incomplete)]
+
+
+def _complete_scenarios(ctx, param, incomplete):
+    from click.shell_completion import CompletionItem
+
+    from momsafe_cli.sim.scenario import scenario_descriptions
+
+    return [CompletionItem(n, help=d) for n, d in scenario_descriptions().items()
+            if n.startswith(incomplete)]
+
+
+def _complete_axes(ctx, param, incomplete):
+    """``--vary``: the axis names as ``NAME=``, and after ``body_region=`` the regions."""
+    from momsafe_cli.criteria import ISO_TS_15066_BODY_MODEL
+    from momsafe_cli.maps.axes import AXES
+
+    name, eq, value = incomplete.partition("=")
+    if eq and name == "body_region":
+        return [f"{name}={v}" for v in ("all", *ISO_TS_15066_BODY_MODEL) if v.startswith(value)]
+    return [f"{n}=" for n in AXES if n.startswith(incomplete)]
+
+
+def body_region_option(help: str, default=None, show_default=False, dest="region"):
+    """``--body-region R``: an ISO/TS 15066 body region (completes the region names)."""
+    return click.option("--body-region", dest, default=default, show_default=show_default,
+                        metavar="REGION", shell_complete=_complete_regions, help=help)
+
+
+def scenario_option(help: str):
+    """``--scenario NAME`` (completes the scenario names, each with its description)."""
+    return click.option("--scenario", default="paper-clamp", show_default=True,
+                        metavar="NAME", shell_complete=_complete_scenarios, help=help)
+
+
+def vary_option(help: str):
+    """``map --vary AXIS=SPEC``, repeatable (completes the axis names)."""
+    return click.option("--vary", "vary", multiple=True, required=True, metavar="AXIS=SPEC",
+                        shell_complete=_complete_axes, help=help)

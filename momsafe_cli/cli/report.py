@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import click
 
-from momsafe_cli.cli.options import common_options
+from momsafe_cli.cli.options import common_options, say
+from momsafe_cli.wording import counted
 
 
 @click.command()
@@ -48,16 +49,17 @@ def report(run_dir, out, title, as_json, strict):
     log.info("report: reading the run in %s", run_dir)
     summary = build_report(run_dir, out, title=title, progress=_page_bar())
     o = summary["outputs"]
-    log.info("report: %d subjects, %d checks; wrote %s, %s and %s in %.1f s",
-             len(summary["subjects"]), len(summary["checks"]), o["pdf"], o["summary_json"],
+    log.info("report: %s, %s; wrote %s, %s and %s in %.1f s",
+             counted(len(summary["subjects"]), "subject"),
+             counted(len(summary["checks"]), "check"), o["pdf"], o["summary_json"],
              o["summary_csv"], summary["render_s"])
     if as_json:
         doc = {k: x for k, x in summary.items() if k not in ("outputs", "render_s")}
         click.echo(json.dumps(doc, indent=2, ensure_ascii=False))
     else:
-        click.echo(f"report written to {o['pdf']} ({len(summary['pages'])} pages, "
-                   f"{summary['render_s']:.1f} s); numbers in {o['summary_json']} and "
-                   f"{o['summary_csv']}")
+        say(f"report written to {o['pdf']} ({counted(len(summary['pages']), 'page')}, "
+            f"{summary['render_s']:.1f} s); numbers in {o['summary_json']} and "
+            f"{o['summary_csv']}")
         click.echo(f"verdict: {verdict_line(summary)}")
     if strict and not all_passed(summary):
         raise SystemExit(1)

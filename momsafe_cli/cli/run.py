@@ -6,7 +6,14 @@ import contextlib
 
 import click
 
-from momsafe_cli.cli.options import common_options, out_dir_option, progress_bar, verbosity
+from momsafe_cli.cli.options import (
+    common_options,
+    out_dir_option,
+    progress_bar,
+    say,
+    verbosity,
+)
+from momsafe_cli.wording import counted
 
 _pipeline_arg = click.argument("pipeline", required=False, default=None,
                                type=click.Path(dir_okay=False))
@@ -25,7 +32,7 @@ def _load(pipeline, report_file):
 
     spec = load_spec(pipeline if pipeline is not None else find_default_pipeline())
     for note in spec.deprecations:
-        click.echo(f"warning: {spec.path}: {note}", err=True)
+        say(f"warning: {spec.path}: {note}", err=True)
     return spec.with_report(report_file) if report_file is not None else spec
 
 
@@ -67,17 +74,35 @@ def _status_table(report) -> str:
         reason = it.decision.reason if it.decision.run else ""
         lines.append(f"{it.id:<34} {it.status:<11} {reason}".rstrip())
     n = sum(1 for it in report.items if it.decision.run)
-    lines.append(f"{n} of {len(report.items)} items would run")
+    lines.append(f"{n} of {counted(len(report.items), 'item')} would run")
     if report.report_path is not None:
         lines.append(f"report: {report.report_path}")
     return "\n".join(lines)
 
 
+def _print_status(report, as_json: bool) -> None:
+    import json
+
+    if as_json:
+        click.echo(json.dumps(report.to_dict(), indent=1))
+    else:
+        say(_status_table(report))
+
+
 def _progress_factory():
+    """A progress bar per stage on a terminal; elsewhere (a log file, CI) one line on stderr
+    per stage as it finishes, so that a long run is not silent."""
+    import sys
+    import time
+
     @contextlib.contextmanager
     def progress(stage, total):
+        started = time.perf_counter()
         with progress_bar(total=total, desc=f"{stage:<9}", unit="item") as bar:
             yield bar
+        if stage != "pages" and not sys.stderr.isatty():  # the report's pages: its stage's
+            say(f"{stage}: {counted(total, 'item')} finished in "
+                f"{time.perf_counter() - started:.1f} s", err=True)
 
     return progress
 
@@ -135,7 +160,7 @@ def run(pipeline, out_dir, report_file, workers, executor, scheduler, force, dry
     out = _out_dir(spec, out_dir)
     if dry_run:
         report = runner.status(spec, out, force=force)
-        click.echo(json.dumps(report.to_dict(), indent=1) if as_json else _status_table(report))
+        _print_status(report, as_json)
         return
     with Executor(executor, workers, scheduler) as ex:
         report = runner.run(spec, out, ex, force=force, progress=_progress_factory(),
@@ -148,13 +173,14 @@ def run(pipeline, out_dir, report_file, workers, executor, scheduler, force, dry
         doc["verdict_line"] = verdict_line(summary) if summary else None
         click.echo(json.dumps(doc, indent=1))
     else:
-        click.echo(_table(report, verbosity() > 0))
+        say(_table(report, verbosity() > 0))
         if summary is not None:
-            click.echo(f"report: {report.report_path}")
-            click.echo(f"verdict: {verdict_line(summary)}")
+            say(f"report: {report.report_path}")
+            click.echo(f"verdict: {verdict_line(summary)}")  # with -q too
     if report.failures:
         names = ", ".join(it.id for it in report.failures)
-        raise PipelineFailed(f"{len(report.failures)} item(s) failed or were skipped: {names}")
+        raise PipelineFailed(f"{counted(len(report.failures), 'item')} failed or "
+                             f"{'was' if len(report.failures) == 1 else 'were'} skipped: {names}")
     if strict and summary is not None and not all_passed(summary):
         raise SystemExit(1)
 
@@ -177,10 +203,9 @@ def status(pipeline, out_dir, report_file, as_json):
       momsafe status --out-dir out/other
       momsafe status pipelines/lindex_velocity_sweep.toml --json
     """
-    import json
 
     from momsafe_cli.pipeline import runner
 
     spec = _load(pipeline, report_file)
     report = runner.status(spec, _out_dir(spec, out_dir))
-    click.echo(json.dumps(report.to_dict(), indent=1) if as_json else _status_table(report))
+    _print_status(report, as_json)

@@ -4,19 +4,15 @@ from __future__ import annotations
 
 import click
 
-from momsafe_cli.cli.options import common_options, contact_option
-
-
-def _parse_l_index(text):
-    from momsafe_cli.errors import ConfigError
-
-    try:
-        vals = [float(v) for v in text.split(",")]
-    except ValueError:
-        raise ConfigError(f"--l-index must be LX,LY or one number [N*s], got {text!r}") from None
-    if len(vals) not in (1, 2):
-        raise ConfigError(f"--l-index must be LX,LY or one number [N*s], got {text!r}")
-    return vals
+from momsafe_cli.cli.options import (
+    STRATEGY_CASES,
+    body_region_option,
+    common_options,
+    contact_option,
+    l_index_option,
+    say,
+    scenario_option,
+)
 
 
 def _parse_pair(text, option, units):
@@ -37,6 +33,8 @@ def _outcome_line(s) -> str:
     line = f"  outcome: {s['outcome']}"
     if s["outcome"] == "diverged":
         line += f" at {s['end_s']:.4f} s ({s['outcome_reason']})"
+    elif s["outcome_reason"]:
+        line += f" ({s['outcome_reason']})"
     line += (f"; momentum criterion {'met' if s['criterion_met'] else 'NOT met'}"
              f" (peak delivered {f(s['peak_contact_momentum_Ns'])} N*s), force criterion "
              f"{'met' if s['force_criterion_met'] else 'NOT met'} (limit "
@@ -102,28 +100,28 @@ def _list_scenarios(as_json: bool) -> None:
 
 @click.command()
 @common_options
-@click.option("--scenario", default="paper-clamp", show_default=True,
-              help="Scenario name (see --list-scenarios).")
+@scenario_option("Scenario name (see --list-scenarios).")
 @click.option("--list-scenarios", is_flag=True,
               help="List the scenarios with a one-line description and exit.")
 @click.option("--tissue", "tissue_spec", default="table1", show_default=True,
               help="Tissue: 'table1' (paper Table I) or a fit.json from `momsafe fit`.")
-@click.option("--strategy", type=click.Choice(["adjust", "none", "safe-stop", "bounded"]),
-              default="adjust", show_default=True,
-              help="Safety strategy (bounded: bounds the delivered momentum, docs/model.md §9).")
+@click.option("--strategy", type=click.Choice(STRATEGY_CASES), default="adjust",
+              show_default=True,
+              help="Safety strategy, named as in map and the pipeline file's cases "
+                   "(no-compensator: none with the compensator off; bounded: bounds the "
+                   "delivered momentum, docs/model.md §9).")
 @click.option("--observer", type=click.Choice(["paper", "residual"]), default=None,
               help="Contact observer: the paper's (eqs. 13-15) or the generalized-momentum "
                    "residual (docs/model.md §9.1) [default: paper; residual for bounded].")
 @click.option("--no-compensator", is_flag=True,
-              help="Switch off the external-momentum compensator (p_ref = M̄ v_ref).")
-@click.option("--l-index", "l_index", default=None,
-              help="Momentum limit LX,LY [N*s] (one number: both axes) [default: 10,10].")
+              help="Switch off the external-momentum compensator (p_ref = M̄ v_ref); "
+                   "--strategy no-compensator is --strategy none with it.")
+@l_index_option("Momentum limit LX,LY [N*s] (one number: both axes) [default: 10,10].")
 @click.option("--energy", type=float, default=None,
               help="Derive L_index = 2E/v_c from an energy limit [J] instead.")
-@click.option("--body-region", "region", default=None,
-              help="ISO/TS 15066 body region: the environment's spring constant, mass and "
-                   "force limit, and (without --l-index/--energy) L_index = 2E/v_c "
-                   "[default environment: upper_arm_elbow].")
+@body_region_option("ISO/TS 15066 body region: the environment's spring constant, mass and "
+                    "force limit, and (without --l-index/--energy) L_index = 2E/v_c "
+                    "[default environment: upper_arm_elbow].")
 @click.option("--tissue-scale", type=float, default=1.0, show_default=True,
               help="Multiply the environment's stiffness (tissue γ1..γ3, spring or rigid k).")
 @contact_option("Contact type for --body-region.")
@@ -172,7 +170,7 @@ def simulate(scenario, list_scenarios, tissue_spec, strategy, observer, no_compe
     \b
     Examples:
       momsafe simulate --json
-      momsafe simulate --strategy none --no-compensator -o out/none-nocomp.h5
+      momsafe simulate --strategy no-compensator -o out/none-nocomp.h5
       momsafe simulate --tissue out/fits/S01/fit.json --strategy safe-stop --json
       momsafe simulate --body-region upper_arm_elbow --contact transient --velocity 0.2
       momsafe simulate --check-step --json
@@ -205,9 +203,9 @@ def simulate(scenario, list_scenarios, tissue_spec, strategy, observer, no_compe
     if l_index is not None and energy is not None:
         raise ConfigError("give exactly one of --l-index or --energy (or neither)")
     if l_index is None and energy is None and region is None:
-        l_index = "10"  # the paper's L_index = [10, 10] N*s
+        l_index = (10.0,)  # the paper's L_index = [10, 10] N*s
     # A given L_index or energy is the criterion; the region then only sets the environment.
-    inputs = criterion_inputs(l_index=_parse_l_index(l_index) if l_index is not None else None,
+    inputs = criterion_inputs(l_index=l_index,
                               energy=energy,
                               body_region=region if l_index is None and energy is None else None,
                               contact=contact, velocity=velocity)
@@ -216,8 +214,12 @@ def simulate(scenario, list_scenarios, tissue_spec, strategy, observer, no_compe
                         friction=_parse_pair(friction, "--friction", "N*m, N*m*s/rad")
                         if friction else (0.0, 0.0),
                         model_error=model_error, delay=delay, seed=seed)
+    from momsafe_cli.sim.config import CASES
+
+    strategy, compensator = CASES[strategy]
     cfg = sim_config(criterion=criterion_record(inputs), tissue=tissue_spec, scenario=scenario,
-                     strategy=strategy, compensator=not no_compensator, velocity=velocity,
+                     strategy=strategy, compensator=compensator and not no_compensator,
+                     velocity=velocity,
                      duration=duration, dt=dt, record_dt=record_dt, tissue_scale=tissue_scale,
                      body_region=region, nonideal=nonideal)
     if observer is not None:
@@ -236,10 +238,10 @@ def simulate(scenario, list_scenarios, tissue_spec, strategy, observer, no_compe
             record["step_halving"] = res.diagnostics.get("step_halving")
         click.echo(json.dumps(record, indent=2))
     else:
-        click.echo(_text(res.summary, res.diagnostics))
+        say(_text(res.summary, res.diagnostics))
         if out:
-            click.echo(f"  run written to {out}")
+            say(f"  run written to {out}")
         if plot:
-            click.echo(f"  plot written to {plot}")
+            say(f"  plot written to {plot}")
     if strict and res.summary["outcome"] == "diverged":
         raise SystemExit(1)

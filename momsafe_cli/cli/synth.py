@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import click
 
-from momsafe_cli.cli.options import common_options, renamed
+from momsafe_cli.cli.options import common_options, renamed, say
+from momsafe_cli.wording import counted
 
 
 @click.command()
@@ -56,4 +57,5 @@ def synth(out_dir, n_subjects, seed, n_trials, rate_hz, hold_s, as_json):
         click.echo(json.dumps({"out": str(out), "subjects": [f.name for f in folders],
                                "seed": seed, "trials_per_subject": n_trials}))
     else:
-        click.echo(f"wrote {len(folders)} synthetic subjects x {n_trials} trials to {out}")
+        say(f"wrote {counted(len(folders), 'synthetic subject')} x "
+            f"{counted(n_trials, 'trial')} to {out}")

@@ -17,6 +17,7 @@ from momsafe_cli.atomic import atomic_path
 from momsafe_cli.maps.axes import Axis
 from momsafe_cli.maps.grid import MapSpec
 from momsafe_cli.units import unit
+from momsafe_cli.wording import counted
 
 #: Every outcome of a run (``sim.closed_loop.OUTCOMES``) and a failed cell, in legend order.
 OUTCOME_COLOURS = {"escaped": "#1a9850", "moving": "#a6d96a", "pinned": "#fee08b",
@@ -270,18 +271,19 @@ def summary_page(spec: MapSpec, frame: pd.DataFrame, size=PAGE, margin: float = 
     fig = Figure(figsize=size)
     ax = fig.add_axes((0.06, 0.06 + margin, 0.88, 0.86 - 2 * margin))
     ax.axis("off")
-    lines = [f"Robustness map — scenario {spec.scenario}, {spec.n_cells:,} cells × "
-             f"{len(spec.strategies)} strategies", ""]
+    lines = [f"Robustness map — scenario {spec.scenario}, {counted(spec.n_cells, 'cell')} × "
+             f"{counted(len(spec.strategies), 'strategy')}", ""]
     for a in spec.axes:
         vals = ", ".join(_value(a, i) for i in range(len(a.values)))
         width = 70 if size[0] < size[1] else 110
-        lines.append(f"axis {a.label}: {len(a.values)} values{' (log)' if a.log else ''}:")
+        lines.append(f"axis {a.label}: {counted(len(a.values), 'value')}"
+                     f"{' (log)' if a.log else ''}:")
         lines.append(f"    {vals[:width]}{'…' if len(vals) > width else ''}")
     lines.append("L_index: " + (f"{spec.l_index:g} N·s" if spec.l_index else
                                 f"from the body region ({spec.contact}), 2E/v_c"))
     lines += ["", "A cell is safe when the delivered momentum is within", "L_index on every "
               "axis and in norm, the peak force within", "the region's limit, and the human is "
-              "neither left clamped", "nor the loop diverged.", ""]
+              "neither left clamped", "or pinned nor the loop diverged.", ""]
     for s in spec.strategies:
         part = frame[frame["strategy"] == s]
         counts = part["outcome"].value_counts()

@@ -28,7 +28,7 @@ from collections import OrderedDict
 
 import numpy as np
 
-from momsafe_cli.sim.closed_loop import summary_of
+from momsafe_cli.sim.closed_loop import announce_compile, summary_of
 from momsafe_cli.sim.config import SimConfig
 from momsafe_cli.sim.kernel import (
     CONTACT_PHASE_SLOTS,
@@ -68,6 +68,7 @@ def run_prefix(config: SimConfig, own_l_index: bool = False) -> np.ndarray | Non
     the first environment force and return the snapshot there (read-only), or None when there
     is nothing to share: the start pose already penetrates, or the run ends (diverges) before
     any contact."""
+    announce_compile()
     n = config.n_steps
     P = config.packed()
     if not own_l_index:

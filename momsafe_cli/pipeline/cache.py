@@ -98,7 +98,14 @@ def _source_change(old: dict, new: dict) -> str | None:
     return None
 
 
-def _diff(old: dict, new: dict, what: str) -> str | None:
+def _is_hash(value) -> bool:
+    return isinstance(value, str) and len(value) == 64 and all(c in "0123456789abcdef"
+                                                               for c in value)
+
+
+def _diff(old: dict, new: dict, what: str, names: dict | None = None) -> str | None:
+    """Why ``old`` and ``new`` differ; an option by ``names[option]`` (the pipeline file's key
+    it comes from) where given, and without its values when they are hashes."""
     if what == "input":
         moved = _source_change(old, new)
         if moved:
@@ -106,14 +113,15 @@ def _diff(old: dict, new: dict, what: str) -> str | None:
     for name in sorted(set(old) | set(new)):
         if name.startswith("code:") and old.get(name) != new.get(name):
             return f"momsafe's {name[5:]} code changed"
+        said = (names or {}).get(name, name)
         if name not in old:
-            return f"new {what} {name}"
+            return f"new {what} {said}"
         if name not in new:
-            return f"{what} {name} removed"
+            return f"{what} {said} removed"
         if old[name] != new[name]:
-            if what == "option":
-                return f"option {name} changed ({old[name]!r} -> {new[name]!r})"
-            return f"{what} {name} changed"
+            if what == "option" and not (_is_hash(old[name]) and _is_hash(new[name])):
+                return f"option {said} changed ({old[name]!r} -> {new[name]!r})"
+            return f"{what} {said} changed"
     return None
 
 
@@ -143,14 +151,16 @@ class Cache:
         return stamp if isinstance(stamp, dict) else None
 
     def decide(self, stage: str, item: str, inputs: dict, options: dict, outputs,
-               force: bool = False) -> Decision:
-        """Decide whether ``stage/item`` must run; ``outputs`` are the files it writes."""
-        found = self._compare(stage, item, inputs, options, outputs)
+               force: bool = False, names: dict | None = None) -> Decision:
+        """Decide whether ``stage/item`` must run; ``outputs`` are the files it writes;
+        ``names``: option -> how the reason names it (the pipeline file's key)."""
+        found = self._compare(stage, item, inputs, options, outputs, names)
         if force:
             return Decision(True, "forced (--force)", found.key, found.stale)
         return found
 
-    def _compare(self, stage: str, item: str, inputs: dict, options: dict, outputs) -> Decision:
+    def _compare(self, stage: str, item: str, inputs: dict, options: dict, outputs,
+                 names: dict | None = None) -> Decision:
         key = make_key(inputs, options)
         stamp = self.read(stage, item)
         if stamp is None:
@@ -159,7 +169,7 @@ class Cache:
             return Decision(True, f"momsafe version changed ({stamp.get('version')} -> "
                                   f"{__version__})", key, stale=True)
         reason = (_diff(stamp.get("inputs", {}), inputs, "input")
-                  or _diff(stamp.get("options", {}), options, "option"))
+                  or _diff(stamp.get("options", {}), options, "option", names))
         if reason:
             return Decision(True, reason, key, stale=True)
         if stamp.get("key") != key:

@@ -56,7 +56,7 @@ from momsafe_cli.pipeline.cache import SOURCE_INPUT, STAMPS_DIR, Cache, Decision
 from momsafe_cli.pipeline.executor import Executor, pin_numeric_threads
 from momsafe_cli.pipeline.lock import run_lock
 from momsafe_cli.pipeline.sources import fingerprint, reached_modules
-from momsafe_cli.pipeline.spec import PipelineSpec
+from momsafe_cli.pipeline.spec import RENAMED, PipelineSpec
 from momsafe_cli.rawdata import (
     SUBJECT_FILE,
     declared_subject_id,
@@ -75,6 +75,7 @@ from momsafe_cli.stages.map import map_chunk
 from momsafe_cli.stages.map_files import MAP_CSV, MAP_H5, MAP_PDF, write_map
 from momsafe_cli.stages.simulate import simulate_task
 from momsafe_cli.stages.sweep import merge_sweep, sweep_chunk
+from momsafe_cli.wording import counted
 
 log = logging.getLogger(__name__)
 
@@ -85,6 +86,23 @@ SUBJECT_STAGES = ("fit", "simulate", "sweep")
 #: The run folder's own subfolders: only there are the outputs of items that left the study
 #: removed (:func:`departed`).
 OWN_FOLDERS = (layout.FITS_DIR, layout.SIMS_DIR, layout.SWEEP_DIR, layout.MAP_DIR)
+
+
+#: stage -> {option of its items: the pipeline file's key it comes from}, for the reasons a
+#: status gives (the options keep their internal, unit-suffixed names: the cache keys and
+#: criteria.json do not change).
+OPTION_KEYS = {
+    "fit": {k: f"[fit] {k}" for k in ("model", "bootstrap", "seed")},
+    "criteria": {"body_region": "[criteria] body_region", "contact": "[criteria] contact",
+                 **{old: f"[criteria] {new}" for old, new in RENAMED["criteria"].items()}},
+    "simulate": {"case": "[simulate] cases", "step_halving": "step halving",
+                 **{k: f"[simulate] {k}" for k in ("scenario", "tissue", "tissue_scale", "dt_s")}},
+    "sweep": {"points": "[sweep] points of the chunk", "case": "case",
+              **{k: f"[simulate] {k}" for k in ("scenario", "tissue_scale", "dt_s")}},
+    "map": {"map": "[map]", "strategy": "[map] strategies", "cells": "[map] cells of the chunk"},
+    "map-summary": {"map": "[map]"},
+    "report": {"output": "[report] output", "name": "[pipeline] name"},
+}
 
 
 @dataclass
@@ -401,8 +419,8 @@ def _decide(items: list[Item], cache: Cache, force: bool) -> None:
             it.decision = Decision(True, f"input {what} cannot be read" if what not in keys
                                    else f"input {what} unknown (its input cannot be read)", None)
         else:
-            it.decision = cache.decide(it.stage, it.stamp, it.inputs,
-                                       it.options, it.outputs, force=force)
+            it.decision = cache.decide(it.stage, it.stamp, it.inputs, it.options, it.outputs,
+                                       force=force, names=OPTION_KEYS.get(it.stage))
         keys[it.id] = it.decision.key
         it.status = "would run" if it.decision.run else "up to date"
 
@@ -772,7 +790,7 @@ def _finish(it: Item, outcome, cache: Cache) -> None:
         value, seconds = outcome.value
         it.status, it.value = "ran", value
         if it.stage == "ingest" and value.failures:
-            it.message = f"{len(value.failures)} subject(s) rejected"
+            it.message = f"{counted(len(value.failures), 'subject')} rejected"
             # Not stamped: the rejected subjects are re-read and re-reported next run.
         else:
             cache.record(it.stage, it.stamp, it.inputs, it.options,
@@ -793,7 +811,7 @@ def _wrote(it: Item) -> str:
     if it.stage != "report" or not isinstance(it.value, dict):
         return ""
     o = it.value.get("outputs", {})
-    return (f"; wrote {o.get('pdf')} ({len(it.value.get('pages', []))} pages), "
+    return (f"; wrote {o.get('pdf')} ({counted(len(it.value.get('pages', [])), 'page')}), "
             f"{o.get('summary_json')} and {o.get('summary_csv')}")
 
 
@@ -826,4 +844,5 @@ def _redecide_report(it: Item, by_id: dict, cache: Cache, force: bool) -> None:
     for dep in it.deps:
         it.inputs[dep] = (it.inputs[dep] if by_id[dep].status in ("ran", "reused")
                           else "failed")
-    it.decision = cache.decide(it.stage, it.stamp, it.inputs, it.options, it.outputs, force=force)
+    it.decision = cache.decide(it.stage, it.stamp, it.inputs, it.options, it.outputs, force=force,
+                               names=OPTION_KEYS.get(it.stage))

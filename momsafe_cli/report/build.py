@@ -584,9 +584,8 @@ def _appendix_blocks(data, summary) -> list:
     cmds = [(f"momsafe run {pipeline_file}" if pipeline_file else
              "momsafe run pipelines/NAME.toml", "the whole run (from the repository root)"),
             ("momsafe ingest RAW -o RUN_DIR/store.h5", "or the stages one by one:"),
-            ("momsafe fit RUN_DIR/store.h5 -o RUN_DIR/fits", ""),
-            (criteria_cmd or "(no criteria stage)", "" if criteria_cmd else
-             f"L_index given directly: {crit.get('L_index_Ns')} N·s"),
+            ("momsafe fit RUN_DIR/store.h5 --out-dir RUN_DIR/fits", ""),
+            (criteria_cmd, ""),
             (("momsafe simulate --tissue RUN_DIR/fits/<subject>/fit.json --strategy <s> "
               f"[--no-compensator] {simulate_flags(sim, crit)} "
               "-o RUN_DIR/sims/<subject>/<case>.h5"), "every case (Cases above)"),

@@ -169,7 +169,7 @@ def _not_ingested_hint(run_dir: Path, sid: str, trees, fit: bool = False) -> str
     tree = next((t for t in map(_raw_tree, trees) if t is not None and _holds(t, sid)), None)
     store = store_path(run_dir)
     own = [str(p) for p in (run_dir / FITS_DIR / sid, run_dir / SIMS_DIR / sid) if p.exists()]
-    then = f" then `momsafe fit {store} -o {run_dir / FITS_DIR}`" if fit else ""
+    then = f" then `momsafe fit {store} --out-dir {run_dir / FITS_DIR}`" if fit else ""
     where = "" if tree is not None else f" (RAW: a raw tree holding {sid}'s folder and theirs)"
     return (f"if {sid} is not part of this study, remove {' and '.join(own)}; if it is, ingest "
             f"it with the others: `momsafe ingest {tree or 'RAW'} -o {store}`{where}{then}")
@@ -213,7 +213,7 @@ def _read_fits(run_dir: Path, stored: dict, source: str = "", excluded=frozenset
     root = run_dir / FITS_DIR
     dirs = sorted(d for d in root.iterdir()
                   if d.is_dir() and d.name not in excluded) if root.is_dir() else []
-    hint = f"`momsafe fit {store_path(run_dir)} -o {root}`"
+    hint = f"`momsafe fit {store_path(run_dir)} --out-dir {root}`"
     if not dirs and excluded:
         raise StageMissingError(f"no subject could be fitted and simulated (failed: "
                                 f"{', '.join(sorted(excluded))}; see failures.json)",
@@ -339,11 +339,14 @@ def criterion_flags(crit: dict) -> str:
     return "--l-index " + ",".join(f"{x:g}" for x in li)
 
 
-def criteria_command(crit: dict, out: str) -> str | None:
-    """The ``momsafe criteria`` command that wrote ``crit`` (None: L_index was given directly,
-    there is no criteria stage to repeat)."""
+def criteria_command(crit: dict, out: str) -> str:
+    """The ``momsafe criteria`` command that wrote ``crit`` (an L_index given directly too:
+    ``criteria --l-index`` records it with its v_c)."""
     flags = criterion_flags(crit)
-    return None if flags.startswith("--l-index") else f"momsafe criteria {flags} -o {out}"
+    if flags.startswith("--l-index"):
+        v = (crit.get("inputs") or {}).get("velocity_m_s", crit.get("v_c_m_s"))
+        flags += "" if v is None else f" --velocity {v:g}"
+    return f"momsafe criteria {flags} -o {out}"
 
 
 @functools.cache
@@ -506,7 +509,7 @@ def collect(run_dir) -> ReportData:
                     path=sims_root / sid)
         if extra:
             raise StageMissingError(f"simulations of {', '.join(extra)} but no fit; run "
-                                    f"`momsafe fit {store_path(run_dir)} -o "
+                                    f"`momsafe fit {store_path(run_dir)} --out-dir "
                                     f"{run_dir / FITS_DIR}`", path=sims_root)
     runs = _read_runs(run_dir, subjects, crit)
     pipeline = None

@@ -25,6 +25,7 @@ import numpy as np
 from momsafe_cli.report.analysis import decimate
 from momsafe_cli.report.checks import CHECKS, ESCAPE_FORCE_N, OP_SYMBOLS, RATIONALE, fmt
 from momsafe_cli.units import unit
+from momsafe_cli.wording import counted
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -359,7 +360,7 @@ def verdict_page(checks: list, subjects: list, counts: dict, part: str = "",
     else:
         msg = f"All {counts['n_checks']} checks passed."
     if counts.get("pipeline_failures"):
-        msg += f" {counts['pipeline_failures']} pipeline item(s) FAILED (listed below)."
+        msg += f" {counted(counts['pipeline_failures'], 'pipeline item')} FAILED (listed below)."
     fig.text(LEFT, 0.915, msg, size=10, weight="bold", color=colour)
     by = {(c["subject"], c["id"]): c for c in checks}
     ids = [cid for cid in CHECKS if any((s, cid) in by for s in subjects)]
@@ -1117,9 +1118,9 @@ def scenario_page(scenario: dict, rows: list) -> Figure:
               "met" if r["criterion_met"] else "NOT met",
               "met" if r["force_criterion_met"] else "NOT met"] for r in rows]
     y = table(fig, LEFT, y - 0.02, RIGHT - LEFT, header, cells, fontsize=7)
-    caption(fig, y - 0.01, "Outcome (docs/model.md §5.6): escaped (the arm at rest and the "
-            "contact ended, or within 1 mm of the surface), pinned (at rest under 0.5 N but "
-            "still inside), clamped (≥ 0.5 N), diverged (the loop stopped: non-finite "
+    caption(fig, y - 0.01, "Outcome (docs/model.md §5.6): escaped (the arm at rest, the "
+            "contact ended or the arm withdrawn half-way), pinned (at rest under 0.5 N, still "
+            "held), clamped (≥ 0.5 N), diverged (the loop stopped: non-finite "
             "state, joint speed, setpoint outside the workspace, elbow flip) or moving. A "
             "diverged run's figures are those up to the time it stopped.")
     return fig

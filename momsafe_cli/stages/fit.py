@@ -20,6 +20,7 @@ from momsafe_cli.rawdata import is_store, subject_dirs
 from momsafe_cli.stages.common import StageReport, read_subjects
 from momsafe_cli.store import read_store
 from momsafe_cli.tissue.fit import MODELS, fit_subject
+from momsafe_cli.wording import counted
 
 #: Default fits directory for a raw source (a store's fits go next to it: <dir>/fits).
 DEFAULT_FITS = Path("out") / FITS_DIR
@@ -89,9 +90,10 @@ def fit(source, out_dir=None, *, subject: str | None = None, model: str = "ode",
     else:
         subjects, failures = read_subjects(subject_dirs(source))
     report = StageReport(failures=list(failures))
-    log.info("read %d subject(s) from %s%s; fitting model %s with %s", len(subjects), source,
+    log.info("read %s from %s%s; fitting model %s with %s", counted(len(subjects), "subject"),
+             source,
              f" ({len(failures)} unreadable)" if failures else "", model,
-             f"{n_bootstrap} bootstrap refits ({bootstrap_method})" if n_bootstrap
+             f"{counted(n_bootstrap, 'bootstrap refit')} ({bootstrap_method})" if n_bootstrap
              else "ESS-corrected Jacobian CIs")
     iterable = progress(subjects) if progress is not None else subjects
     for s in iterable:
@@ -110,8 +112,9 @@ def fit(source, out_dir=None, *, subject: str | None = None, model: str = "ode",
         if write:
             write_text_atomic(target, res.to_json())
             report.written.append(target)
-        log.info("fitted %s (%d trials): R^2 %.5f, RMSE %.4g N, %d warning(s) in %.2f s%s",
-                 s.subject_id, res.n_trials, res.r2, res.rmse_N, len(res.warnings),
+        log.info("fitted %s (%s): R^2 %.5f, RMSE %.4g N, %s in %.2f s%s",
+                 s.subject_id, counted(res.n_trials, "trial"), res.r2, res.rmse_N,
+                 counted(len(res.warnings), "warning"),
                  time.perf_counter() - started, f"; wrote {target}" if write else "")
     report.status = "written" if write else "fitted"
     return report

@@ -11,6 +11,7 @@ from momsafe_cli.errors import InputError
 from momsafe_cli.rawdata import is_store, subject_dirs
 from momsafe_cli.stages.common import StageReport, read_subjects
 from momsafe_cli.store import write_store
+from momsafe_cli.wording import counted
 
 #: Default store when ``ingest`` gets no output.
 DEFAULT_STORE = Path("out") / "store.h5"
@@ -52,8 +53,8 @@ def ingest(raw, out=None, *, check: bool = False, overwrite: bool = False) -> St
         dirs, root = subject_dirs(raw), Path(raw)
     started = time.perf_counter()
     subjects, failures = read_subjects(dirs)
-    log.info("read %d subject(s), %d trial(s) from %s%s in %.2f s", len(subjects),
-             sum(len(s.trials) for s in subjects), root,
+    log.info("read %s, %s from %s%s in %.2f s", counted(len(subjects), "subject"),
+             counted(sum(len(s.trials) for s in subjects), "trial"), root,
              f" ({len(failures)} rejected)" if failures else "", time.perf_counter() - started)
     report = StageReport(subjects=subjects, failures=failures)
     if check:

@@ -14,6 +14,7 @@ import time
 from momsafe_cli.atomic import write_text_atomic
 from momsafe_cli.jsonsafe import json_ready
 from momsafe_cli.maps.grid import MapSpec, run_cells
+from momsafe_cli.wording import counted
 
 log = logging.getLogger(__name__)
 
@@ -31,7 +32,7 @@ def map_chunk(spec: dict, strategy: str, cells: list[dict], out_json: str | None
     rows = json_ready(run_cells(MapSpec.from_dict(spec), strategy, cells, snapshot))
     if out_json is not None:
         write_text_atomic(out_json, json.dumps(rows))
-    log.info("map: %d cells of %s in %.2f s", len(cells), strategy,
+    log.info("map: %s of %s in %.2f s", counted(len(cells), "cell"), strategy,
              time.perf_counter() - started)
     return rows
 

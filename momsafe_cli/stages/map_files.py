@@ -13,6 +13,7 @@ from momsafe_cli.atomic import guard_not_raw
 from momsafe_cli.maps.grid import MapSpec, failed_row
 from momsafe_cli.maps.output import map_frame, write_csv, write_h5
 from momsafe_cli.stages.map import CHUNK, chunks, map_chunk
+from momsafe_cli.wording import counted
 
 log = logging.getLogger(__name__)
 
@@ -41,7 +42,7 @@ def write_map(spec: dict, rows_or_files: list, out_dir) -> dict:
 
     pages = write_pdf(spec_obj, frame, out / MAP_PDF)
     failed = int((frame["outcome"] == "failed").sum())
-    log.info("map: wrote %s, %s and %s (%d pages)", MAP_CSV, MAP_H5, MAP_PDF, pages)
+    log.info("map: wrote %s, %s and %s (%s)", MAP_CSV, MAP_H5, MAP_PDF, counted(pages, "page"))
     return {"cells": spec_obj.n_cells, "strategies": list(spec_obj.strategies),
             "safe_share": safe_shares(frame), "failed_cells": failed, "pages": pages,
             "outcomes": {s: part["outcome"].value_counts().to_dict()

@@ -15,6 +15,7 @@ from momsafe_cli.sim.closed_loop import simulate_batch
 from momsafe_cli.sim.result import json_ready
 from momsafe_cli.stages.criteria import read_criteria
 from momsafe_cli.stages.simulate import sim_config
+from momsafe_cli.wording import counted
 
 log = logging.getLogger(__name__)
 
@@ -38,9 +39,9 @@ def sweep_chunk(tissue, criteria_file: str, case: str, scenario: str, dt, points
         out.append(row)
     write_text_atomic(out_json, json.dumps(json_ready(out), sort_keys=True))
     failed = sum(1 for r in out if not r.get("success", True))
-    log.info("ran %d point(s) of case %s, tissue %s, %d diverged, in %.2f s; wrote %s",
-             len(out), case, tissue or "table1", failed, time.perf_counter() - started,
-             out_json)
+    log.info("ran %s of case %s, tissue %s, %d diverged, in %.2f s; wrote %s",
+             counted(len(out), "point"), case, tissue or "table1", failed,
+             time.perf_counter() - started, out_json)
     return {"points": len(out), "failed": failed}
 
 
@@ -57,6 +58,6 @@ def merge_sweep(chunks: list, out_csv: str) -> dict:
     frame = pd.DataFrame(rows)
     with atomic_path(out_csv) as tmp:
         frame.to_csv(tmp, index=False, float_format="%.6g")
-    log.info("merged %d chunk(s), %d row(s) in %.2f s; wrote %s", len(chunks),
-             len(frame), time.perf_counter() - started, out_csv)
+    log.info("merged %s, %s in %.2f s; wrote %s", counted(len(chunks), "chunk"),
+             counted(len(frame), "row"), time.perf_counter() - started, out_csv)
     return {"rows": len(frame)}
