@@ -493,7 +493,8 @@ def test_simulate_takes_the_strategy_cases_of_map_and_the_pipeline_file():
                              "--duration", "12", "--json").stdout)
     assert case == flag and case["strategy"] == "none" and case["compensator"] is False
     bad = invoke("map", "--strategy", "nocomp", "--vary", "velocity=0.1,0.2")
-    assert bad.exit_code == 2 and "'no-compensator'" in bad.output  # click lists the choices
+    assert bad.exit_code == 2 and bad.output.count("\n") == 1
+    assert "unknown strategy 'nocomp'; valid: adjust, none, no-compensator" in bad.output
 
 
 @pytest.mark.parametrize("command", ["simulate", "map", "criteria"])
@@ -620,8 +621,9 @@ def test_completion_offers_regions_scenarios_strategies_and_axes():
     scenarios = _complete("momsafe simulate --scenario ", 3)
     assert [s.split(",")[1] for s in scenarios] == list(SCENARIOS)
     assert _complete("momsafe map --scenario link", 3) == ["plain,link-clamp"]
-    assert _complete("momsafe simulate --strategy no", 3) == ["plain,none",
-                                                              "plain,no-compensator"]
+    for command in ("simulate", "map"):
+        assert _complete(f"momsafe {command} --strategy no", 3) == ["plain,none",
+                                                                    "plain,no-compensator"]
     assert _complete("momsafe map --vary ", 3) == [f"plain,{a}=" for a in AXES]
     assert _complete("momsafe map --vary body_region=ch", 3) == ["plain,body_region=chest"]
 

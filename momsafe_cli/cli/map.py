@@ -5,9 +5,9 @@ from __future__ import annotations
 import click
 
 from momsafe_cli.cli.options import (
-    STRATEGY_CASES,
     body_region_option,
     common_options,
+    complete_strategies,
     contact_option,
     l_index_option,
     out_dir_option,
@@ -22,7 +22,8 @@ from momsafe_cli.wording import counted
 @click.command(name="map")
 @common_options
 @scenario_option("Scenario (momsafe simulate --list-scenarios).")
-@click.option("--strategy", "strategies", multiple=True, type=click.Choice(STRATEGY_CASES),
+@click.option("--strategy", "strategies", multiple=True, metavar="CASE",
+              shell_complete=complete_strategies,
               help="Strategy case, repeatable, named as in simulate and the pipeline file's "
                    "cases [default: adjust].")
 @vary_option("An axis, repeatable (1 to 3): NAME=START:STOP:NUM[:log] or NAME=V1,V2,... "

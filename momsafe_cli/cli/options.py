@@ -196,6 +196,11 @@ def l_index_option(help: str):
     return click.option("--l-index", "l_index", type=LIndex(), default=None, help=help)
 
 
+def complete_strategies(ctx, param, incomplete):
+    """The strategy cases (for an option that validates them itself, with a one-line error)."""
+    return [c for c in STRATEGY_CASES if c.startswith(incomplete)]
+
+
 def _complete_regions(ctx, param, incomplete):
     from momsafe_cli.criteria import ISO_TS_15066_BODY_MODEL
 
