@@ -136,7 +136,10 @@ def _strategy_entry(sid, case, run) -> dict:
             "peak_force_N": s.get("peak_force_N"),
             "peak_contact_momentum_Ns": s.get("peak_contact_momentum_Ns"),
             "peak_estimated_momentum_Ns": s.get("peak_estimated_momentum_Ns"),
-            "final_force_N": ff, "escaped": ff is not None and ff < ESCAPE_FORCE_N,
+            "final_force_N": ff,
+            # the run's outcome (docs/model.md §5.6); run files without one: the force alone
+            "escaped": (s["outcome"] == "escaped" if "outcome" in s
+                        else ff is not None and ff < ESCAPE_FORCE_N),
             "adjust_engaged_s": s.get("adjust_engaged_s"), "safe_stop_s": d.get("safe_stop_s"),
             "engaged_s": s.get("engaged_s"),
             "first_contact_s": d.get("first_contact_s"),
@@ -581,9 +584,8 @@ def _appendix_blocks(data, summary) -> list:
     cmds = [(f"momsafe run {pipeline_file}" if pipeline_file else
              "momsafe run pipelines/NAME.toml", "the whole run (from the repository root)"),
             ("momsafe ingest RAW -o RUN_DIR/store.h5", "or the stages one by one:"),
-            ("momsafe fit RUN_DIR/store.h5 -o RUN_DIR/fits", ""),
-            (criteria_cmd or "(no criteria stage)", "" if criteria_cmd else
-             f"L_index given directly: {crit.get('L_index_Ns')} N·s"),
+            ("momsafe fit RUN_DIR/store.h5 --out-dir RUN_DIR/fits", ""),
+            (criteria_cmd, ""),
             (("momsafe simulate --tissue RUN_DIR/fits/<subject>/fit.json --strategy <s> "
               f"[--no-compensator] {simulate_flags(sim, crit)} "
               "-o RUN_DIR/sims/<subject>/<case>.h5"), "every case (Cases above)"),
