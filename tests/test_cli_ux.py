@@ -626,6 +626,10 @@ def test_completion_offers_regions_scenarios_strategies_and_axes():
                                                                     "plain,no-compensator"]
     assert _complete("momsafe map --vary ", 3) == [f"plain,{a}=" for a in AXES]
     assert _complete("momsafe map --vary body_region=ch", 3) == ["plain,body_region=chest"]
+    from momsafe_cli.robot.registry import ROBOTS
+
+    assert [r.split(",")[1] for r in _complete("momsafe robots ", 2)] == list(ROBOTS)
+    assert sorted(_complete("momsafe robots pa", 2)) == ["plain,panda", "plain,paper-2r"]
 
 
 # ------------------------------------------------------------ the first run is not silent

@@ -216,6 +216,16 @@ def _complete_scenarios(ctx, param, incomplete):
             if n.startswith(incomplete)]
 
 
+def complete_robots(ctx, param, incomplete):
+    """The shipped robots' names, each with its source (a URDF path completes as a file)."""
+    from click.shell_completion import CompletionItem
+
+    from momsafe_cli.robot.registry import ROBOTS
+
+    return [CompletionItem(n, help=e.source) for n, e in ROBOTS.items()
+            if n.startswith(incomplete)]
+
+
 def _complete_axes(ctx, param, incomplete):
     """``--vary``: the axis names as ``NAME=``, and after ``body_region=`` the regions."""
     from momsafe_cli.criteria import ISO_TS_15066_BODY_MODEL

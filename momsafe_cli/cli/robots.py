@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import click
 
-from momsafe_cli.cli.options import common_options
+from momsafe_cli.cli.options import common_options, complete_robots
 
 
 @click.command()
 @common_options
-@click.argument("robot", required=False, metavar="[NAME|PATH.urdf]")
+@click.argument("robot", required=False, metavar="[NAME|PATH.urdf]",
+                shell_complete=complete_robots)
 @click.option("--tool-link", default=None, metavar="LINK",
               help="The tool link (the point the controller moves) of the robot described; "
                    "default the robot's, or the end of a file's chain.")
