@@ -26,8 +26,8 @@ from momsafe_cli.sim.environment import (
     TISSUE,
     linear_damping,
 )
-from momsafe_cli.sim.kernel import OBSERVER_CODES, P_NAMES, STRATEGY_CODES
 from momsafe_cli.sim.scenario import ScenarioConfig, paper_clamp
+from momsafe_cli.sim.slots import OBSERVER_CODES, P_NAMES, STRATEGY_CODES
 from momsafe_cli.tissue.model import (
     DEFAULT_EXPONENTS,
     PARAM_NAMES,
@@ -353,7 +353,7 @@ class SimConfig:
                    bounded=BoundedParams.from_dict(d.get("bounded")))
 
     def packed(self) -> np.ndarray:
-        """The packed parameter vector of the compiled core, in ``kernel.P_NAMES`` order."""
+        """The packed parameter vector of the compiled core, in ``slots.P_NAMES`` order."""
         g = self.gains
         sc = self.scenario
         values = dict(zip(ARM_FIELDS, self.arm.as_array()))

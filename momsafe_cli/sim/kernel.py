@@ -67,7 +67,6 @@ from momsafe_cli.control.residual import (
     torque_filter_rate,
 )
 from momsafe_cli.robot.arm import (
-    ARM_FIELDS,
     N_ARM,
     arm_constants,
     dkinetic_dtheta_sc,
@@ -84,195 +83,161 @@ from momsafe_cli.robot.arm import (
 from momsafe_cli.sim.contact import PLANE, arm_circle_contact, plane_penetration
 from momsafe_cli.sim.environment import environment_force
 from momsafe_cli.sim.scenario import desired_from
+from momsafe_cli.sim.slots import (  # noqa: F401  (the layouts, re-exported by name)
+    OBSERVER_CODES,
+    P_INDEX,
+    P_NAMES,
+    S_INDEX,
+    S_NAMES,
+    SIGNAL_COLS,
+    SIGNALS,
+    STATE_BOOLS,
+    STATE_FLOATS,
+    STATE_INTS,
+    STATE_NAMES,
+    STRATEGY_CODES,
+    X_INDEX,
+    check_constants,
+)
 from momsafe_cli.tissue.model import PARAM_NAMES as TISSUE_FIELDS
 
-#: Layout of the packed parameter vector: the arm (:data:`ARM_FIELDS`, first, so the arm's
-#: functions get a slice), the gains, the limits, the tissue, the scenario and the strategy,
-#: then the controller's model of the arm (``ctrl_*``: the plant's unless ``--model-error``),
-#: the contact geometry, the environment, the human side, the non-idealities, the bounds
-#: of divergence, the observer (the paper's or the residual one, docs/model.md §9.1) and the
-#: ``bounded`` strategy's parameters (§9.4).
-P_NAMES = ARM_FIELDS + (
-    "kp_x", "kp_y", "kd_x", "kd_y", "k1_x", "k1_y", "k2_x", "k2_y", "gc", "alpha",
-    "L_index_x", "L_index_y") + tuple(f"tissue_{n}" for n in TISSUE_FIELDS) + (
-    "n1", "n2", "n3",
-    "surface_x", "strategy", "compensator", "safe_stop_force", "safe_stop_armed_from",
-    "free_motion_end", "theta1_0", "theta2_0") + tuple(f"ctrl_{n}" for n in ARM_FIELDS) + (
-    "ctrl_exact", "geometry", "surface_y", "normal_x", "normal_y", "limb_cx", "limb_cy",
-    "limb_r", "environment", "env_k", "env_c", "human_free", "human_mass",
-    "encoder_resolution", "friction_coulomb", "friction_viscous", "delay", "max_joint_speed",
-    "reach", "observer", "ko_1", "ko_2", "contact_on", "contact_off", "model_uncertainty",
-    "fit_window", "singular_floor", "reaction_time", "retreat_speed", "retreat_clearance",
-    "retreat_brake_time", "max_retreat")
-P_INDEX = {n: i for i, n in enumerate(P_NAMES)}
-N_P = len(P_NAMES)
-P_ARM = P_INDEX[ARM_FIELDS[0]]
-P_KP_X = P_INDEX["kp_x"]
-P_KP_Y = P_INDEX["kp_y"]
-P_KD_X = P_INDEX["kd_x"]
-P_KD_Y = P_INDEX["kd_y"]
-P_K1_X = P_INDEX["k1_x"]
-P_K1_Y = P_INDEX["k1_y"]
-P_K2_X = P_INDEX["k2_x"]
-P_K2_Y = P_INDEX["k2_y"]
-P_GC = P_INDEX["gc"]
-P_ALPHA = P_INDEX["alpha"]
-P_L_INDEX_X = P_INDEX["L_index_x"]
-P_L_INDEX_Y = P_INDEX["L_index_y"]
-P_TISSUE_GAMMA1 = P_INDEX["tissue_gamma1"]
-P_TISSUE_GAMMA2 = P_INDEX["tissue_gamma2"]
-P_TISSUE_GAMMA3 = P_INDEX["tissue_gamma3"]
-P_TISSUE_C2 = P_INDEX["tissue_c2"]
-P_TISSUE_C3 = P_INDEX["tissue_c3"]
-P_N1 = P_INDEX["n1"]
-P_N2 = P_INDEX["n2"]
-P_N3 = P_INDEX["n3"]
-P_SURFACE_X = P_INDEX["surface_x"]
-P_STRATEGY = P_INDEX["strategy"]
-P_COMPENSATOR = P_INDEX["compensator"]
-P_SAFE_STOP_FORCE = P_INDEX["safe_stop_force"]
-P_SAFE_STOP_ARMED_FROM = P_INDEX["safe_stop_armed_from"]
-P_FREE_MOTION_END = P_INDEX["free_motion_end"]
-P_THETA1_0 = P_INDEX["theta1_0"]
-P_THETA2_0 = P_INDEX["theta2_0"]
-P_CTRL = P_INDEX["ctrl_" + ARM_FIELDS[0]]
-P_CTRL_EXACT = P_INDEX["ctrl_exact"]
-P_GEOMETRY = P_INDEX["geometry"]
-P_SURFACE_Y = P_INDEX["surface_y"]
-P_NORMAL_X = P_INDEX["normal_x"]
-P_NORMAL_Y = P_INDEX["normal_y"]
-P_LIMB_CX = P_INDEX["limb_cx"]
-P_LIMB_CY = P_INDEX["limb_cy"]
-P_LIMB_R = P_INDEX["limb_r"]
-P_ENVIRONMENT = P_INDEX["environment"]
-P_ENV_K = P_INDEX["env_k"]
-P_ENV_C = P_INDEX["env_c"]
-P_HUMAN_FREE = P_INDEX["human_free"]
-P_HUMAN_MASS = P_INDEX["human_mass"]
-P_ENCODER_RESOLUTION = P_INDEX["encoder_resolution"]
-P_FRICTION_COULOMB = P_INDEX["friction_coulomb"]
-P_FRICTION_VISCOUS = P_INDEX["friction_viscous"]
-P_DELAY = P_INDEX["delay"]
-P_MAX_JOINT_SPEED = P_INDEX["max_joint_speed"]
-P_REACH = P_INDEX["reach"]
-P_OBSERVER = P_INDEX["observer"]
-P_KO_1 = P_INDEX["ko_1"]
-P_KO_2 = P_INDEX["ko_2"]
-P_CONTACT_ON = P_INDEX["contact_on"]
-P_CONTACT_OFF = P_INDEX["contact_off"]
-P_MODEL_UNCERTAINTY = P_INDEX["model_uncertainty"]
-P_FIT_WINDOW = P_INDEX["fit_window"]
-P_SINGULAR_FLOOR = P_INDEX["singular_floor"]
-P_REACTION_TIME = P_INDEX["reaction_time"]
-P_RETREAT_SPEED = P_INDEX["retreat_speed"]
-P_RETREAT_CLEARANCE = P_INDEX["retreat_clearance"]
-P_RETREAT_BRAKE_TIME = P_INDEX["retreat_brake_time"]
-P_MAX_RETREAT = P_INDEX["max_retreat"]
+#: The layouts of ``P``, ``rec``, ``summ`` and a state snapshot are the tables of
+#: :mod:`momsafe_cli.sim.slots`; their index constants are the generated block below (numba
+#: compiles module-level integers in as constants), checked against the tables at import.
+# ---- BEGIN generated from sim/slots.py (python -m momsafe_cli.sim.slots --write)
+P_ARM = 0
+P_KP_X = 9
+P_KP_Y = 10
+P_KD_X = 11
+P_KD_Y = 12
+P_K1_X = 13
+P_K1_Y = 14
+P_K2_X = 15
+P_K2_Y = 16
+P_GC = 17
+P_ALPHA = 18
+P_L_INDEX_X = 19
+P_L_INDEX_Y = 20
+P_TISSUE_GAMMA1 = 21
+P_TISSUE_GAMMA2 = 22
+P_TISSUE_GAMMA3 = 23
+P_TISSUE_C2 = 24
+P_TISSUE_C3 = 25
+P_N1 = 26
+P_N2 = 27
+P_N3 = 28
+P_SURFACE_X = 29
+P_STRATEGY = 30
+P_COMPENSATOR = 31
+P_SAFE_STOP_FORCE = 32
+P_SAFE_STOP_ARMED_FROM = 33
+P_FREE_MOTION_END = 34
+P_THETA1_0 = 35
+P_THETA2_0 = 36
+P_CTRL = 37
+P_CTRL_EXACT = 46
+P_GEOMETRY = 47
+P_SURFACE_Y = 48
+P_NORMAL_X = 49
+P_NORMAL_Y = 50
+P_LIMB_CX = 51
+P_LIMB_CY = 52
+P_LIMB_R = 53
+P_ENVIRONMENT = 54
+P_ENV_K = 55
+P_ENV_C = 56
+P_HUMAN_FREE = 57
+P_HUMAN_MASS = 58
+P_ENCODER_RESOLUTION = 59
+P_FRICTION_COULOMB = 60
+P_FRICTION_VISCOUS = 61
+P_DELAY = 62
+P_MAX_JOINT_SPEED = 63
+P_REACH = 64
+P_OBSERVER = 65
+P_KO_1 = 66
+P_KO_2 = 67
+P_CONTACT_ON = 68
+P_CONTACT_OFF = 69
+P_MODEL_UNCERTAINTY = 70
+P_FIT_WINDOW = 71
+P_SINGULAR_FLOOR = 72
+P_REACTION_TIME = 73
+P_RETREAT_SPEED = 74
+P_RETREAT_CLEARANCE = 75
+P_RETREAT_BRAKE_TIME = 76
+P_MAX_RETREAT = 77
+N_P = 78
+R_T = 0
+R_THETA = 1
+R_DTHETA = 3
+R_X = 5
+R_X_D = 7
+R_X_ADJ = 9
+R_F_EXT = 11
+R_L_EXT = 13
+R_L_HAT = 15
+R_F_HAT = 17
+R_TAU = 19
+R_DX = 21
+R_DELTA = 23
+R_CONTACT_POINT = 24
+R_F_CONTACT = 26
+R_TAU_EXT = 28
+R_L_CONTACT = 30
+R_HUMAN_SHIFT = 32
+R_TAU_HAT = 33
+R_L_BOUND = 35
+N_SIG = 36
+S_FREE_RMS_MM = 0
+S_FREE_MAX_MM = 1
+S_PEAK_L = 2
+S_PEAK_LHAT_CONTACT = 3
+S_ADJUST_T = 4
+S_PEAK_F = 5
+S_FINAL_F = 6
+S_FINAL_X_MM = 7
+S_FINAL_Y_MM = 8
+S_OBS_RMS = 9
+S_FREE_PEAK_LHAT = 10
+S_STEADY_ERR_MM = 11
+S_FIRST_CONTACT_T = 12
+S_SAFE_STOP_T = 13
+S_OBS_PEAK = 14
+S_PEAK_RATIO = 15
+S_FINAL_SPEED = 16
+S_PEAK_LHAT = 17
+S_FREE_PEAK_FHAT = 18
+S_PEAK_L_EXT = 19
+S_PEAK_LC_X = 20
+S_PEAK_LC_Y = 21
+S_MAX_RETREAT_MM = 22
+S_FINAL_JOINT_SPEED = 23
+S_DIVERGE_REASON = 24
+S_END_T = 25
+S_HUMAN_VELOCITY = 26
+S_BOUNDED_T = 27
+S_DETECT_T = 28
+S_PEAK_BOUND = 29
+N_S = 30
+X_STEP = 0
+X_FLOATS = 1
+N_X_FLOAT = 98
+X_INTS = 99
+N_X_INT = 8
+X_BOOLS = 107
+N_X_BOOL = 8
+N_STATE = 115
+# ---- END generated
+check_constants(globals())
+X_PEAK_ABS_LHX = X_INDEX["peak_abs_lhx"]
+X_PEAK_ABS_LHY = X_INDEX["peak_abs_lhy"]
+X_PEAK_DETECTED_BOUND = X_INDEX["peak_detected_bound"]
 
-STRATEGY_CODES = {"none": 0, "adjust": 1, "safe-stop": 2, "bounded": 3}
 _ADJUST = STRATEGY_CODES["adjust"]
 _SAFE_STOP = STRATEGY_CODES["safe-stop"]
 _BOUNDED = STRATEGY_CODES["bounded"]
-#: Observer codes: the paper's (eqs. 13–15) and the generalized-momentum residual (§9.1).
-OBSERVER_CODES = {"paper": 0, "residual": 1}
 _RESIDUAL = OBSERVER_CODES["residual"]
-
-#: Recorded signals: (name, width, unit, description).
-SIGNALS = (
-    ("t", 1, "s", "time"),
-    ("theta", 2, "rad", "joint angles θ"),
-    ("dtheta", 2, "rad/s", "joint velocities θ'"),
-    ("x", 2, "m", "end-effector position"),
-    ("x_d", 2, "m", "desired position (the frozen setpoint after a safe stop)"),
-    ("x_adj", 2, "m", "adjustment offset"),
-    ("F_ext", 2, "N", "force of the environment on the end effector (for a contact on a "
-                      "link its end-effector equivalent J⁻ᵀ τ_ext, what the observer estimates)"),
-    ("L_ext", 2, "N*s", "true external momentum ∫F_ext dt"),
-    ("L_hat", 2, "N*s", "observer estimate L̂_ext"),
-    ("F_hat", 2, "N", "observer force estimate M̄ K1 x̃"),
-    ("tau", 2, "N*m", "joint torque"),
-    ("dx", 2, "m/s", "end-effector velocity"),
-    ("delta", 1, "mm", "penetration into the environment"),
-    ("contact_point", 2, "m", "contact point (the end effector for a plane; on a link for a "
-                              "limb)"),
-    ("F_contact", 2, "N", "force of the environment on the arm at the contact point"),
-    ("tau_ext", 2, "N*m", "joint torque of the contact force, J_cᵀ F_contact"),
-    ("L_contact", 2, "N*s", "∫F_contact dt: minus the momentum delivered to the human"),
-    ("human_shift", 1, "m", "displacement of a free human along the contact normal"),
-    ("tau_hat", 2, "N*m", "joint-space estimate of τ_ext: the residual r (residual observer) "
-                          "or Jᵀ F̂ (the paper's)"),
-    ("L_bound", 1, "N*s", "the bounded strategy's bound Λ on the momentum delivered by the "
-                          "end of unloading (NaN for the other strategies)"),
-)
-#: name -> (first row, width) of ``rec``.
-SIGNAL_COLS = {}
-_c = 0
-for _name, _w, _u, _d in SIGNALS:
-    SIGNAL_COLS[_name] = (_c, _w)
-    _c += _w
-N_SIG = _c
-del _c, _name, _w, _u, _d
-# First row of each signal in ``rec`` (a 2-vector's second component is the next row).
-R_T = SIGNAL_COLS["t"][0]
-R_THETA = SIGNAL_COLS["theta"][0]
-R_DTHETA = SIGNAL_COLS["dtheta"][0]
-R_X = SIGNAL_COLS["x"][0]
-R_X_D = SIGNAL_COLS["x_d"][0]
-R_X_ADJ = SIGNAL_COLS["x_adj"][0]
-R_F_EXT = SIGNAL_COLS["F_ext"][0]
-R_L_EXT = SIGNAL_COLS["L_ext"][0]
-R_L_HAT = SIGNAL_COLS["L_hat"][0]
-R_F_HAT = SIGNAL_COLS["F_hat"][0]
-R_TAU = SIGNAL_COLS["tau"][0]
-R_DX = SIGNAL_COLS["dx"][0]
-R_DELTA = SIGNAL_COLS["delta"][0]
-R_CONTACT_POINT = SIGNAL_COLS["contact_point"][0]
-R_F_CONTACT = SIGNAL_COLS["F_contact"][0]
-R_TAU_EXT = SIGNAL_COLS["tau_ext"][0]
-R_L_CONTACT = SIGNAL_COLS["L_contact"][0]
-R_HUMAN_SHIFT = SIGNAL_COLS["human_shift"][0]
-R_TAU_HAT = SIGNAL_COLS["tau_hat"][0]
-R_L_BOUND = SIGNAL_COLS["L_bound"][0]
-
-#: Summary slots written by the kernel (read by name in ``closed_loop._summaries``).
-S_NAMES = ("free_rms_mm", "free_max_mm", "peak_L", "peak_Lhat_contact", "adjust_t",
-           "peak_F", "final_F", "final_x_mm", "final_y_mm", "obs_rms", "free_peak_Lhat",
-           "steady_err_mm", "first_contact_t", "safe_stop_t", "obs_peak", "peak_ratio",
-           "final_speed", "peak_Lhat", "free_peak_Fhat", "peak_L_ext", "peak_Lc_x",
-           "peak_Lc_y", "max_retreat_mm", "final_joint_speed", "diverge_reason", "end_t",
-           "human_velocity", "bounded_t", "detect_t", "peak_bound")
-S_INDEX = {n: i for i, n in enumerate(S_NAMES)}
-N_S = len(S_NAMES)
-S_FREE_RMS_MM = S_INDEX["free_rms_mm"]
-S_FREE_MAX_MM = S_INDEX["free_max_mm"]
-S_PEAK_L = S_INDEX["peak_L"]
-S_PEAK_LHAT_CONTACT = S_INDEX["peak_Lhat_contact"]
-S_ADJUST_T = S_INDEX["adjust_t"]
-S_PEAK_F = S_INDEX["peak_F"]
-S_FINAL_F = S_INDEX["final_F"]
-S_FINAL_X_MM = S_INDEX["final_x_mm"]
-S_FINAL_Y_MM = S_INDEX["final_y_mm"]
-S_OBS_RMS = S_INDEX["obs_rms"]
-S_FREE_PEAK_LHAT = S_INDEX["free_peak_Lhat"]
-S_STEADY_ERR_MM = S_INDEX["steady_err_mm"]
-S_FIRST_CONTACT_T = S_INDEX["first_contact_t"]
-S_SAFE_STOP_T = S_INDEX["safe_stop_t"]
-S_OBS_PEAK = S_INDEX["obs_peak"]
-S_PEAK_RATIO = S_INDEX["peak_ratio"]
-S_FINAL_SPEED = S_INDEX["final_speed"]
-S_PEAK_LHAT = S_INDEX["peak_Lhat"]
-S_FREE_PEAK_FHAT = S_INDEX["free_peak_Fhat"]
-S_PEAK_L_EXT = S_INDEX["peak_L_ext"]
-S_PEAK_LC_X = S_INDEX["peak_Lc_x"]
-S_PEAK_LC_Y = S_INDEX["peak_Lc_y"]
-S_MAX_RETREAT_MM = S_INDEX["max_retreat_mm"]
-S_FINAL_JOINT_SPEED = S_INDEX["final_joint_speed"]
-S_DIVERGE_REASON = S_INDEX["diverge_reason"]
-S_END_T = S_INDEX["end_t"]
-S_HUMAN_VELOCITY = S_INDEX["human_velocity"]
-S_BOUNDED_T = S_INDEX["bounded_t"]
-S_DETECT_T = S_INDEX["detect_t"]
-S_PEAK_BOUND = S_INDEX["peak_bound"]
 
 OK = 0
 DIVERGED = 1
@@ -298,44 +263,6 @@ DIVERGE_REASONS = {
 ELBOW_FLIP_SIN = 0.1
 #: Smoothing speed of the Coulomb friction, τ_c tanh(θ'/ω_ε) [rad/s].
 FRICTION_SMOOTHING = 0.01
-
-#: The loop state: every variable :func:`run_steps` carries from one step to the next (the
-#: arm, the controller's, observer's, monitor's and strategy's states, the environment's, the
-#: figure-of-merit accumulators, the segment index, the record cursor), by type, in slot order
-#: after the header slot ``step``; the torque delay buffer follows them (:func:`state_size`).
-#: The last three floats are kept for the snapshot's users (maps/snapshot.py): the peak |L̂_x|,
-#: |L̂_y| the adjustment loop saw (it engages when |L̂_i| > L_index,i, eq. 18) and the peak of
-#: the bounded strategy's bound Λ while a contact was detected (it triggers when Λ >= L_index,
-#: docs/model.md §9.2): what decides whether a run's L_index changes its pre-contact motion.
-STATE_FLOATS = (
-    "th1", "th2", "w1", "w2", "s1", "c1", "s2", "c2", "x", "y", "xh", "yh", "ix", "iy", "iex",
-    "iey", "xadj", "yadj", "z1", "z2", "f2", "f3", "shift", "vh", "p01", "p02", "oi1", "oi2",
-    "hh1", "hh2", "rr1", "rr2", "hx1", "hx2", "tf1", "tf2", "fs1", "fs2", "xq", "yq", "xqd",
-    "yqd", "vdx", "vdy", "xtr", "ytr", "wx", "wy", "sr", "dsr", "goal", "bound", "horizon",
-    "pen", "s_on", "qx", "qy", "nx", "ny", "F", "Lx", "Ly", "Lcx", "Lcy", "fzx", "fzy",
-    "flip_sign", "free_ss", "free_max", "peak_L", "peak_Lext", "peak_lcx", "peak_lcy",
-    "peak_Lh_c", "free_peak_Lh", "free_peak_Fh", "adjust_t", "peak_F", "obs_ss", "obs_peak",
-    "first_contact", "fcx", "fcy", "fnx", "fny", "retreat", "stop_t", "bounded_t", "detect_t",
-    "peak_bound", "peak_ratio", "ex", "ey", "vx", "vy", "peak_abs_lhx", "peak_abs_lhy",
-    "peak_detected_bound")
-STATE_INTS = ("link", "iseg", "n_free", "status", "reason", "last", "next_rec", "row")
-STATE_BOOLS = ("detected", "was_detected", "detected_ever", "triggered", "frozen",
-               "flip_armed", "engaged_seen", "in_contact_seen")
-#: Slot names of a state snapshot: the step k it was taken at (the top of step k: resuming
-#: runs steps k..n), then the loop state.
-STATE_NAMES = ("step",) + STATE_FLOATS + STATE_INTS + STATE_BOOLS
-X_INDEX = {n: i for i, n in enumerate(STATE_NAMES)}
-N_X_FLOAT = len(STATE_FLOATS)
-N_X_INT = len(STATE_INTS)
-N_X_BOOL = len(STATE_BOOLS)
-N_STATE = len(STATE_NAMES)
-X_STEP = X_INDEX["step"]
-X_FLOATS = X_INDEX[STATE_FLOATS[0]]
-X_INTS = X_INDEX[STATE_INTS[0]]
-X_BOOLS = X_INDEX[STATE_BOOLS[0]]
-X_PEAK_ABS_LHX = X_INDEX["peak_abs_lhx"]
-X_PEAK_ABS_LHY = X_INDEX["peak_abs_lhy"]
-X_PEAK_DETECTED_BOUND = X_INDEX["peak_detected_bound"]
 #: ``k_stop`` of :func:`run_steps` that pauses at the first step whose pose penetrates the
 #: environment, before any environment force acts.
 STOP_AT_CONTACT = -1

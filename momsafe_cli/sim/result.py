@@ -11,7 +11,7 @@ import numpy as np
 from momsafe_cli.atomic import atomic_path, write_text_atomic
 from momsafe_cli.errors import InputError
 from momsafe_cli.jsonsafe import json_ready  # noqa: F401  (re-exported: sim.result.json_ready)
-from momsafe_cli.sim.kernel import SIGNALS
+from momsafe_cli.sim.slots import SIGNALS
 
 #: Version of the run-file layout.
 RUN_FORMAT = "momsafe-run/1"
@@ -37,7 +37,7 @@ class SimResult:
     t : numpy.ndarray
         Sample times [s] (every ``record_dt``).
     signals : dict of str -> numpy.ndarray
-        Named signals, shape (n,) or (n, 2); see :attr:`units` (``kernel.SIGNALS``).
+        Named signals, shape (n,) or (n, 2); see :attr:`units` (``slots.SIGNALS``).
     units : dict of str -> str
         Unit of every signal.
     summary : dict
