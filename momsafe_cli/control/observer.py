@@ -51,3 +51,11 @@ def observer_rates(a11, a12, a22, px, py, x, y, xh, yh, ix, iy, k1x, k1y, k2x, k
     vx = a11 * px + a12 * py
     vy = a12 * px + a22 * py
     return vx + k2x * ex + k1x * ix, vy + k2y * ey + k1y * iy, ex, ey
+
+
+@njit(cache=True, inline="always")
+def lag_corrected_momentum(lhx, lhy, fhx, fhy, k1x, k1y, k2x, k2y):
+    """L̂_ext + K2 K1⁻¹ F̂ [N*s]: the estimate with eq. 17's steady lag K2 K1⁻¹ F_ext put back
+    (the lag-free impulse the ``bounded`` strategy reads from the paper's observer,
+    docs/model.md §9.2), from L̂_ext [N*s], F̂ [N] and the diagonals of K1 [1/s^2], K2 [1/s]."""
+    return lhx + k2x / k1x * fhx, lhy + k2y / k1y * fhy

@@ -214,6 +214,15 @@ def model_scale(s1, s2, eps_max, floor):
     return max(-eps_max, min(eps_max, e))
 
 
+@njit(cache=True, inline="always")
+def model_corrected_residual(r1, r2, s1, s2, tf1, tf2, eps_max):
+    """The residual with the model-error part ε̂ τ_f removed, r − ε̂ τ_f [N*m]: the joint-space
+    estimate of τ_ext (ε̂ of :func:`model_scale` from the fit's sums S1, S2 [N^2*m^2] with the
+    floor :data:`FIT_FLOOR`; r and τ_f [N*m]; ``eps_max`` [-])."""
+    eh = model_scale(s1, s2, eps_max, FIT_FLOOR)
+    return r1 - eh * tf1, r2 - eh * tf2
+
+
 @njit(cache=True)
 def contact_monitor(detected, r1, r2, on, off):
     """Contact detection with hysteresis on the joint-space torque estimate.

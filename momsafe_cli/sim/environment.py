@@ -13,6 +13,8 @@
 
 δ' is the change of δ over the step divided by dt, so the linear laws are evaluated from the
 penetrations at the start and the end of the step like the tissue.
+
+Behind the environment, a free human (docs/model.md §5.4) moves by :func:`free_human_step`.
 """
 
 from __future__ import annotations
@@ -76,3 +78,33 @@ def environment_force(kind, f2, f3, d0, d1, dt, E):
         return tissue_step(f2, f3, max(d0, 0.0) * 1000.0, max(d1, 0.0) * 1000.0, dt,
                            E[0], E[1], E[2], E[3], E[4], E[5], E[6], E[7])
     return linear_contact_force(d0, d1, dt, E[8], E[9]), 0.0, 0.0
+
+
+@njit(cache=True, inline="always")
+def free_human_step(shift, velocity, force, nx, ny, ux, uy, inv_mass, dt):
+    """Advance a free human over one step (docs/model.md §5.4): a point mass m_H behind the
+    environment moving along the scenario's normal u with no restoring force,
+    m_H s_H'' = F (n·u), with F held over the step (so m_H Δv is the impulse delivered).
+
+    Parameters
+    ----------
+    shift, velocity : float
+        Displacement s_H along u [m] and its rate [m/s] at the start of the step.
+    force : float
+        Normal contact force F [N].
+    nx, ny : float
+        Inward contact normal n [-].
+    ux, uy : float
+        The scenario's normal u [-].
+    inv_mass : float
+        1/m_H [1/kg].
+    dt : float
+        Step [s].
+
+    Returns
+    -------
+    shift, velocity : float
+        At the end of the step [m, m/s] (the displacement by the trapezoid of the velocities).
+    """
+    v = velocity + dt * force * (nx * ux + ny * uy) * inv_mass
+    return shift + 0.5 * dt * (velocity + v), v

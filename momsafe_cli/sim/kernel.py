@@ -51,16 +51,19 @@ from momsafe_cli.control.controller import (
     reference_velocity,
     tracking_error,
 )
-from momsafe_cli.control.observer import observer_outputs, observer_rates
+from momsafe_cli.control.observer import (
+    lag_corrected_momentum,
+    observer_outputs,
+    observer_rates,
+)
 from momsafe_cli.control.residual import (
-    FIT_FLOOR,
     contact_monitor,
     fit_weight,
     floored_transpose_solve,
     generalized_momentum,
     inverse_transpose_bound,
     lag_free_impulse,
-    model_scale,
+    model_corrected_residual,
     model_scale_rates,
     residual_output,
     residual_rate,
@@ -75,13 +78,13 @@ from momsafe_cli.robot.arm import (
     jacobian_apply,
     jacobian_transpose_apply,
     joint_acceleration_pose,
-    point_jacobian_sc,
     pose_sc,
     project_inverse_inertia,
     regularise,
 )
-from momsafe_cli.sim.contact import PLANE, arm_circle_contact, plane_penetration
-from momsafe_cli.sim.environment import environment_force
+from momsafe_cli.sim.contact import PLANE, arm_contact, contact_load
+from momsafe_cli.sim.environment import environment_force, free_human_step
+from momsafe_cli.sim.nonideal import applied_torque, encoder_reading, friction_torque
 from momsafe_cli.sim.scenario import desired_from
 from momsafe_cli.sim.slots import (  # noqa: F401  (the layouts, re-exported by name)
     OBSERVER_CODES,
@@ -261,8 +264,6 @@ DIVERGE_REASONS = {
 #: |sin θ2| that arms the elbow-flip test (the arm has left the singular start) and that the
 #: opposite sign must pass to count as a flip [-] (about 5.7°).
 ELBOW_FLIP_SIN = 0.1
-#: Smoothing speed of the Coulomb friction, τ_c tanh(θ'/ω_ε) [rad/s].
-FRICTION_SMOOTHING = 0.01
 #: ``k_stop`` of :func:`run_steps` that pauses at the first step whose pose penetrates the
 #: environment, before any environment force acts.
 STOP_AT_CONTACT = -1
@@ -338,18 +339,6 @@ def _accumulate_error(sum_sq, peak_sq, dx, dy):
     """Running sum and peak of the squared norm of an error vector (for RMS and peak)."""
     e2 = dx * dx + dy * dy
     return sum_sq + e2, max(peak_sq, e2)
-
-
-@njit(cache=True, inline="always")
-def _contact(geometry, x, y, s1, c1, s2, c2, C, sx, sy, ux, uy, lcx, lcy, lr, shift):
-    """Penetration [m], link, distance along it [m], contact point [m] and inward normal [-]
-    at the plant's pose; a free human's ``shift`` [m] along (ux, uy) moves the surface."""
-    if geometry == PLANE:
-        pen = plane_penetration(x, y, sx, sy, ux, uy) - shift
-        return pen, 2, C[1], x, y, ux, uy
-    s12 = s1 * c2 + c1 * s2
-    c12 = c1 * c2 - s1 * s2
-    return arm_circle_contact(s1, c1, s12, c12, C, lcx + shift * ux, lcy + shift * uy, lr)
 
 
 @njit(cache=True, nogil=True)
@@ -430,8 +419,6 @@ def run_steps(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_noise, k_s
     stop_from, free_end = P[P_SAFE_STOP_ARMED_FROM], P[P_FREE_MOTION_END]
     exact_view = P[P_CTRL_EXACT] != 0.0
     resolution = P[P_ENCODER_RESOLUTION]
-    noisy_angles = encoder_noise.shape[0] > 0
-    noisy_torque = torque_noise.shape[0] > 0
     fric_c, fric_v = P[P_FRICTION_COULOMB], P[P_FRICTION_VISCOUS]
     delay = int(P[P_DELAY])
     wmax, reach2 = P[P_MAX_JOINT_SPEED], P[P_REACH] * P[P_REACH]
@@ -498,8 +485,8 @@ def run_steps(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_noise, k_s
     goal = 0.0
     bound = np.nan
     horizon = 0.0
-    pen, link, s_on, qx, qy, nx, ny = _contact(geometry, x, y, s1, c1, s2, c2, C, sx, sy, ux,
-                                               uy, lcx, lcy, lr, shift)
+    pen, link, s_on, qx, qy, nx, ny = arm_contact(geometry, x, y, s1, c1, s2, c2, C, sx, sy,
+                                                  ux, uy, lcx, lcy, lr, shift)
     # the environment at rest at the start penetration: relaxed branches
     F = environment_force(env, 0.0, 0.0, pen, pen, dt, E)[0] if pen > 0.0 else 0.0
     Lx = 0.0                        # ∫F_ext dt (end-effector equivalent)
@@ -590,7 +577,7 @@ def run_steps(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_noise, k_s
         x, y, j11, j12, j21, j22, m11, m12, m22, h, gr1, gr2 = pose_sc(s1, c1, s2, c2, C)
         if k > 0:
             # contact: penetration at the start and the end of the step just taken
-            pen1, link, s_on, qx, qy, nx, ny = _contact(geometry, x, y, s1, c1, s2, c2, C, sx,
+            pen1, link, s_on, qx, qy, nx, ny = arm_contact(geometry, x, y, s1, c1, s2, c2, C, sx,
                                                         sy, ux, uy, lcx, lcy, lr, shift)
             if pen1 > 0.0 and k_stop == STOP_AT_CONTACT:
                 # the first force is next: pause at the top of step k (what step k changed
@@ -609,13 +596,7 @@ def run_steps(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_noise, k_s
             mn11, mn12, mn22, hm, gm1, gm2 = n11, n12, n22, h, gr1, gr2
             mm11, mm12, mm22 = m11, m12, m22
         else:
-            t1m, t2m = th1, th2
-            if noisy_angles:
-                t1m += encoder_noise[k, 0]
-                t2m += encoder_noise[k, 1]
-            if resolution > 0.0:
-                t1m = resolution * round(t1m / resolution)
-                t2m = resolution * round(t2m / resolution)
+            t1m, t2m = encoder_reading(th1, th2, encoder_noise, k, resolution)
             (xm, ym, jm11, jm12, jm21, jm22, mm11, mm12, mm22, hm, gm1,
              gm2) = pose_sc(math.sin(t1m), math.cos(t1m), math.sin(t2m), math.cos(t2m), Cc)
             mn11, mn12, mn22 = inverse_sym2(mm11, mm12, mm22)
@@ -635,9 +616,7 @@ def run_steps(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_noise, k_s
                 p01 = pg1
                 p02 = pg2
             ro1, ro2 = residual_output(pg1, pg2, p01, p02, oi1, oi2, ko1, ko2)
-            eh = model_scale(fs1, fs2, m_eps, FIT_FLOOR)
-            rr1 = ro1 - eh * tf1                  # the model-error part ε̂ τ_f removed
-            rr2 = ro2 - eh * tf2
+            rr1, rr2 = model_corrected_residual(ro1, ro2, fs1, fs2, tf1, tf2, m_eps)
             was_detected = detected
             detected = contact_monitor(detected, rr1, rr2, c_on, c_off)
             hx1, hx2 = lag_free_impulse(hh1, hh2, rr1, rr2, ko1, ko2, detected)
@@ -648,9 +627,8 @@ def run_steps(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_noise, k_s
                                                   k1y)
             if bounded:   # the paper's estimates in joint space, lag-corrected by eq. 17
                 rr1, rr2 = jacobian_transpose_apply(jm11, jm12, jm21, jm22, fhx, fhy)
-                hx1, hx2 = jacobian_transpose_apply(jm11, jm12, jm21, jm22,
-                                                    lhx + k2x / k1x * fhx,
-                                                    lhy + k2y / k1y * fhy)
+                lfx, lfy = lag_corrected_momentum(lhx, lhy, fhx, fhy, k1x, k1y, k2x, k2y)
+                hx1, hx2 = jacobian_transpose_apply(jm11, jm12, jm21, jm22, lfx, lfy)
                 was_detected = detected
                 detected = contact_monitor(detected, rr1, rr2, c_on, c_off)
         if monitor and not detected and rr1 * rr1 + rr2 * rr2 < c_off * c_off:
@@ -710,34 +688,10 @@ def run_steps(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_noise, k_s
         tau1, tau2 = compensator_torque(tr1, tr2, dk1, dk2, gm1, gm2)
         tc1 = tau1                                # commanded (what the residual observer uses)
         tc2 = tau2
-        # the torque that reaches the joints: `delay` steps late, with actuator noise
-        if delay > 0:
-            tau_buf[k % (delay + 1), 0] = tau1
-            tau_buf[k % (delay + 1), 1] = tau2
-            back = k - delay if k >= delay else 0
-            tau1 = tau_buf[back % (delay + 1), 0]
-            tau2 = tau_buf[back % (delay + 1), 1]
-        if noisy_torque:
-            tau1 += torque_noise[k, 0]
-            tau2 += torque_noise[k, 1]
-        # contact force on the arm (−F along the inward normal) and its joint torque
-        fcon_x = -F * nx
-        fcon_y = -F * ny
-        if geometry == PLANE:                     # at the end effector (MODEL.md §5)
-            fx, fy = fcon_x, fcon_y
-            te1, te2 = jacobian_transpose_apply(j11, j12, j21, j22, fx, fy)
-        else:                                     # on a link: τ_ext = J_cᵀ F
-            s12 = s1 * c2 + c1 * s2
-            c12 = c1 * c2 - s1 * s2
-            jc11, jc12, jc21, jc22 = point_jacobian_sc(link, s_on, s1, c1, s12, c12, C)
-            te1, te2 = jacobian_transpose_apply(jc11, jc12, jc21, jc22, fcon_x, fcon_y)
-            detj = j11 * j22 - j12 * j21          # end-effector equivalent J⁻ᵀ τ_ext
-            if detj != 0.0:
-                fx = (j22 * te1 - j21 * te2) / detj
-                fy = (j11 * te2 - j12 * te1) / detj
-            else:
-                fx = 0.0
-                fy = 0.0
+        tau1, tau2 = applied_torque(tau1, tau2, tau_buf, k, delay, torque_noise)
+        # the environment's load: at the contact point, in the joints, at the end effector
+        fcon_x, fcon_y, te1, te2, fx, fy = contact_load(geometry, F, nx, ny, link, s_on, s1, c1,
+                                                        s2, c2, C, j11, j12, j21, j22)
         # ---- figures of merit (state at t_k)
         if F > 0.0:
             if not in_contact_seen:
@@ -834,8 +788,9 @@ def run_steps(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_noise, k_s
             ta1 += te1
             ta2 += te2
         if fric_c != 0.0 or fric_v != 0.0:        # joint friction of the plant, held
-            ta1 -= fric_c * math.tanh(w1 / FRICTION_SMOOTHING) + fric_v * w1
-            ta2 -= fric_c * math.tanh(w2 / FRICTION_SMOOTHING) + fric_v * w2
+            fr1, fr2 = friction_torque(w1, w2, fric_c, fric_v)
+            ta1 -= fr1
+            ta2 -= fr2
         pfx = fx if geometry == PLANE else 0.0
         pfy = fy if geometry == PLANE else 0.0
         acc1, acc2 = joint_acceleration_pose(n11, n12, n22, j11, j12, j21, j22, h, gr1, gr2,
@@ -895,10 +850,8 @@ def run_steps(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_noise, k_s
         Ly += dt * fy
         Lcx += dt * fcon_x
         Lcy += dt * fcon_y
-        if human_free:                            # m_H s_H'' = F along the normal
-            vnew = vh + dt * F * (nx * ux + ny * uy) * inv_mh
-            shift += 0.5 * dt * (vh + vnew)
-            vh = vnew
+        if human_free:
+            shift, vh = free_human_step(shift, vh, F, nx, ny, ux, uy, inv_mh, dt)
         sdx = xd - xadj
         sdy = yd - yadj
         if sdx * sdx + sdy * sdy > reach2:
