@@ -270,6 +270,7 @@ def test_disk_cache_depends_on_every_model_source():
         "momsafe_cli.control.controller", "momsafe_cli.control.observer",
         "momsafe_cli.control.residual", "momsafe_cli.robot.arm", "momsafe_cli.sim.contact",
         "momsafe_cli.sim.environment", "momsafe_cli.sim.nonideal", "momsafe_cli.sim.scenario",
+        "momsafe_cli.sim.slots",
         "momsafe_cli.tissue.model"}
     stamp = kernel.run_closed_loop._cache._cache_file._source_stamp
     h = hashlib.sha256()

@@ -113,29 +113,22 @@ def _assigned(nodes) -> list[str]:
     return out
 
 
-def _names(node) -> list[str]:
-    return [e.id for e in node.elts]
-
-
 def test_the_snapshot_slots_are_exactly_the_loop_state():
-    """Every variable set before the step loop and changed in it is a slot, and the packing
-    and unpacking lists follow the slot order (so none can be left out or swapped)."""
+    """The loop carries its state only in the record ``st`` of the declared slots: no local
+    variable set before the step loop is changed in it (but the pause's own bookkeeping), every
+    field of ``st`` the kernel uses is a slot and every slot is used, and the record is the
+    snapshot's layout (so no state can be left out of a snapshot or read from a wrong slot)."""
     fn = ast.parse(inspect.getsource(K.run_steps.py_func)).body[0]
     loop = next(s for s in fn.body if isinstance(s, ast.For))
     before = fn.body[:fn.body.index(loop)]
     carried = set(_assigned(before)) & set(_assigned([loop]))
-    # the pause's own bookkeeping, and the argument (a start in contact pauses at 0)
-    carried -= {"paused", "pause_k", "k_stop"}
-    assert carried == set(K.STATE_FLOATS + K.STATE_INTS + K.STATE_BOOLS)
-    unpack = [n for n in ast.walk(fn) if isinstance(n, ast.Assign)
-              and isinstance(n.targets[0], ast.Tuple) and isinstance(n.value, ast.Name)
-              and n.value.id in ("xf", "xi", "xb")]
-    assert [_names(a.targets[0]) for a in unpack] == [
-        list(K.STATE_FLOATS), list(K.STATE_INTS), list(K.STATE_BOOLS)]
-    pack = next(n for n in ast.walk(fn) if isinstance(n, ast.Call)
-                and getattr(n.func, "id", "") == "_pack_state")
-    assert [_names(a) for a in pack.args[2:5]] == [
-        list(K.STATE_FLOATS), list(K.STATE_INTS), list(K.STATE_BOOLS)]
+    assert carried == {"paused", "pause_k"}
+    # the loop's own fields and those of the kernel's blocks over ``st`` (merit, record, summary)
+    used = {n.attr for n in ast.walk(ast.parse(inspect.getsource(K)))
+            if isinstance(n, ast.Attribute) and isinstance(n.value, ast.Name)
+            and n.value.id == "st"}
+    assert used == set(K.STATE_NAMES)
+    assert K.STATE_DTYPE.names == K.STATE_NAMES and K.STATE_DTYPE.itemsize == 8 * K.N_STATE
     assert len(set(K.STATE_NAMES)) == K.N_STATE
 
 

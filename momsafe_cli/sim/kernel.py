@@ -1,25 +1,30 @@
-"""The compiled closed-loop core: one numba loop composing the block functions (MODEL.md §3–6).
+"""The compiled closed-loop core: one numba loop composing the block functions (docs/model.md §7).
 
-Everything here works on scalars (no per-step allocation); parameters arrive packed in one
-float vector ``P`` (layout :data:`P_NAMES`), the scenario as a segment table.  The loop is a
-digital controller at the step dt with zero-order hold, the arm integrated by Heun's method
-with τ and F_ext held over the step (:func:`~momsafe_cli.robot.arm.heun_step_sc`), the
-tissue advanced by ``tissue_step`` from the compression at the start to the one at the end of
-the step.  The arm, the control blocks and the path are the functions of
-:mod:`momsafe_cli.robot.arm`, :mod:`momsafe_cli.control` and :mod:`momsafe_cli.sim.scenario`:
-nothing of the physics is written here.  ``nogil`` lets a thread pool run scenarios in
-parallel.
+Each step is a sequence of block calls: the plant's pose (:mod:`momsafe_cli.robot.arm`), the
+contact geometry and the environment's force (:mod:`momsafe_cli.sim.contact`,
+:mod:`momsafe_cli.sim.environment`), what the controller reads (the encoder,
+:mod:`momsafe_cli.sim.nonideal`), the observer, the contact monitor and the strategy
+(:mod:`momsafe_cli.control`), the desired path (:mod:`momsafe_cli.sim.scenario`), the control
+law, the torque that reaches the joints (delay, noise) and the environment's load on the arm,
+then the figures of merit, the record, and the advance: the arm by Heun's method with τ and
+F_ext held over the step (:func:`~momsafe_cli.robot.arm.heun_step_sc`, joint friction
+included), the controller's and observer's states by forward Euler, a free human by its own
+step.  The loop is a digital controller at the step dt with zero-order hold; no per-step
+allocation; ``nogil`` lets a thread pool run scenarios in parallel.
 
-Indices into ``P``, the record ``rec``, the summary ``summ`` and a state snapshot are the
-module constants ``P_*``, ``R_*``, ``S_*`` and ``X_*`` built from the name tuples
-:data:`P_NAMES`, :data:`SIGNALS`, :data:`S_NAMES` and :data:`STATE_NAMES` (numba compiles
-module-level integers in as constants).
+The layouts are declared once, in :mod:`momsafe_cli.sim.slots`: the packed parameters ``P``,
+the record ``rec``, the summary ``summ`` and the loop state.  The kernel reads ``P``, ``rec``
+and ``summ`` through the index constants ``P_*``, ``R_*``, ``S_*`` of a block generated from
+those tables (numba compiles module-level integers in as constants; checked at import).  The
+loop state is one record ``st`` of the declared state slots (``st.th1``, ``st.detected``, ...,
+:data:`~momsafe_cli.sim.slots.STATE_DTYPE`) over a flat float array, the torque delay buffer
+after it: that array is the state snapshot, so nothing is packed or unpacked by name.
 
-The loop is one body, :func:`run_steps`: it can pause at a step (a fixed one, or the first
-whose pose penetrates the environment) with the whole loop state in a flat array, and resume
-from such a snapshot, bitwise as if it had never stopped; :func:`run_closed_loop` is the plain
-run from the start.  Robustness maps use it to run the motion before contact once for cells
-that share it (momsafe_cli/maps/snapshot.py).
+:func:`run_steps` can pause at a step (a fixed one, or the first whose pose penetrates the
+environment) with the whole loop state in a snapshot, and resume from such a snapshot,
+bitwise as if it had never stopped; :func:`run_closed_loop` is the plain run from the start.
+Robustness maps use it to run the motion before contact once for cells that share it
+(momsafe_cli/maps/snapshot.py).
 """
 
 from __future__ import annotations
@@ -33,7 +38,6 @@ import types
 import numpy as np
 from numba import njit
 from numba.core.registry import CPUDispatcher
-from numba.np.unsafe.ndarray import to_fixed_tuple
 
 from momsafe_cli.control.adjustment import adjustment_rate
 from momsafe_cli.control.bounded import (
@@ -82,6 +86,7 @@ from momsafe_cli.robot.arm import (
     project_inverse_inertia,
     regularise,
 )
+from momsafe_cli.sim import slots
 from momsafe_cli.sim.contact import PLANE, arm_contact, contact_load
 from momsafe_cli.sim.environment import environment_force, free_human_step
 from momsafe_cli.sim.nonideal import applied_torque, encoder_reading, friction_torque
@@ -95,6 +100,7 @@ from momsafe_cli.sim.slots import (  # noqa: F401  (the layouts, re-exported by 
     SIGNAL_COLS,
     SIGNALS,
     STATE_BOOLS,
+    STATE_DTYPE,
     STATE_FLOATS,
     STATE_INTS,
     STATE_NAMES,
@@ -305,40 +311,138 @@ def prefix_holds(state, P) -> bool:
 
 
 @njit(cache=True, inline="always")
-def _pack_state(state, k, floats, ints, bools, tau_buf):
-    """Write the loop state at the top of step ``k`` into ``state`` (slots :data:`STATE_NAMES`,
-    then ``tau_buf``)."""
-    state[X_STEP] = k
-    for i in range(N_X_FLOAT):
-        state[X_FLOATS + i] = floats[i]
-    for i in range(N_X_INT):
-        state[X_INTS + i] = ints[i]
-    for i in range(N_X_BOOL):
-        state[X_BOOLS + i] = 1.0 if bools[i] else 0.0
-    m = tau_buf.shape[0]
-    for i in range(m):
-        state[N_STATE + 2 * i] = tau_buf[i, 0]
-        state[N_STATE + 2 * i + 1] = tau_buf[i, 1]
-
-
-@njit(cache=True, inline="always")
-def _unpack_state(state, tau_buf):
-    """The floats, ints and bools of a state snapshot (as tuples in :data:`STATE_FLOATS`,
-    :data:`STATE_INTS`, :data:`STATE_BOOLS` order); fills ``tau_buf``."""
-    m = tau_buf.shape[0]
-    for i in range(m):
-        tau_buf[i, 0] = state[N_STATE + 2 * i]
-        tau_buf[i, 1] = state[N_STATE + 2 * i + 1]
-    return (to_fixed_tuple(state[X_FLOATS:X_FLOATS + N_X_FLOAT], N_X_FLOAT),
-            to_fixed_tuple(state[X_INTS:X_INTS + N_X_INT].astype(np.int64), N_X_INT),
-            to_fixed_tuple(state[X_BOOLS:X_BOOLS + N_X_BOOL] != 0.0, N_X_BOOL))
-
-
-@njit(cache=True, inline="always")
 def _accumulate_error(sum_sq, peak_sq, dx, dy):
     """Running sum and peak of the squared norm of an error vector (for RMS and peak)."""
     e2 = dx * dx + dy * dy
     return sum_sq + e2, max(peak_sq, e2)
+
+
+@njit(cache=True, inline="always")
+def _figures_of_merit(st, t, free_end, lhx, lhy, fhx, fhy, ilix, iliy, engaged, bounded):
+    """Accumulate the figures of merit of docs/model.md §6 in the loop state ``st`` at t [s]
+    (squared norms and sums; :func:`_summarise` takes the roots), from L̂_ext [N*s], F̂ [N],
+    1/L_index [1/(N*s)], whether the adjustment is engaged and whether the strategy is
+    ``bounded``."""
+    if st.F > 0.0:
+        if not st.in_contact_seen:
+            st.in_contact_seen = True
+            st.first_contact = t
+            st.fcx = st.x
+            st.fcy = st.y
+            st.fnx = st.nx
+            st.fny = st.ny
+        st.peak_F = max(st.peak_F, st.F)
+    if t < free_end:
+        err2 = st.ex * st.ex + st.ey * st.ey
+        st.free_ss += err2
+        st.n_free += 1
+        st.free_max = max(st.free_max, err2)
+    lh2 = lhx * lhx + lhy * lhy
+    if st.in_contact_seen:
+        # the momenta are 0 until the first contact: their peaks need no look before
+        st.peak_L = max(st.peak_L, st.Lcx * st.Lcx + st.Lcy * st.Lcy)
+        st.peak_Lext = max(st.peak_Lext, st.Lx * st.Lx + st.Ly * st.Ly)
+        st.peak_lcx = max(st.peak_lcx, abs(st.Lcx))
+        st.peak_lcy = max(st.peak_lcy, abs(st.Lcy))
+        st.peak_Lh_c = max(st.peak_Lh_c, lh2)
+        r = max(abs(lhx) * ilix, abs(lhy) * iliy)
+        st.peak_ratio = max(st.peak_ratio, r)
+        st.retreat = max(st.retreat, (st.fcx - st.x) * st.fnx + (st.fcy - st.y) * st.fny)
+    else:
+        st.free_peak_Lh = max(st.free_peak_Lh, lh2)
+        fh2 = fhx * fhx + fhy * fhy
+        st.free_peak_Fh = max(st.free_peak_Fh, fh2)
+    if engaged and not st.engaged_seen:
+        st.engaged_seen = True
+        st.adjust_t = t
+    if bounded:
+        st.peak_bound = max(st.peak_bound, st.bound)
+    st.obs_ss, st.obs_peak = _accumulate_error(st.obs_ss, st.obs_peak, lhx - st.Lx,
+                                               lhy - st.Ly)
+
+
+@njit(cache=True, inline="always")
+def _record(st, rec, t, xd, yd, fx, fy, lhx, lhy, fhx, fhy, tau1, tau2, fcx, fcy, te1, te2,
+            tau_hat1, tau_hat2):
+    """Write the next column of ``rec`` (the signals of :data:`SIGNALS` at t [s]) from the loop
+    state ``st`` and the step's x_d [m], F_ext [N], L̂_ext [N*s], F̂ [N], τ [N*m], the contact
+    force [N] and its τ_ext [N*m], and the joint-space estimate of τ_ext [N*m]."""
+    st.row += 1
+    row = int(st.row)
+    rec[R_T, row] = t
+    rec[R_THETA, row] = st.th1
+    rec[R_THETA + 1, row] = st.th2
+    rec[R_DTHETA, row] = st.w1
+    rec[R_DTHETA + 1, row] = st.w2
+    rec[R_X, row] = st.x
+    rec[R_X + 1, row] = st.y
+    rec[R_X_D, row] = xd
+    rec[R_X_D + 1, row] = yd
+    rec[R_X_ADJ, row] = st.xadj
+    rec[R_X_ADJ + 1, row] = st.yadj
+    rec[R_F_EXT, row] = fx
+    rec[R_F_EXT + 1, row] = fy
+    rec[R_L_EXT, row] = st.Lx
+    rec[R_L_EXT + 1, row] = st.Ly
+    rec[R_L_HAT, row] = lhx
+    rec[R_L_HAT + 1, row] = lhy
+    rec[R_F_HAT, row] = fhx
+    rec[R_F_HAT + 1, row] = fhy
+    rec[R_TAU, row] = tau1
+    rec[R_TAU + 1, row] = tau2
+    rec[R_DX, row] = st.vx
+    rec[R_DX + 1, row] = st.vy
+    rec[R_DELTA, row] = max(st.pen, 0.0) * 1000.0
+    rec[R_CONTACT_POINT, row] = st.qx
+    rec[R_CONTACT_POINT + 1, row] = st.qy
+    rec[R_F_CONTACT, row] = fcx
+    rec[R_F_CONTACT + 1, row] = fcy
+    rec[R_TAU_EXT, row] = te1
+    rec[R_TAU_EXT + 1, row] = te2
+    rec[R_L_CONTACT, row] = st.Lcx
+    rec[R_L_CONTACT + 1, row] = st.Lcy
+    rec[R_HUMAN_SHIFT, row] = st.shift
+    rec[R_TAU_HAT, row] = tau_hat1
+    rec[R_TAU_HAT + 1, row] = tau_hat2
+    rec[R_L_BOUND, row] = st.bound
+
+
+@njit(cache=True, inline="always")
+def _summarise(st, summ, dt, bounded):
+    """Write the figures of :data:`S_NAMES` into ``summ`` from the final loop state ``st``
+    (the run's step dt [s]; whether the strategy is ``bounded``)."""
+    steps = st.last + 1
+    summ[S_FREE_RMS_MM] = (math.sqrt(st.free_ss / st.n_free) * 1000.0 if st.n_free > 0
+                           else np.nan)
+    summ[S_FREE_MAX_MM] = math.sqrt(st.free_max) * 1000.0 if st.n_free > 0 else np.nan
+    summ[S_PEAK_L] = math.sqrt(st.peak_L)
+    summ[S_PEAK_LHAT_CONTACT] = math.sqrt(st.peak_Lh_c) if st.in_contact_seen else np.nan
+    summ[S_ADJUST_T] = st.adjust_t
+    summ[S_PEAK_F] = st.peak_F
+    summ[S_FINAL_F] = st.F
+    summ[S_FINAL_X_MM] = st.x * 1000.0
+    summ[S_FINAL_Y_MM] = st.y * 1000.0
+    summ[S_OBS_RMS] = math.sqrt(st.obs_ss / steps)
+    summ[S_FREE_PEAK_LHAT] = math.sqrt(st.free_peak_Lh)
+    summ[S_STEADY_ERR_MM] = st.ex * 1000.0 if st.F > 0.0 else np.nan
+    summ[S_FIRST_CONTACT_T] = st.first_contact
+    summ[S_SAFE_STOP_T] = st.stop_t
+    summ[S_OBS_PEAK] = math.sqrt(st.obs_peak)
+    summ[S_PEAK_RATIO] = st.peak_ratio
+    summ[S_FINAL_SPEED] = math.sqrt(st.vx * st.vx + st.vy * st.vy)
+    summ[S_PEAK_LHAT] = math.sqrt(max(st.free_peak_Lh, st.peak_Lh_c))
+    summ[S_FREE_PEAK_FHAT] = math.sqrt(st.free_peak_Fh)
+    summ[S_PEAK_L_EXT] = math.sqrt(st.peak_Lext)
+    summ[S_PEAK_LC_X] = st.peak_lcx
+    summ[S_PEAK_LC_Y] = st.peak_lcy
+    summ[S_MAX_RETREAT_MM] = st.retreat * 1000.0 if st.in_contact_seen else np.nan
+    summ[S_FINAL_JOINT_SPEED] = max(abs(st.w1), abs(st.w2))
+    summ[S_DIVERGE_REASON] = st.reason
+    summ[S_END_T] = st.last * dt
+    summ[S_HUMAN_VELOCITY] = st.vh
+    summ[S_BOUNDED_T] = st.bounded_t
+    summ[S_DETECT_T] = st.detect_t
+    summ[S_PEAK_BOUND] = st.peak_bound if bounded else np.nan
 
 
 @njit(cache=True, nogil=True)
@@ -384,8 +488,8 @@ def run_steps(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_noise, k_s
         (before any environment force acts; at step 0 if the start pose does).  Pausing writes
         the loop state into ``state`` and no summary.
     state : numpy.ndarray
-        Snapshot, :func:`state_size` long (layout :data:`STATE_NAMES`, then the delay
-        buffer), or empty (run from the start, never pause).  In: a snapshot with step k > 0
+        Snapshot, :func:`state_size` long (the state slots of :data:`STATE_NAMES`, then the
+        delay buffer), or empty (run from the start, never pause).  In: a snapshot with step k > 0
         resumes there (same ``P`` up to what the snapshot's taker vouches for, same ``seg``,
         ``n``, ``dt``, ``stride``, noise; ``rec`` holds the earlier samples, or none);
         step 0 runs from the start.  Out: the snapshot at the pause.  Resuming a snapshot of
@@ -422,7 +526,6 @@ def run_steps(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_noise, k_s
     fric_c, fric_v = P[P_FRICTION_COULOMB], P[P_FRICTION_VISCOUS]
     delay = int(P[P_DELAY])
     wmax, reach2 = P[P_MAX_JOINT_SPEED], P[P_REACH] * P[P_REACH]
-    tau_buf = np.zeros((delay + 1, 2))
     residual = int(P[P_OBSERVER]) == _RESIDUAL
     bounded = strategy == _BOUNDED
     ko1, ko2 = P[P_KO_1], P[P_KO_2]
@@ -433,133 +536,37 @@ def run_steps(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_noise, k_s
     r_cap = P[P_MAX_RETREAT]
     monitor = residual or bounded
     l_lim = min(lix, liy)
-    th1, th2 = P[P_THETA1_0], P[P_THETA2_0]
-    w1 = 0.0
-    w2 = 0.0
-    s1, c1 = math.sin(th1), math.cos(th1)
-    s2, c2 = math.sin(th2), math.cos(th2)
-    x, y = pose_sc(s1, c1, s2, c2, C)[:2]
-    xh, yh = x, y                   # observer x̂(0) = x(0)
-    ix = 0.0                        # ∫x̃ dt
-    iy = 0.0
-    iex = 0.0                       # ∫e dt
-    iey = 0.0
-    xadj = 0.0
-    yadj = 0.0
-    z1 = 0.0                        # pseudo-derivative states
-    z2 = 0.0
-    f2 = 0.0                        # tissue Maxwell branches
-    f3 = 0.0
-    shift = 0.0                     # free human: displacement and velocity along (ux, uy)
-    vh = 0.0
-    p01 = 0.0                       # residual observer: generalized momentum at the start,
-    p02 = 0.0
-    oi1 = 0.0                       # its state I = ∫(τ + ∂K/∂θ − G + r) dt,
-    oi2 = 0.0
-    hh1 = 0.0                       # ∫r dt while a contact is detected
-    hh2 = 0.0
-    rr1 = 0.0                       # joint-space τ_ext estimate and lag-free impulse
-    rr2 = 0.0
-    hx1 = 0.0
-    hx2 = 0.0
-    tf1 = 0.0                       # commanded torque through the observer's lag
-    tf2 = 0.0
-    fs1 = 0.0                       # free-motion fit r ≈ ε̂ τ_f: its weighted sums
-    fs2 = 0.0
-    xq = 0.0                        # end effector where the monitor last saw no contact
-    yq = 0.0
-    xqd = 0.0                       # ... frozen at the latest detection
-    yqd = 0.0
-    detected = False                # contact monitor and the bounded strategy (§9)
-    was_detected = False
-    detected_ever = False
-    triggered = False
-    vdx = 0.0                       # end-effector velocity at the latest detection
-    vdy = 0.0
-    xtr = 0.0                       # the retreat: start, direction, arc length, goal
-    ytr = 0.0
-    wx = 0.0
-    wy = 0.0
-    sr = 0.0
-    dsr = 0.0
-    goal = 0.0
-    bound = np.nan
-    horizon = 0.0
-    pen, link, s_on, qx, qy, nx, ny = arm_contact(geometry, x, y, s1, c1, s2, c2, C, sx, sy,
-                                                  ux, uy, lcx, lcy, lr, shift)
-    # the environment at rest at the start penetration: relaxed branches
-    F = environment_force(env, 0.0, 0.0, pen, pen, dt, E)[0] if pen > 0.0 else 0.0
-    Lx = 0.0                        # ∫F_ext dt (end-effector equivalent)
-    Ly = 0.0
-    Lcx = 0.0                       # ∫F_contact dt
-    Lcy = 0.0
-    frozen = False
-    fzx = 0.0
-    fzy = 0.0
-    iseg = 0
-    flip_armed = False
-    flip_sign = 0.0
-    # figures of merit (squared norms; roots taken at the end)
-    free_ss = 0.0
-    free_max = 0.0
-    n_free = 0
-    peak_L = 0.0
-    peak_Lext = 0.0
-    peak_lcx = 0.0
-    peak_lcy = 0.0
-    peak_Lh_c = 0.0
-    free_peak_Lh = 0.0
-    free_peak_Fh = 0.0
-    adjust_t = np.nan
-    engaged_seen = False
-    peak_F = 0.0
-    obs_ss = 0.0
-    obs_peak = 0.0
-    first_contact = np.nan
-    fcx = 0.0                        # end effector at the first contact, normal there
-    fcy = 0.0
-    fnx = ux
-    fny = uy
-    retreat = 0.0
-    stop_t = np.nan
-    bounded_t = np.nan
-    detect_t = np.nan
-    peak_bound = 0.0
-    peak_ratio = 0.0
-    in_contact_seen = False
-    status = OK
-    reason = 0
-    last = n
-    next_rec = 0
-    row = -1
-    ex = 0.0
-    ey = 0.0
-    vx = 0.0
-    vy = 0.0
-    peak_abs_lhx = 0.0              # what the L_index decisions saw (prefix_holds)
-    peak_abs_lhy = 0.0
-    peak_detected_bound = -np.inf
     if state.shape[0] > 0 and (state.shape[0] != N_STATE + 2 * (delay + 1)
                                or state[X_STEP] < 0 or state[X_STEP] > n):
         raise ValueError("run_steps: state is not a snapshot of this run (length, step)")
     if state.shape[0] == 0 and k_stop <= n:
         raise ValueError("run_steps: pausing needs a state array (state_size)")
     k0 = int(state[X_STEP]) if state.shape[0] > 0 else 0
+    # The loop state: the record of slots.STATE_DTYPE over a working copy of the snapshot, or
+    # of the declared start values (slots.STATE_INITIAL); the torque delay buffer after it.
+    mem = np.zeros(N_STATE + 2 * (delay + 1))
     if k0 > 0:                      # resume: the loop state of the snapshot
-        xf, xi, xb = _unpack_state(state, tau_buf)
-        (th1, th2, w1, w2, s1, c1, s2, c2, x, y, xh, yh, ix, iy, iex, iey, xadj, yadj, z1, z2,
-         f2, f3, shift, vh, p01, p02, oi1, oi2, hh1, hh2, rr1, rr2, hx1, hx2, tf1, tf2, fs1,
-         fs2, xq, yq, xqd, yqd, vdx, vdy, xtr, ytr, wx, wy, sr, dsr, goal, bound, horizon, pen,
-         s_on, qx, qy, nx, ny, F, Lx, Ly, Lcx, Lcy, fzx, fzy, flip_sign, free_ss, free_max,
-         peak_L, peak_Lext, peak_lcx, peak_lcy, peak_Lh_c, free_peak_Lh, free_peak_Fh,
-         adjust_t, peak_F, obs_ss, obs_peak, first_contact, fcx, fcy, fnx, fny, retreat, stop_t,
-         bounded_t, detect_t, peak_bound, peak_ratio, ex, ey, vx, vy, peak_abs_lhx,
-         peak_abs_lhy, peak_detected_bound) = xf
-        (link, iseg, n_free, status, reason, last, next_rec, row) = xi
-        (detected, was_detected, detected_ever, triggered, frozen, flip_armed, engaged_seen,
-         in_contact_seen) = xb
-    elif k_stop == STOP_AT_CONTACT and pen > 0.0:
-        k_stop = 0                  # the start pose penetrates: F(0) already reads the law
+        mem[:] = state
+    else:
+        mem[:N_STATE] = slots.STATE_INITIAL
+    st = mem[:N_STATE].view(slots.STATE_DTYPE)[0]
+    tau_buf = mem[N_STATE:].reshape((delay + 1, 2))
+    if k0 == 0:                     # the start pose, at rest
+        st.th1, st.th2 = P[P_THETA1_0], P[P_THETA2_0]
+        st.s1, st.c1 = math.sin(st.th1), math.cos(st.th1)
+        st.s2, st.c2 = math.sin(st.th2), math.cos(st.th2)
+        st.x, st.y = pose_sc(st.s1, st.c1, st.s2, st.c2, C)[:2]
+        st.xh, st.yh = st.x, st.y   # observer x̂(0) = x(0)
+        st.pen, st.link, st.s_on, st.qx, st.qy, st.nx, st.ny = arm_contact(
+            geometry, st.x, st.y, st.s1, st.c1, st.s2, st.c2, C, sx, sy, ux, uy, lcx, lcy, lr,
+            st.shift)
+        # the environment at rest at the start penetration: relaxed branches
+        if st.pen > 0.0:
+            st.F = environment_force(env, 0.0, 0.0, st.pen, st.pen, dt, E)[0]
+        st.fnx, st.fny = ux, uy
+        st.last = n
+        if k_stop == STOP_AT_CONTACT and st.pen > 0.0:
+            k_stop = 0              # the start pose penetrates: F(0) already reads the law
     paused = False
     pause_k = 0
     for k in range(k0, n + 1):
@@ -570,33 +577,35 @@ def run_steps(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_noise, k_s
             break
         # Heun's predictor angles depend only on the step-start state: their sin/cos can be
         # evaluated while the controller runs.
-        pth1 = th1 + dt * w1
-        pth2 = th2 + dt * w2
+        pth1 = st.th1 + dt * st.w1
+        pth2 = st.th2 + dt * st.w2
         ps1, pc1 = math.sin(pth1), math.cos(pth1)
         ps2, pc2 = math.sin(pth2), math.cos(pth2)
-        x, y, j11, j12, j21, j22, m11, m12, m22, h, gr1, gr2 = pose_sc(s1, c1, s2, c2, C)
+        (st.x, st.y, j11, j12, j21, j22, m11, m12, m22, h, gr1,
+         gr2) = pose_sc(st.s1, st.c1, st.s2, st.c2, C)
         if k > 0:
             # contact: penetration at the start and the end of the step just taken
-            pen1, link, s_on, qx, qy, nx, ny = arm_contact(geometry, x, y, s1, c1, s2, c2, C, sx,
-                                                        sy, ux, uy, lcx, lcy, lr, shift)
+            pen1, st.link, st.s_on, st.qx, st.qy, st.nx, st.ny = arm_contact(
+                geometry, st.x, st.y, st.s1, st.c1, st.s2, st.c2, C, sx, sy, ux, uy, lcx, lcy,
+                lr, st.shift)
             if pen1 > 0.0 and k_stop == STOP_AT_CONTACT:
                 # the first force is next: pause at the top of step k (what step k changed
                 # so far, the pose and the contact geometry, it recomputes on resuming)
                 paused = True
                 pause_k = k
                 break
-            if pen1 > 0.0 or pen > 0.0:
-                F, f2, f3 = environment_force(env, f2, f3, pen, pen1, dt, E)
-            pen = pen1
+            if pen1 > 0.0 or st.pen > 0.0:
+                st.F, st.f2, st.f3 = environment_force(env, st.f2, st.f3, st.pen, pen1, dt, E)
+            st.pen = pen1
         n11, n12, n22 = inverse_sym2(m11, m12, m22)                   # M⁻¹ of the plant
-        vx, vy = jacobian_apply(j11, j12, j21, j22, w1, w2)
+        st.vx, st.vy = jacobian_apply(j11, j12, j21, j22, st.w1, st.w2)
         # what the controller sees: measured angles through its model of the arm
         if exact_view:
-            xm, ym, jm11, jm12, jm21, jm22 = x, y, j11, j12, j21, j22
+            xm, ym, jm11, jm12, jm21, jm22 = st.x, st.y, j11, j12, j21, j22
             mn11, mn12, mn22, hm, gm1, gm2 = n11, n12, n22, h, gr1, gr2
             mm11, mm12, mm22 = m11, m12, m22
         else:
-            t1m, t2m = encoder_reading(th1, th2, encoder_noise, k, resolution)
+            t1m, t2m = encoder_reading(st.th1, st.th2, encoder_noise, k, resolution)
             (xm, ym, jm11, jm12, jm21, jm22, mm11, mm12, mm22, hm, gm1,
              gm2) = pose_sc(math.sin(t1m), math.cos(t1m), math.sin(t2m), math.cos(t2m), Cc)
             mn11, mn12, mn22 = inverse_sym2(mm11, mm12, mm22)
@@ -604,44 +613,46 @@ def run_steps(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_noise, k_s
         a11, a12, a22 = regularise(a11, a12, a22, alpha)             # eq. 27
         deta = a11 * a22 - a12 * a12
         if not deta > 1e-12 * (a11 * a11 + a22 * a22 + 1e-300):
-            status = SINGULAR
-            reason = REASON_SINGULAR
-            last = k
+            st.status = SINGULAR
+            st.reason = REASON_SINGULAR
+            st.last = k
             break
         l11, l12, l22 = inverse_sym2(a11, a12, a22)                  # M̄
         # observer outputs: the paper's (eq. 15) or the residual observer's (§9.1)
         if residual:
-            pg1, pg2 = generalized_momentum(mm11, mm12, mm22, w1, w2)
+            pg1, pg2 = generalized_momentum(mm11, mm12, mm22, st.w1, st.w2)
             if k == 0:
-                p01 = pg1
-                p02 = pg2
-            ro1, ro2 = residual_output(pg1, pg2, p01, p02, oi1, oi2, ko1, ko2)
-            rr1, rr2 = model_corrected_residual(ro1, ro2, fs1, fs2, tf1, tf2, m_eps)
-            was_detected = detected
-            detected = contact_monitor(detected, rr1, rr2, c_on, c_off)
-            hx1, hx2 = lag_free_impulse(hh1, hh2, rr1, rr2, ko1, ko2, detected)
-            lhx, lhy = floored_transpose_solve(jm11, jm12, jm21, jm22, lam, hx1, hx2)
-            fhx, fhy = floored_transpose_solve(jm11, jm12, jm21, jm22, lam, rr1, rr2)
+                st.p01 = pg1
+                st.p02 = pg2
+            ro1, ro2 = residual_output(pg1, pg2, st.p01, st.p02, st.oi1, st.oi2, ko1, ko2)
+            st.rr1, st.rr2 = model_corrected_residual(ro1, ro2, st.fs1, st.fs2, st.tf1, st.tf2,
+                                                      m_eps)
+            st.was_detected = st.detected
+            st.detected = contact_monitor(st.detected, st.rr1, st.rr2, c_on, c_off)
+            st.hx1, st.hx2 = lag_free_impulse(st.hh1, st.hh2, st.rr1, st.rr2, ko1, ko2,
+                                              st.detected)
+            lhx, lhy = floored_transpose_solve(jm11, jm12, jm21, jm22, lam, st.hx1, st.hx2)
+            fhx, fhy = floored_transpose_solve(jm11, jm12, jm21, jm22, lam, st.rr1, st.rr2)
         else:
-            lhx, lhy, fhx, fhy = observer_outputs(l11, l12, l22, xm, ym, xh, yh, ix, iy, k1x,
-                                                  k1y)
+            lhx, lhy, fhx, fhy = observer_outputs(l11, l12, l22, xm, ym, st.xh, st.yh, st.ix,
+                                                  st.iy, k1x, k1y)
             if bounded:   # the paper's estimates in joint space, lag-corrected by eq. 17
-                rr1, rr2 = jacobian_transpose_apply(jm11, jm12, jm21, jm22, fhx, fhy)
+                st.rr1, st.rr2 = jacobian_transpose_apply(jm11, jm12, jm21, jm22, fhx, fhy)
                 lfx, lfy = lag_corrected_momentum(lhx, lhy, fhx, fhy, k1x, k1y, k2x, k2y)
-                hx1, hx2 = jacobian_transpose_apply(jm11, jm12, jm21, jm22, lfx, lfy)
-                was_detected = detected
-                detected = contact_monitor(detected, rr1, rr2, c_on, c_off)
-        if monitor and not detected and rr1 * rr1 + rr2 * rr2 < c_off * c_off:
-            xq = xm
-            yq = ym
-        if monitor and detected and not was_detected:
-            xqd = xq
-            yqd = yq
-            vdx, vdy = jacobian_apply(jm11, jm12, jm21, jm22, w1, w2)
-            wx, wy = retreat_direction(vdx, vdy, fhx, fhy)
-            if not detected_ever:
-                detected_ever = True
-                detect_t = t
+                st.hx1, st.hx2 = jacobian_transpose_apply(jm11, jm12, jm21, jm22, lfx, lfy)
+                st.was_detected = st.detected
+                st.detected = contact_monitor(st.detected, st.rr1, st.rr2, c_on, c_off)
+        if monitor and not st.detected and st.rr1 * st.rr1 + st.rr2 * st.rr2 < c_off * c_off:
+            st.xq = xm
+            st.yq = ym
+        if monitor and st.detected and not st.was_detected:
+            st.xqd = st.xq
+            st.yqd = st.yq
+            st.vdx, st.vdy = jacobian_apply(jm11, jm12, jm21, jm22, st.w1, st.w2)
+            st.wx, st.wy = retreat_direction(st.vdx, st.vdy, fhx, fhy)
+            if not st.detected_ever:
+                st.detected_ever = True
+                st.detect_t = t
         # the strategy: the adjustment loop (eq. 18) or the bounded trigger (§9.2)
         rax = 0.0
         ray = 0.0
@@ -649,138 +660,72 @@ def run_steps(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_noise, k_s
         comp_on = compensate
         if strategy == _ADJUST:
             rax, ray, engaged = adjustment_rate(a11, a12, a22, lhx, lhy, lix, liy)
-            peak_abs_lhx = max(peak_abs_lhx, abs(lhx))
-            peak_abs_lhy = max(peak_abs_lhy, abs(lhy))
+            st.peak_abs_lhx = max(st.peak_abs_lhx, abs(lhx))
+            st.peak_abs_lhy = max(st.peak_abs_lhy, abs(lhy))
         elif bounded:
-            comp_on = compensate and not detected_ever
-            depth = retreat_length(xm, ym, xqd, yqd, wx, wy, 0.0, r_cap)
-            bound, horizon = momentum_bound(
-                inverse_transpose_bound(jm11, jm12, jm21, jm22, lam), hx1, hx2, rr1, rr2,
-                depth, t_react, v_ret)
-            if detected and bound > peak_detected_bound:
-                peak_detected_bound = bound
-            if detected and not triggered and bound >= l_lim:
-                triggered = True
-                bounded_t = t
-                xtr = xm                          # the setpoint restarts at the arm, ∫e
-                ytr = ym                          # takes over K_d e (p_ref continuous)
-                xo, yo, _vo, _wo, _io = desired_from(t, seg, iseg)
-                eox, eoy = tracking_error(xo, yo, xadj, yadj, xm, ym)
-                iex, iey = integral_handover(iex, iey, eox, eoy, kdx, kdy, kpx, kpy)
-                goal = retreat_length(xm, ym, xqd, yqd, wx, wy, clearance, r_cap)
-        if frozen:
-            xd, yd, vxd, vyd = fzx, fzy, 0.0, 0.0
-        elif triggered:                           # the bounded retreat (§9.3)
-            goal = retreat_goal(sr, goal, detected, clearance, r_cap)
-            dsr = retreat_rate(sr, goal, v_ret, t_brake)
-            xd, yd, vxd, vyd = xtr + wx * sr, ytr + wy * sr, wx * dsr, wy * dsr
+            comp_on = compensate and not st.detected_ever
+            depth = retreat_length(xm, ym, st.xqd, st.yqd, st.wx, st.wy, 0.0, r_cap)
+            st.bound, st.horizon = momentum_bound(
+                inverse_transpose_bound(jm11, jm12, jm21, jm22, lam), st.hx1, st.hx2, st.rr1,
+                st.rr2, depth, t_react, v_ret)
+            if st.detected and st.bound > st.peak_detected_bound:
+                st.peak_detected_bound = st.bound
+            if st.detected and not st.triggered and st.bound >= l_lim:
+                st.triggered = True
+                st.bounded_t = t
+                st.xtr = xm                       # the setpoint restarts at the arm, ∫e
+                st.ytr = ym                       # takes over K_d e (p_ref continuous)
+                xo, yo, _vo, _wo, _io = desired_from(t, seg, int(st.iseg))
+                eox, eoy = tracking_error(xo, yo, st.xadj, st.yadj, xm, ym)
+                st.iex, st.iey = integral_handover(st.iex, st.iey, eox, eoy, kdx, kdy, kpx,
+                                                   kpy)
+                st.goal = retreat_length(xm, ym, st.xqd, st.yqd, st.wx, st.wy, clearance,
+                                         r_cap)
+        if st.frozen:
+            xd, yd, vxd, vyd = st.fzx, st.fzy, 0.0, 0.0
+        elif st.triggered:                        # the bounded retreat (§9.3)
+            st.goal = retreat_goal(st.sr, st.goal, st.detected, clearance, r_cap)
+            st.dsr = retreat_rate(st.sr, st.goal, v_ret, t_brake)
+            xd, yd = st.xtr + st.wx * st.sr, st.ytr + st.wy * st.sr
+            vxd, vyd = st.wx * st.dsr, st.wy * st.dsr
         else:
-            xd, yd, vxd, vyd, iseg = desired_from(t, seg, iseg)
-        ex, ey = tracking_error(xd, yd, xadj, yadj, xm, ym)
-        vrx, vry = reference_velocity(vxd, vyd, rax, ray, ex, ey, iex, iey, kdx, kdy, kpx, kpy)
+            xd, yd, vxd, vyd, st.iseg = desired_from(t, seg, int(st.iseg))
+        st.ex, st.ey = tracking_error(xd, yd, st.xadj, st.yadj, xm, ym)
+        vrx, vry = reference_velocity(vxd, vyd, rax, ray, st.ex, st.ey, st.iex, st.iey, kdx,
+                                      kdy, kpx, kpy)
         px, py = momentum_reference(l11, l12, l22, vrx, vry, lhx, lhy, comp_on)
         u1, u2 = jacobian_transpose_apply(jm11, jm12, jm21, jm22, px, py)   # Jᵀ p_ref
         if k == 0:
-            z1 = u1                               # τ_ref(0) = 0
-            z2 = u2
-        tr1, tr2 = pseudo_derivative(u1, u2, z1, z2, gc)
-        dk1, dk2 = dkinetic_dtheta_sc(hm, w1, w2)
+            st.z1 = u1                            # τ_ref(0) = 0
+            st.z2 = u2
+        tr1, tr2 = pseudo_derivative(u1, u2, st.z1, st.z2, gc)
+        dk1, dk2 = dkinetic_dtheta_sc(hm, st.w1, st.w2)
         tau1, tau2 = compensator_torque(tr1, tr2, dk1, dk2, gm1, gm2)
         tc1 = tau1                                # commanded (what the residual observer uses)
         tc2 = tau2
         tau1, tau2 = applied_torque(tau1, tau2, tau_buf, k, delay, torque_noise)
         # the environment's load: at the contact point, in the joints, at the end effector
-        fcon_x, fcon_y, te1, te2, fx, fy = contact_load(geometry, F, nx, ny, link, s_on, s1, c1,
-                                                        s2, c2, C, j11, j12, j21, j22)
-        # ---- figures of merit (state at t_k)
-        if F > 0.0:
-            if not in_contact_seen:
-                in_contact_seen = True
-                first_contact = t
-                fcx = x
-                fcy = y
-                fnx = nx
-                fny = ny
-            peak_F = max(peak_F, F)
-        if t < free_end:
-            err2 = ex * ex + ey * ey
-            free_ss += err2
-            n_free += 1
-            free_max = max(free_max, err2)
-        lh2 = lhx * lhx + lhy * lhy
-        if in_contact_seen:
-            # the momenta are 0 until the first contact: their peaks need no look before
-            peak_L = max(peak_L, Lcx * Lcx + Lcy * Lcy)
-            peak_Lext = max(peak_Lext, Lx * Lx + Ly * Ly)
-            peak_lcx = max(peak_lcx, abs(Lcx))
-            peak_lcy = max(peak_lcy, abs(Lcy))
-            peak_Lh_c = max(peak_Lh_c, lh2)
-            r = max(abs(lhx) * ilix, abs(lhy) * iliy)
-            peak_ratio = max(peak_ratio, r)
-            retreat = max(retreat, (fcx - x) * fnx + (fcy - y) * fny)
-        else:
-            free_peak_Lh = max(free_peak_Lh, lh2)
-            fh2 = fhx * fhx + fhy * fhy
-            free_peak_Fh = max(free_peak_Fh, fh2)
-        if engaged and not engaged_seen:
-            engaged_seen = True
-            adjust_t = t
-        if bounded:
-            peak_bound = max(peak_bound, bound)
-        obs_ss, obs_peak = _accumulate_error(obs_ss, obs_peak, lhx - Lx, lhy - Ly)
-        if k == next_rec:
-            next_rec += stride
-            row += 1
-            rec[R_T, row] = t
-            rec[R_THETA, row] = th1
-            rec[R_THETA + 1, row] = th2
-            rec[R_DTHETA, row] = w1
-            rec[R_DTHETA + 1, row] = w2
-            rec[R_X, row] = x
-            rec[R_X + 1, row] = y
-            rec[R_X_D, row] = xd
-            rec[R_X_D + 1, row] = yd
-            rec[R_X_ADJ, row] = xadj
-            rec[R_X_ADJ + 1, row] = yadj
-            rec[R_F_EXT, row] = fx
-            rec[R_F_EXT + 1, row] = fy
-            rec[R_L_EXT, row] = Lx
-            rec[R_L_EXT + 1, row] = Ly
-            rec[R_L_HAT, row] = lhx
-            rec[R_L_HAT + 1, row] = lhy
-            rec[R_F_HAT, row] = fhx
-            rec[R_F_HAT + 1, row] = fhy
-            rec[R_TAU, row] = tau1
-            rec[R_TAU + 1, row] = tau2
-            rec[R_DX, row] = vx
-            rec[R_DX + 1, row] = vy
-            rec[R_DELTA, row] = max(pen, 0.0) * 1000.0
-            rec[R_CONTACT_POINT, row] = qx
-            rec[R_CONTACT_POINT + 1, row] = qy
-            rec[R_F_CONTACT, row] = fcon_x
-            rec[R_F_CONTACT + 1, row] = fcon_y
-            rec[R_TAU_EXT, row] = te1
-            rec[R_TAU_EXT + 1, row] = te2
-            rec[R_L_CONTACT, row] = Lcx
-            rec[R_L_CONTACT + 1, row] = Lcy
-            rec[R_HUMAN_SHIFT, row] = shift
+        fcon_x, fcon_y, te1, te2, fx, fy = contact_load(
+            geometry, st.F, st.nx, st.ny, st.link, st.s_on, st.s1, st.c1, st.s2, st.c2, C, j11,
+            j12, j21, j22)
+        _figures_of_merit(st, t, free_end, lhx, lhy, fhx, fhy, ilix, iliy, engaged, bounded)
+        if k == st.next_rec:
+            st.next_rec += stride
             if residual or bounded:
-                rec[R_TAU_HAT, row] = rr1
-                rec[R_TAU_HAT + 1, row] = rr2
+                tau_hat1, tau_hat2 = st.rr1, st.rr2
             else:
-                th_1, th_2 = jacobian_transpose_apply(jm11, jm12, jm21, jm22, fhx, fhy)
-                rec[R_TAU_HAT, row] = th_1
-                rec[R_TAU_HAT + 1, row] = th_2
-            rec[R_L_BOUND, row] = bound
+                tau_hat1, tau_hat2 = jacobian_transpose_apply(jm11, jm12, jm21, jm22, fhx, fhy)
+            _record(st, rec, t, xd, yd, fx, fy, lhx, lhy, fhx, fhy, tau1, tau2, fcon_x, fcon_y,
+                    te1, te2, tau_hat1, tau_hat2)
         if k == n:
             break
         # safe-stop baseline: freeze the setpoint where the robot is (MODEL.md §4)
-        if (strategy == _SAFE_STOP and not frozen and t >= stop_from
+        if (strategy == _SAFE_STOP and not st.frozen and t >= stop_from
                 and fhx * fhx + fhy * fhy > stop_force2):
-            frozen = True
-            fzx = xm
-            fzy = ym
-            stop_t = t
+            st.frozen = True
+            st.fzx = xm
+            st.fzy = ym
+            st.stop_t = t
         # ---- advance one step: the arm (Heun), then the controller's and observer's states
         ta1 = tau1
         ta2 = tau2
@@ -788,123 +733,85 @@ def run_steps(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_noise, k_s
             ta1 += te1
             ta2 += te2
         if fric_c != 0.0 or fric_v != 0.0:        # joint friction of the plant, held
-            fr1, fr2 = friction_torque(w1, w2, fric_c, fric_v)
+            fr1, fr2 = friction_torque(st.w1, st.w2, fric_c, fric_v)
             ta1 -= fr1
             ta2 -= fr2
         pfx = fx if geometry == PLANE else 0.0
         pfy = fy if geometry == PLANE else 0.0
         acc1, acc2 = joint_acceleration_pose(n11, n12, n22, j11, j12, j21, j22, h, gr1, gr2,
-                                             w1, w2, ta1, ta2, pfx, pfy)
-        th1, th2, w1, w2 = heun_step_sc(th1, th2, w1, w2, acc1, acc2, ps1, pc1, ps2, pc2,
-                                        ta1, ta2, pfx, pfy, dt, C)
+                                             st.w1, st.w2, ta1, ta2, pfx, pfy)
+        st.th1, st.th2, st.w1, st.w2 = heun_step_sc(st.th1, st.th2, st.w1, st.w2, acc1, acc2,
+                                                    ps1, pc1, ps2, pc2, ta1, ta2, pfx, pfy, dt, C)
         # NaN fails both comparisons; a non-finite θ implies a non-finite θ' here
-        if not (abs(w1) <= wmax and abs(w2) <= wmax):
-            status = DIVERGED
-            reason = (REASON_JOINT_SPEED if math.isfinite(w1) and math.isfinite(w2)
-                      else REASON_NON_FINITE)
-            last = k + 1
+        if not (abs(st.w1) <= wmax and abs(st.w2) <= wmax):
+            st.status = DIVERGED
+            st.reason = (REASON_JOINT_SPEED if math.isfinite(st.w1) and math.isfinite(st.w2)
+                         else REASON_NON_FINITE)
+            st.last = k + 1
             break
-        s1, c1 = math.sin(th1), math.cos(th1)
-        s2, c2 = math.sin(th2), math.cos(th2)
-        if flip_armed:
-            if s2 * flip_sign < -ELBOW_FLIP_SIN:
-                status = DIVERGED
-                reason = REASON_ELBOW_FLIP
-                last = k + 1
+        st.s1, st.c1 = math.sin(st.th1), math.cos(st.th1)
+        st.s2, st.c2 = math.sin(st.th2), math.cos(st.th2)
+        if st.flip_armed:
+            if st.s2 * st.flip_sign < -ELBOW_FLIP_SIN:
+                st.status = DIVERGED
+                st.reason = REASON_ELBOW_FLIP
+                st.last = k + 1
                 break
-        elif abs(s2) > ELBOW_FLIP_SIN:
-            flip_armed = True
-            flip_sign = 1.0 if s2 > 0.0 else -1.0
+        elif abs(st.s2) > ELBOW_FLIP_SIN:
+            st.flip_armed = True
+            st.flip_sign = 1.0 if st.s2 > 0.0 else -1.0
         if residual:
             oq1, oq2 = residual_rate(tc1, tc2, dk1, dk2, gm1, gm2, ro1, ro2)
-            oi1 += dt * oq1
-            oi2 += dt * oq2
-            if not detected:                      # the free-motion fit r ≈ ε̂ τ_f
-                fw = dt * fit_weight(rr1, rr2, c_on, c_off)
-                fq1, fq2 = model_scale_rates(fs1, fs2, ro1, ro2, tf1, tf2, fit_window)
-                fs1 += fw * fq1
-                fs2 += fw * fq2
-            if detected:                          # integrate only in contact (§9.1)
-                hh1 += dt * rr1
-                hh2 += dt * rr2
+            st.oi1 += dt * oq1
+            st.oi2 += dt * oq2
+            if not st.detected:                   # the free-motion fit r ≈ ε̂ τ_f
+                fw = dt * fit_weight(st.rr1, st.rr2, c_on, c_off)
+                fq1, fq2 = model_scale_rates(st.fs1, st.fs2, ro1, ro2, st.tf1, st.tf2,
+                                             fit_window)
+                st.fs1 += fw * fq1
+                st.fs2 += fw * fq2
+            if st.detected:                       # integrate only in contact (§9.1)
+                st.hh1 += dt * st.rr1
+                st.hh2 += dt * st.rr2
         else:
-            xhd, yhd, exo, eyo = observer_rates(a11, a12, a22, px, py, xm, ym, xh, yh, ix, iy,
-                                                k1x, k1y, k2x, k2y)
-            xh += dt * xhd
-            yh += dt * yhd
-            ix += dt * exo
-            iy += dt * eyo
+            xhd, yhd, exo, eyo = observer_rates(a11, a12, a22, px, py, xm, ym, st.xh, st.yh,
+                                                st.ix, st.iy, k1x, k1y, k2x, k2y)
+            st.xh += dt * xhd
+            st.yh += dt * yhd
+            st.ix += dt * exo
+            st.iy += dt * eyo
         if monitor:                               # after the fit: it pairs r and τ_f at t_k
-            ft1, ft2 = torque_filter_rate(tf1, tf2, tc1, tc2, ko1, ko2)
-            tf1 += dt * ft1
-            tf2 += dt * ft2
-            if triggered:
-                sr += dt * dsr
-        z1 += dt * tr1
-        z2 += dt * tr2
-        iex += dt * ex
-        iey += dt * ey
-        xadj += dt * rax
-        yadj += dt * ray
-        Lx += dt * fx
-        Ly += dt * fy
-        Lcx += dt * fcon_x
-        Lcy += dt * fcon_y
+            ft1, ft2 = torque_filter_rate(st.tf1, st.tf2, tc1, tc2, ko1, ko2)
+            st.tf1 += dt * ft1
+            st.tf2 += dt * ft2
+            if st.triggered:
+                st.sr += dt * st.dsr
+        st.z1 += dt * tr1
+        st.z2 += dt * tr2
+        st.iex += dt * st.ex
+        st.iey += dt * st.ey
+        st.xadj += dt * rax
+        st.yadj += dt * ray
+        st.Lx += dt * fx
+        st.Ly += dt * fy
+        st.Lcx += dt * fcon_x
+        st.Lcy += dt * fcon_y
         if human_free:
-            shift, vh = free_human_step(shift, vh, F, nx, ny, ux, uy, inv_mh, dt)
-        sdx = xd - xadj
-        sdy = yd - yadj
+            st.shift, st.vh = free_human_step(st.shift, st.vh, st.F, st.nx, st.ny, ux, uy,
+                                              inv_mh, dt)
+        sdx = xd - st.xadj
+        sdy = yd - st.yadj
         if sdx * sdx + sdy * sdy > reach2:
-            status = DIVERGED
-            reason = REASON_WORKSPACE
-            last = k + 1
+            st.status = DIVERGED
+            st.reason = REASON_WORKSPACE
+            st.last = k + 1
             break
     if paused:
-        _pack_state(state, pause_k, (
-            th1, th2, w1, w2, s1, c1, s2, c2, x, y, xh, yh, ix, iy, iex, iey, xadj, yadj, z1, z2,
-            f2, f3, shift, vh, p01, p02, oi1, oi2, hh1, hh2, rr1, rr2, hx1, hx2, tf1, tf2, fs1,
-            fs2, xq, yq, xqd, yqd, vdx, vdy, xtr, ytr, wx, wy, sr, dsr, goal, bound, horizon, pen,
-            s_on, qx, qy, nx, ny, F, Lx, Ly, Lcx, Lcy, fzx, fzy, flip_sign, free_ss, free_max,
-            peak_L, peak_Lext, peak_lcx, peak_lcy, peak_Lh_c, free_peak_Lh, free_peak_Fh,
-            adjust_t, peak_F, obs_ss, obs_peak, first_contact, fcx, fcy, fnx, fny, retreat,
-            stop_t, bounded_t, detect_t, peak_bound, peak_ratio, ex, ey, vx, vy, peak_abs_lhx,
-            peak_abs_lhy, peak_detected_bound), (
-            link, iseg, n_free, status, reason, last, next_rec, row), (
-            detected, was_detected, detected_ever, triggered, frozen, flip_armed, engaged_seen,
-            in_contact_seen), tau_buf)
+        st.step = pause_k
+        state[:] = mem
         return PAUSED, pause_k
-    steps = last + 1
-    summ[S_FREE_RMS_MM] = math.sqrt(free_ss / n_free) * 1000.0 if n_free > 0 else np.nan
-    summ[S_FREE_MAX_MM] = math.sqrt(free_max) * 1000.0 if n_free > 0 else np.nan
-    summ[S_PEAK_L] = math.sqrt(peak_L)
-    summ[S_PEAK_LHAT_CONTACT] = math.sqrt(peak_Lh_c) if in_contact_seen else np.nan
-    summ[S_ADJUST_T] = adjust_t
-    summ[S_PEAK_F] = peak_F
-    summ[S_FINAL_F] = F
-    summ[S_FINAL_X_MM] = x * 1000.0
-    summ[S_FINAL_Y_MM] = y * 1000.0
-    summ[S_OBS_RMS] = math.sqrt(obs_ss / steps)
-    summ[S_FREE_PEAK_LHAT] = math.sqrt(free_peak_Lh)
-    summ[S_STEADY_ERR_MM] = ex * 1000.0 if F > 0.0 else np.nan
-    summ[S_FIRST_CONTACT_T] = first_contact
-    summ[S_SAFE_STOP_T] = stop_t
-    summ[S_OBS_PEAK] = math.sqrt(obs_peak)
-    summ[S_PEAK_RATIO] = peak_ratio
-    summ[S_FINAL_SPEED] = math.sqrt(vx * vx + vy * vy)
-    summ[S_PEAK_LHAT] = math.sqrt(max(free_peak_Lh, peak_Lh_c))
-    summ[S_FREE_PEAK_FHAT] = math.sqrt(free_peak_Fh)
-    summ[S_PEAK_L_EXT] = math.sqrt(peak_Lext)
-    summ[S_PEAK_LC_X] = peak_lcx
-    summ[S_PEAK_LC_Y] = peak_lcy
-    summ[S_MAX_RETREAT_MM] = retreat * 1000.0 if in_contact_seen else np.nan
-    summ[S_FINAL_JOINT_SPEED] = max(abs(w1), abs(w2))
-    summ[S_DIVERGE_REASON] = reason
-    summ[S_END_T] = last * dt
-    summ[S_HUMAN_VELOCITY] = vh
-    summ[S_BOUNDED_T] = bounded_t
-    summ[S_DETECT_T] = detect_t
-    summ[S_PEAK_BOUND] = peak_bound if bounded else np.nan
-    return status, last
+    _summarise(st, summ, dt, bounded)
+    return int(st.status), int(st.last)
 
 
 def _stamp_with_dependencies(dispatcher, modules) -> None:
@@ -930,7 +837,9 @@ def _stamp_with_dependencies(dispatcher, modules) -> None:
 def _dependencies(dispatcher=None) -> tuple:
     """Every module whose compiled functions ``dispatcher`` (default: :func:`run_closed_loop`)
     embeds, other than its own: the compiled functions its code names, followed recursively
-    (through module attributes too), so a new block function can never be left out."""
+    (through module attributes too), so a new block function can never be left out; and every
+    momsafe module whose attributes the compiled code reads (numba freezes them in: the slot
+    tables' state record and start values)."""
     dispatcher = dispatcher or run_closed_loop
     own = dispatcher.py_func.__module__
     seen = set()
@@ -947,6 +856,8 @@ def _dependencies(dispatcher=None) -> tuple:
         for name in names:
             v = py.__globals__.get(name)
             if isinstance(v, types.ModuleType):
+                if v.__name__.startswith("momsafe_cli."):
+                    modules[v.__name__] = v
                 todo.extend(a for a in (getattr(v, n, None) for n in names)
                             if isinstance(a, CPUDispatcher))
             elif isinstance(v, CPUDispatcher):

@@ -11,26 +11,32 @@ keeps one name for its block of rows.  A slot with fixed ``parts`` (the arm's pa
 block the kernel reads as a slice: its index constant is the block's start.
 
 * :data:`PARAM_SLOTS`: the packed parameter vector ``P`` (``SimConfig.packed`` fills it by name).
-* :data:`STATE_FLOAT_SLOTS`, :data:`STATE_INT_SLOTS`, :data:`STATE_BOOL_SLOTS`: the loop state that
-  :func:`~momsafe_cli.sim.kernel.run_steps` carries from step to step, the layout of a state
-  snapshot after its header slot ``step``.
+* :data:`STATE_FLOAT_SLOTS`, :data:`STATE_INT_SLOTS`, :data:`STATE_BOOL_SLOTS`: the loop
+  state that :func:`~momsafe_cli.sim.kernel.run_steps` carries from step to step, after the
+  header slot ``step``: the layout of a state snapshot, and the fields of the record
+  (:data:`STATE_DTYPE`, all floats) through which the loop reads and writes its state; each
+  slot declares its start value.
 * :data:`SIGNAL_SLOTS`: the recorded signals, one row of ``rec`` per component.
 * :data:`SUMMARY_SLOTS`: the figures the kernel writes into ``summ`` (docs/model.md §6).
 
-The compiled kernel reads ``P``, ``rec``, ``summ`` and a snapshot through module-level integer
-constants (numba compiles them in as constants): they are a generated block of
-:mod:`momsafe_cli.sim.kernel` (:func:`constants_source`; ``python -m momsafe_cli.sim.slots
---write`` rewrites it) that the kernel checks against these tables when it is imported.  This
-module is plain Python: describing a run (``sim/config.py``) needs no compiled code.
+The compiled kernel reads ``P``, ``rec`` and ``summ`` through module-level integer constants
+(numba compiles them in as constants): a block of :mod:`momsafe_cli.sim.kernel` generated from
+these tables (:func:`constants_source`; ``python -m momsafe_cli.sim.slots --write`` rewrites
+it) that the kernel checks against them when it is imported.  This module is plain Python:
+describing a run (``sim/config.py``) needs no compiled code.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
+NAN = math.nan
 #: Dimension of a joint-space slot (one component per joint).
 JOINTS = "joints"
 #: Dimension of a task-space slot (one component per task coordinate).
@@ -97,6 +103,9 @@ class Slot:
         What it holds.
     parts : tuple of str
         Fixed component names of a block read as a slice (then ``width`` is their number).
+    initial : float
+        A state slot's value at the start of a run, unless the kernel sets it from the start
+        pose (those say so in their description).
     """
 
     name: str
@@ -104,6 +113,7 @@ class Slot:
     unit: str
     description: str
     parts: tuple[str, ...] = ()
+    initial: float = 0.0
 
     def size(self, dims: Dims) -> int:
         return len(self.parts) if self.parts else dims.size(self.width)
@@ -257,13 +267,13 @@ SUMMARY_SLOTS = (
 #: pre-contact motion (the adjustment engages when |L̂_i| > L_index,i, eq. 18; the bounded
 #: strategy triggers when Λ >= L_index while a contact is detected, docs/model.md §9.2).
 STATE_FLOAT_SLOTS = (
-    Slot("th{}", JOINTS, "rad", "joint angles θ of the plant"),
+    Slot("th{}", JOINTS, "rad", "joint angles θ of the plant (set from the start pose)"),
     Slot("w{}", JOINTS, "rad/s", "joint velocities θ'"),
-    Slot("s1", 1, "-", "sin θ1"),
+    Slot("s1", 1, "-", "sin θ1 (set from the start pose, as are c1, s2, c2)"),
     Slot("c1", 1, "-", "cos θ1"),
     Slot("s2", 1, "-", "sin θ2"),
     Slot("c2", 1, "-", "cos θ2"),
-    Slot("{}", TASK, "m", "end-effector position x of the plant"),
+    Slot("{}", TASK, "m", "end-effector position x of the plant (set from the start pose)"),
     Slot("{}h", TASK, "m", "observer state x̂ (x̂(0) = x(0))"),
     Slot("i{}", TASK, "m*s", "observer state ∫x̃ dt"),
     Slot("ie{}", TASK, "m*s", "controller state ∫e dt"),
@@ -288,9 +298,11 @@ STATE_FLOAT_SLOTS = (
     Slot("sr", 1, "m", "arc length of the retreat"),
     Slot("dsr", 1, "m/s", "its rate"),
     Slot("goal", 1, "m", "retreat goal"),
-    Slot("bound", 1, "N*s", "the bounded strategy's bound Λ (NaN before it is computed)"),
+    Slot("bound", 1, "N*s", "the bounded strategy's bound Λ (NaN before it is computed)",
+         initial=NAN),
     Slot("horizon", 1, "s", "the bound's horizon"),
-    Slot("pen", 1, "m", "penetration into the environment"),
+    Slot("pen", 1, "m", "penetration into the environment (set from the start pose, as are "
+                             "s_on, q, n, link and F)"),
     Slot("s_on", 1, "m", "distance of the contact point along its link"),
     Slot("q{}", TASK, "m", "contact point"),
     Slot("n{}", TASK, "-", "inward contact normal"),
@@ -307,23 +319,23 @@ STATE_FLOAT_SLOTS = (
     Slot("peak_Lh_c", 1, "N^2*s^2", "peak |L̂|² in contact"),
     Slot("free_peak_Lh", 1, "N^2*s^2", "peak |L̂|² before contact"),
     Slot("free_peak_Fh", 1, "N^2", "peak |F̂|² before contact"),
-    Slot("adjust_t", 1, "s", "when the adjustment first engaged"),
+    Slot("adjust_t", 1, "s", "when the adjustment first engaged", initial=NAN),
     Slot("peak_F", 1, "N", "peak contact force"),
     Slot("obs_ss", 1, "N^2*s^2", "sum of squared observer errors"),
     Slot("obs_peak", 1, "N^2*s^2", "peak squared observer error"),
-    Slot("first_contact", 1, "s", "time of the first contact force"),
+    Slot("first_contact", 1, "s", "time of the first contact force", initial=NAN),
     Slot("fc{}", TASK, "m", "end effector at the first contact"),
-    Slot("fn{}", TASK, "-", "contact normal at the first contact"),
+    Slot("fn{}", TASK, "-", "contact normal at the first contact (the scenario's u before)"),
     Slot("retreat", 1, "m", "largest retreat from the first contact along its normal"),
-    Slot("stop_t", 1, "s", "when the safe stop froze the setpoint"),
-    Slot("bounded_t", 1, "s", "when the bounded strategy triggered"),
-    Slot("detect_t", 1, "s", "first detection of the contact monitor"),
+    Slot("stop_t", 1, "s", "when the safe stop froze the setpoint", initial=NAN),
+    Slot("bounded_t", 1, "s", "when the bounded strategy triggered", initial=NAN),
+    Slot("detect_t", 1, "s", "first detection of the contact monitor", initial=NAN),
     Slot("peak_bound", 1, "N*s", "peak of Λ"),
     Slot("peak_ratio", 1, "-", "peak max_i |L̂_i| / L_index,i in contact"),
     Slot("e{}", TASK, "m", "tracking error e"),
     Slot("v{}", TASK, "m/s", "end-effector velocity"),
     Slot("peak_abs_lh{}", TASK, "N*s", "peak |L̂_i| the adjustment loop saw"),
-    Slot("peak_detected_bound", 1, "N*s", "peak Λ while a contact was detected"),
+    Slot("peak_detected_bound", 1, "N*s", "peak Λ while a contact was detected", initial=-math.inf),
 )
 #: The loop state, integers (stored as floats in a snapshot).
 STATE_INT_SLOTS = (
@@ -332,9 +344,9 @@ STATE_INT_SLOTS = (
     Slot("n_free", 1, "-", "free-motion steps counted"),
     Slot("status", 1, "-", "run status (kernel OK, DIVERGED, SINGULAR)"),
     Slot("reason", 1, "-", "why it diverged"),
-    Slot("last", 1, "-", "last step"),
+    Slot("last", 1, "-", "last step (set to n: the run ends there unless it stops early)"),
     Slot("next_rec", 1, "-", "next step recorded"),
-    Slot("row", 1, "-", "last row of rec written"),
+    Slot("row", 1, "-", "last row of rec written", initial=-1.0),
 )
 #: The loop state, flags (stored as 0.0 / 1.0 in a snapshot).
 STATE_BOOL_SLOTS = (
@@ -445,6 +457,13 @@ X_INDEX = {n: i for i, n in enumerate(STATE_NAMES)}
 STATE_FLOATS = names(STATE_FLOAT_SLOTS)
 STATE_INTS = names(STATE_INT_SLOTS)
 STATE_BOOLS = names(STATE_BOOL_SLOTS)
+#: A state snapshot's slots as a record of floats: the loop's state is that record, a view of
+#: the snapshot's memory (the ints and flags held as whole floats and 0.0 / 1.0).
+STATE_DTYPE = np.dtype([(n, np.float64) for n in STATE_NAMES])
+#: The declared start values of the slots (:attr:`Slot.initial`).
+STATE_INITIAL = np.array(
+    [s.initial for s in STATE_HEADER_SLOTS + STATE_FLOAT_SLOTS + STATE_INT_SLOTS
+     + STATE_BOOL_SLOTS for _c in s.components(PLANAR_2R)], dtype=float)
 #: The recorded signals as (name, width, unit, description).
 SIGNALS = tuple((s.name, s.size(PLANAR_2R), s.unit, s.description) for s in SIGNAL_SLOTS)
 
