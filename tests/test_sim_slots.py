@@ -3,6 +3,9 @@ tables', the mirrors of the arm's and the tissue's parameter names agree with th
 the widths follow the declared dimensions."""
 
 import inspect
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
@@ -75,3 +78,18 @@ def test_the_2r_layouts_are_the_kernels():
     assert K.SIGNALS == tuple((s.name, s.size(slots.PLANAR_2R), s.unit, s.description)
                               for s in slots.SIGNAL_SLOTS)
     assert K.N_STATE == len(K.STATE_NAMES) == 1 + K.N_X_FLOAT + K.N_X_INT + K.N_X_BOOL
+
+
+def test_describing_a_run_does_not_import_the_compiled_loop():
+    """sim/config.py reads the slot tables, not the kernel: building, packing and describing a
+    configuration imports neither the kernel nor the module that runs it."""
+    code = ("import sys\n"
+            "from momsafe_cli.sim import SimConfig, get_scenario\n"
+            "from momsafe_cli.sim import slots\n"
+            "cfg = SimConfig(scenario=get_scenario('link-clamp'), strategy='bounded')\n"
+            "assert cfg.packed().shape == (len(slots.P_NAMES),) and cfg.to_dict()\n"
+            "print(sorted(m for m in ('momsafe_cli.sim.kernel', 'momsafe_cli.sim.closed_loop')\n"
+            "             if m in sys.modules))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, cwd=Path(__file__).parents[1])
+    assert out.stdout.strip() == "[]"
