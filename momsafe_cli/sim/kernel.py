@@ -1,25 +1,30 @@
-"""The compiled closed-loop core: one numba loop composing the block functions (MODEL.md §3–6).
+"""The compiled closed-loop core: one numba loop composing the block functions (docs/model.md §7).
 
-Everything here works on scalars (no per-step allocation); parameters arrive packed in one
-float vector ``P`` (layout :data:`P_NAMES`), the scenario as a segment table.  The loop is a
-digital controller at the step dt with zero-order hold, the arm integrated by Heun's method
-with τ and F_ext held over the step (:func:`~momsafe_cli.robot.arm.heun_step_sc`), the
-tissue advanced by ``tissue_step`` from the compression at the start to the one at the end of
-the step.  The arm, the control blocks and the path are the functions of
-:mod:`momsafe_cli.robot.arm`, :mod:`momsafe_cli.control` and :mod:`momsafe_cli.sim.scenario`:
-nothing of the physics is written here.  ``nogil`` lets a thread pool run scenarios in
-parallel.
+Each step is a sequence of block calls: the plant's pose (:mod:`momsafe_cli.robot.arm`), the
+contact geometry and the environment's force (:mod:`momsafe_cli.sim.contact`,
+:mod:`momsafe_cli.sim.environment`), what the controller reads (the encoder,
+:mod:`momsafe_cli.sim.nonideal`), the observer, the contact monitor and the strategy
+(:mod:`momsafe_cli.control`), the desired path (:mod:`momsafe_cli.sim.scenario`), the control
+law, the torque that reaches the joints (delay, noise) and the environment's load on the arm,
+then the figures of merit, the record, and the advance: the arm by Heun's method with τ and
+F_ext held over the step (:func:`~momsafe_cli.robot.arm.heun_step_sc`, joint friction
+included), the controller's and observer's states by forward Euler, a free human by its own
+step.  The loop is a digital controller at the step dt with zero-order hold; no per-step
+allocation; ``nogil`` lets a thread pool run scenarios in parallel.
 
-Indices into ``P``, the record ``rec``, the summary ``summ`` and a state snapshot are the
-module constants ``P_*``, ``R_*``, ``S_*`` and ``X_*`` built from the name tuples
-:data:`P_NAMES`, :data:`SIGNALS`, :data:`S_NAMES` and :data:`STATE_NAMES` (numba compiles
-module-level integers in as constants).
+The layouts are declared once, in :mod:`momsafe_cli.sim.slots`: the packed parameters ``P``,
+the record ``rec``, the summary ``summ`` and the loop state.  The kernel reads ``P``, ``rec``
+and ``summ`` through the index constants ``P_*``, ``R_*``, ``S_*`` of a block generated from
+those tables (numba compiles module-level integers in as constants; checked at import).  The
+loop state is one record ``st`` of the declared state slots (``st.th1``, ``st.detected``, ...,
+:data:`~momsafe_cli.sim.slots.STATE_DTYPE`) over a flat float array, the torque delay buffer
+after it: that array is the state snapshot, so nothing is packed or unpacked by name.
 
-The loop is one body, :func:`run_steps`: it can pause at a step (a fixed one, or the first
-whose pose penetrates the environment) with the whole loop state in a flat array, and resume
-from such a snapshot, bitwise as if it had never stopped; :func:`run_closed_loop` is the plain
-run from the start.  Robustness maps use it to run the motion before contact once for cells
-that share it (momsafe_cli/maps/snapshot.py).
+:func:`run_steps` can pause at a step (a fixed one, or the first whose pose penetrates the
+environment) with the whole loop state in a snapshot, and resume from such a snapshot,
+bitwise as if it had never stopped; :func:`run_closed_loop` is the plain run from the start.
+Robustness maps use it to run the motion before contact once for cells that share it
+(momsafe_cli/maps/snapshot.py).
 """
 
 from __future__ import annotations
@@ -33,7 +38,6 @@ import types
 import numpy as np
 from numba import njit
 from numba.core.registry import CPUDispatcher
-from numba.np.unsafe.ndarray import to_fixed_tuple
 
 from momsafe_cli.control.adjustment import adjustment_rate
 from momsafe_cli.control.bounded import (
@@ -51,23 +55,25 @@ from momsafe_cli.control.controller import (
     reference_velocity,
     tracking_error,
 )
-from momsafe_cli.control.observer import observer_outputs, observer_rates
+from momsafe_cli.control.observer import (
+    lag_corrected_momentum,
+    observer_outputs,
+    observer_rates,
+)
 from momsafe_cli.control.residual import (
-    FIT_FLOOR,
     contact_monitor,
     fit_weight,
     floored_transpose_solve,
     generalized_momentum,
     inverse_transpose_bound,
     lag_free_impulse,
-    model_scale,
+    model_corrected_residual,
     model_scale_rates,
     residual_output,
     residual_rate,
     torque_filter_rate,
 )
 from momsafe_cli.robot.arm import (
-    ARM_FIELDS,
     N_ARM,
     arm_constants,
     dkinetic_dtheta_sc,
@@ -76,203 +82,171 @@ from momsafe_cli.robot.arm import (
     jacobian_apply,
     jacobian_transpose_apply,
     joint_acceleration_pose,
-    point_jacobian_sc,
     pose_sc,
     project_inverse_inertia,
     regularise,
 )
-from momsafe_cli.sim.contact import PLANE, arm_circle_contact, plane_penetration
-from momsafe_cli.sim.environment import environment_force
+from momsafe_cli.sim import slots
+from momsafe_cli.sim.contact import PLANE, arm_contact, contact_load
+from momsafe_cli.sim.environment import environment_force, free_human_step
+from momsafe_cli.sim.nonideal import applied_torque, encoder_reading, friction_torque
 from momsafe_cli.sim.scenario import desired_from
+from momsafe_cli.sim.slots import (  # noqa: F401  (the layouts, re-exported by name)
+    OBSERVER_CODES,
+    P_INDEX,
+    P_NAMES,
+    S_INDEX,
+    S_NAMES,
+    SIGNAL_COLS,
+    SIGNALS,
+    STATE_BOOLS,
+    STATE_DTYPE,
+    STATE_FLOATS,
+    STATE_INTS,
+    STATE_NAMES,
+    STRATEGY_CODES,
+    X_INDEX,
+    check_constants,
+)
 from momsafe_cli.tissue.model import PARAM_NAMES as TISSUE_FIELDS
 
-#: Layout of the packed parameter vector: the arm (:data:`ARM_FIELDS`, first, so the arm's
-#: functions get a slice), the gains, the limits, the tissue, the scenario and the strategy,
-#: then the controller's model of the arm (``ctrl_*``: the plant's unless ``--model-error``),
-#: the contact geometry, the environment, the human side, the non-idealities, the bounds
-#: of divergence, the observer (the paper's or the residual one, docs/model.md §9.1) and the
-#: ``bounded`` strategy's parameters (§9.4).
-P_NAMES = ARM_FIELDS + (
-    "kp_x", "kp_y", "kd_x", "kd_y", "k1_x", "k1_y", "k2_x", "k2_y", "gc", "alpha",
-    "L_index_x", "L_index_y") + tuple(f"tissue_{n}" for n in TISSUE_FIELDS) + (
-    "n1", "n2", "n3",
-    "surface_x", "strategy", "compensator", "safe_stop_force", "safe_stop_armed_from",
-    "free_motion_end", "theta1_0", "theta2_0") + tuple(f"ctrl_{n}" for n in ARM_FIELDS) + (
-    "ctrl_exact", "geometry", "surface_y", "normal_x", "normal_y", "limb_cx", "limb_cy",
-    "limb_r", "environment", "env_k", "env_c", "human_free", "human_mass",
-    "encoder_resolution", "friction_coulomb", "friction_viscous", "delay", "max_joint_speed",
-    "reach", "observer", "ko_1", "ko_2", "contact_on", "contact_off", "model_uncertainty",
-    "fit_window", "singular_floor", "reaction_time", "retreat_speed", "retreat_clearance",
-    "retreat_brake_time", "max_retreat")
-P_INDEX = {n: i for i, n in enumerate(P_NAMES)}
-N_P = len(P_NAMES)
-P_ARM = P_INDEX[ARM_FIELDS[0]]
-P_KP_X = P_INDEX["kp_x"]
-P_KP_Y = P_INDEX["kp_y"]
-P_KD_X = P_INDEX["kd_x"]
-P_KD_Y = P_INDEX["kd_y"]
-P_K1_X = P_INDEX["k1_x"]
-P_K1_Y = P_INDEX["k1_y"]
-P_K2_X = P_INDEX["k2_x"]
-P_K2_Y = P_INDEX["k2_y"]
-P_GC = P_INDEX["gc"]
-P_ALPHA = P_INDEX["alpha"]
-P_L_INDEX_X = P_INDEX["L_index_x"]
-P_L_INDEX_Y = P_INDEX["L_index_y"]
-P_TISSUE_GAMMA1 = P_INDEX["tissue_gamma1"]
-P_TISSUE_GAMMA2 = P_INDEX["tissue_gamma2"]
-P_TISSUE_GAMMA3 = P_INDEX["tissue_gamma3"]
-P_TISSUE_C2 = P_INDEX["tissue_c2"]
-P_TISSUE_C3 = P_INDEX["tissue_c3"]
-P_N1 = P_INDEX["n1"]
-P_N2 = P_INDEX["n2"]
-P_N3 = P_INDEX["n3"]
-P_SURFACE_X = P_INDEX["surface_x"]
-P_STRATEGY = P_INDEX["strategy"]
-P_COMPENSATOR = P_INDEX["compensator"]
-P_SAFE_STOP_FORCE = P_INDEX["safe_stop_force"]
-P_SAFE_STOP_ARMED_FROM = P_INDEX["safe_stop_armed_from"]
-P_FREE_MOTION_END = P_INDEX["free_motion_end"]
-P_THETA1_0 = P_INDEX["theta1_0"]
-P_THETA2_0 = P_INDEX["theta2_0"]
-P_CTRL = P_INDEX["ctrl_" + ARM_FIELDS[0]]
-P_CTRL_EXACT = P_INDEX["ctrl_exact"]
-P_GEOMETRY = P_INDEX["geometry"]
-P_SURFACE_Y = P_INDEX["surface_y"]
-P_NORMAL_X = P_INDEX["normal_x"]
-P_NORMAL_Y = P_INDEX["normal_y"]
-P_LIMB_CX = P_INDEX["limb_cx"]
-P_LIMB_CY = P_INDEX["limb_cy"]
-P_LIMB_R = P_INDEX["limb_r"]
-P_ENVIRONMENT = P_INDEX["environment"]
-P_ENV_K = P_INDEX["env_k"]
-P_ENV_C = P_INDEX["env_c"]
-P_HUMAN_FREE = P_INDEX["human_free"]
-P_HUMAN_MASS = P_INDEX["human_mass"]
-P_ENCODER_RESOLUTION = P_INDEX["encoder_resolution"]
-P_FRICTION_COULOMB = P_INDEX["friction_coulomb"]
-P_FRICTION_VISCOUS = P_INDEX["friction_viscous"]
-P_DELAY = P_INDEX["delay"]
-P_MAX_JOINT_SPEED = P_INDEX["max_joint_speed"]
-P_REACH = P_INDEX["reach"]
-P_OBSERVER = P_INDEX["observer"]
-P_KO_1 = P_INDEX["ko_1"]
-P_KO_2 = P_INDEX["ko_2"]
-P_CONTACT_ON = P_INDEX["contact_on"]
-P_CONTACT_OFF = P_INDEX["contact_off"]
-P_MODEL_UNCERTAINTY = P_INDEX["model_uncertainty"]
-P_FIT_WINDOW = P_INDEX["fit_window"]
-P_SINGULAR_FLOOR = P_INDEX["singular_floor"]
-P_REACTION_TIME = P_INDEX["reaction_time"]
-P_RETREAT_SPEED = P_INDEX["retreat_speed"]
-P_RETREAT_CLEARANCE = P_INDEX["retreat_clearance"]
-P_RETREAT_BRAKE_TIME = P_INDEX["retreat_brake_time"]
-P_MAX_RETREAT = P_INDEX["max_retreat"]
+#: The layouts of ``P``, ``rec``, ``summ`` and a state snapshot are the tables of
+#: :mod:`momsafe_cli.sim.slots`; their index constants are the generated block below (numba
+#: compiles module-level integers in as constants), checked against the tables at import.
+# ---- BEGIN generated from sim/slots.py (python -m momsafe_cli.sim.slots --write)
+P_ARM = 0
+P_KP_X = 9
+P_KP_Y = 10
+P_KD_X = 11
+P_KD_Y = 12
+P_K1_X = 13
+P_K1_Y = 14
+P_K2_X = 15
+P_K2_Y = 16
+P_GC = 17
+P_ALPHA = 18
+P_L_INDEX_X = 19
+P_L_INDEX_Y = 20
+P_TISSUE_GAMMA1 = 21
+P_TISSUE_GAMMA2 = 22
+P_TISSUE_GAMMA3 = 23
+P_TISSUE_C2 = 24
+P_TISSUE_C3 = 25
+P_N1 = 26
+P_N2 = 27
+P_N3 = 28
+P_SURFACE_X = 29
+P_STRATEGY = 30
+P_COMPENSATOR = 31
+P_SAFE_STOP_FORCE = 32
+P_SAFE_STOP_ARMED_FROM = 33
+P_FREE_MOTION_END = 34
+P_THETA1_0 = 35
+P_THETA2_0 = 36
+P_CTRL = 37
+P_CTRL_EXACT = 46
+P_GEOMETRY = 47
+P_SURFACE_Y = 48
+P_NORMAL_X = 49
+P_NORMAL_Y = 50
+P_LIMB_CX = 51
+P_LIMB_CY = 52
+P_LIMB_R = 53
+P_ENVIRONMENT = 54
+P_ENV_K = 55
+P_ENV_C = 56
+P_HUMAN_FREE = 57
+P_HUMAN_MASS = 58
+P_ENCODER_RESOLUTION = 59
+P_FRICTION_COULOMB = 60
+P_FRICTION_VISCOUS = 61
+P_DELAY = 62
+P_MAX_JOINT_SPEED = 63
+P_REACH = 64
+P_OBSERVER = 65
+P_KO_1 = 66
+P_KO_2 = 67
+P_CONTACT_ON = 68
+P_CONTACT_OFF = 69
+P_MODEL_UNCERTAINTY = 70
+P_FIT_WINDOW = 71
+P_SINGULAR_FLOOR = 72
+P_REACTION_TIME = 73
+P_RETREAT_SPEED = 74
+P_RETREAT_CLEARANCE = 75
+P_RETREAT_BRAKE_TIME = 76
+P_MAX_RETREAT = 77
+N_P = 78
+R_T = 0
+R_THETA = 1
+R_DTHETA = 3
+R_X = 5
+R_X_D = 7
+R_X_ADJ = 9
+R_F_EXT = 11
+R_L_EXT = 13
+R_L_HAT = 15
+R_F_HAT = 17
+R_TAU = 19
+R_DX = 21
+R_DELTA = 23
+R_CONTACT_POINT = 24
+R_F_CONTACT = 26
+R_TAU_EXT = 28
+R_L_CONTACT = 30
+R_HUMAN_SHIFT = 32
+R_TAU_HAT = 33
+R_L_BOUND = 35
+N_SIG = 36
+S_FREE_RMS_MM = 0
+S_FREE_MAX_MM = 1
+S_PEAK_L = 2
+S_PEAK_LHAT_CONTACT = 3
+S_ADJUST_T = 4
+S_PEAK_F = 5
+S_FINAL_F = 6
+S_FINAL_X_MM = 7
+S_FINAL_Y_MM = 8
+S_OBS_RMS = 9
+S_FREE_PEAK_LHAT = 10
+S_STEADY_ERR_MM = 11
+S_FIRST_CONTACT_T = 12
+S_SAFE_STOP_T = 13
+S_OBS_PEAK = 14
+S_PEAK_RATIO = 15
+S_FINAL_SPEED = 16
+S_PEAK_LHAT = 17
+S_FREE_PEAK_FHAT = 18
+S_PEAK_L_EXT = 19
+S_PEAK_LC_X = 20
+S_PEAK_LC_Y = 21
+S_MAX_RETREAT_MM = 22
+S_FINAL_JOINT_SPEED = 23
+S_DIVERGE_REASON = 24
+S_END_T = 25
+S_HUMAN_VELOCITY = 26
+S_BOUNDED_T = 27
+S_DETECT_T = 28
+S_PEAK_BOUND = 29
+N_S = 30
+X_STEP = 0
+X_FLOATS = 1
+N_X_FLOAT = 98
+X_INTS = 99
+N_X_INT = 8
+X_BOOLS = 107
+N_X_BOOL = 8
+N_STATE = 115
+# ---- END generated
+check_constants(globals())
+X_PEAK_ABS_LHX = X_INDEX["peak_abs_lhx"]
+X_PEAK_ABS_LHY = X_INDEX["peak_abs_lhy"]
+X_PEAK_DETECTED_BOUND = X_INDEX["peak_detected_bound"]
 
-STRATEGY_CODES = {"none": 0, "adjust": 1, "safe-stop": 2, "bounded": 3}
 _ADJUST = STRATEGY_CODES["adjust"]
 _SAFE_STOP = STRATEGY_CODES["safe-stop"]
 _BOUNDED = STRATEGY_CODES["bounded"]
-#: Observer codes: the paper's (eqs. 13–15) and the generalized-momentum residual (§9.1).
-OBSERVER_CODES = {"paper": 0, "residual": 1}
 _RESIDUAL = OBSERVER_CODES["residual"]
-
-#: Recorded signals: (name, width, unit, description).
-SIGNALS = (
-    ("t", 1, "s", "time"),
-    ("theta", 2, "rad", "joint angles θ"),
-    ("dtheta", 2, "rad/s", "joint velocities θ'"),
-    ("x", 2, "m", "end-effector position"),
-    ("x_d", 2, "m", "desired position (the frozen setpoint after a safe stop)"),
-    ("x_adj", 2, "m", "adjustment offset"),
-    ("F_ext", 2, "N", "force of the environment on the end effector (for a contact on a "
-                      "link its end-effector equivalent J⁻ᵀ τ_ext, what the observer estimates)"),
-    ("L_ext", 2, "N*s", "true external momentum ∫F_ext dt"),
-    ("L_hat", 2, "N*s", "observer estimate L̂_ext"),
-    ("F_hat", 2, "N", "observer force estimate M̄ K1 x̃"),
-    ("tau", 2, "N*m", "joint torque"),
-    ("dx", 2, "m/s", "end-effector velocity"),
-    ("delta", 1, "mm", "penetration into the environment"),
-    ("contact_point", 2, "m", "contact point (the end effector for a plane; on a link for a "
-                              "limb)"),
-    ("F_contact", 2, "N", "force of the environment on the arm at the contact point"),
-    ("tau_ext", 2, "N*m", "joint torque of the contact force, J_cᵀ F_contact"),
-    ("L_contact", 2, "N*s", "∫F_contact dt: minus the momentum delivered to the human"),
-    ("human_shift", 1, "m", "displacement of a free human along the contact normal"),
-    ("tau_hat", 2, "N*m", "joint-space estimate of τ_ext: the residual r (residual observer) "
-                          "or Jᵀ F̂ (the paper's)"),
-    ("L_bound", 1, "N*s", "the bounded strategy's bound Λ on the momentum delivered by the "
-                          "end of unloading (NaN for the other strategies)"),
-)
-#: name -> (first row, width) of ``rec``.
-SIGNAL_COLS = {}
-_c = 0
-for _name, _w, _u, _d in SIGNALS:
-    SIGNAL_COLS[_name] = (_c, _w)
-    _c += _w
-N_SIG = _c
-del _c, _name, _w, _u, _d
-# First row of each signal in ``rec`` (a 2-vector's second component is the next row).
-R_T = SIGNAL_COLS["t"][0]
-R_THETA = SIGNAL_COLS["theta"][0]
-R_DTHETA = SIGNAL_COLS["dtheta"][0]
-R_X = SIGNAL_COLS["x"][0]
-R_X_D = SIGNAL_COLS["x_d"][0]
-R_X_ADJ = SIGNAL_COLS["x_adj"][0]
-R_F_EXT = SIGNAL_COLS["F_ext"][0]
-R_L_EXT = SIGNAL_COLS["L_ext"][0]
-R_L_HAT = SIGNAL_COLS["L_hat"][0]
-R_F_HAT = SIGNAL_COLS["F_hat"][0]
-R_TAU = SIGNAL_COLS["tau"][0]
-R_DX = SIGNAL_COLS["dx"][0]
-R_DELTA = SIGNAL_COLS["delta"][0]
-R_CONTACT_POINT = SIGNAL_COLS["contact_point"][0]
-R_F_CONTACT = SIGNAL_COLS["F_contact"][0]
-R_TAU_EXT = SIGNAL_COLS["tau_ext"][0]
-R_L_CONTACT = SIGNAL_COLS["L_contact"][0]
-R_HUMAN_SHIFT = SIGNAL_COLS["human_shift"][0]
-R_TAU_HAT = SIGNAL_COLS["tau_hat"][0]
-R_L_BOUND = SIGNAL_COLS["L_bound"][0]
-
-#: Summary slots written by the kernel (read by name in ``closed_loop._summaries``).
-S_NAMES = ("free_rms_mm", "free_max_mm", "peak_L", "peak_Lhat_contact", "adjust_t",
-           "peak_F", "final_F", "final_x_mm", "final_y_mm", "obs_rms", "free_peak_Lhat",
-           "steady_err_mm", "first_contact_t", "safe_stop_t", "obs_peak", "peak_ratio",
-           "final_speed", "peak_Lhat", "free_peak_Fhat", "peak_L_ext", "peak_Lc_x",
-           "peak_Lc_y", "max_retreat_mm", "final_joint_speed", "diverge_reason", "end_t",
-           "human_velocity", "bounded_t", "detect_t", "peak_bound")
-S_INDEX = {n: i for i, n in enumerate(S_NAMES)}
-N_S = len(S_NAMES)
-S_FREE_RMS_MM = S_INDEX["free_rms_mm"]
-S_FREE_MAX_MM = S_INDEX["free_max_mm"]
-S_PEAK_L = S_INDEX["peak_L"]
-S_PEAK_LHAT_CONTACT = S_INDEX["peak_Lhat_contact"]
-S_ADJUST_T = S_INDEX["adjust_t"]
-S_PEAK_F = S_INDEX["peak_F"]
-S_FINAL_F = S_INDEX["final_F"]
-S_FINAL_X_MM = S_INDEX["final_x_mm"]
-S_FINAL_Y_MM = S_INDEX["final_y_mm"]
-S_OBS_RMS = S_INDEX["obs_rms"]
-S_FREE_PEAK_LHAT = S_INDEX["free_peak_Lhat"]
-S_STEADY_ERR_MM = S_INDEX["steady_err_mm"]
-S_FIRST_CONTACT_T = S_INDEX["first_contact_t"]
-S_SAFE_STOP_T = S_INDEX["safe_stop_t"]
-S_OBS_PEAK = S_INDEX["obs_peak"]
-S_PEAK_RATIO = S_INDEX["peak_ratio"]
-S_FINAL_SPEED = S_INDEX["final_speed"]
-S_PEAK_LHAT = S_INDEX["peak_Lhat"]
-S_FREE_PEAK_FHAT = S_INDEX["free_peak_Fhat"]
-S_PEAK_L_EXT = S_INDEX["peak_L_ext"]
-S_PEAK_LC_X = S_INDEX["peak_Lc_x"]
-S_PEAK_LC_Y = S_INDEX["peak_Lc_y"]
-S_MAX_RETREAT_MM = S_INDEX["max_retreat_mm"]
-S_FINAL_JOINT_SPEED = S_INDEX["final_joint_speed"]
-S_DIVERGE_REASON = S_INDEX["diverge_reason"]
-S_END_T = S_INDEX["end_t"]
-S_HUMAN_VELOCITY = S_INDEX["human_velocity"]
-S_BOUNDED_T = S_INDEX["bounded_t"]
-S_DETECT_T = S_INDEX["detect_t"]
-S_PEAK_BOUND = S_INDEX["peak_bound"]
 
 OK = 0
 DIVERGED = 1
@@ -296,46 +270,6 @@ DIVERGE_REASONS = {
 #: |sin θ2| that arms the elbow-flip test (the arm has left the singular start) and that the
 #: opposite sign must pass to count as a flip [-] (about 5.7°).
 ELBOW_FLIP_SIN = 0.1
-#: Smoothing speed of the Coulomb friction, τ_c tanh(θ'/ω_ε) [rad/s].
-FRICTION_SMOOTHING = 0.01
-
-#: The loop state: every variable :func:`run_steps` carries from one step to the next (the
-#: arm, the controller's, observer's, monitor's and strategy's states, the environment's, the
-#: figure-of-merit accumulators, the segment index, the record cursor), by type, in slot order
-#: after the header slot ``step``; the torque delay buffer follows them (:func:`state_size`).
-#: The last three floats are kept for the snapshot's users (maps/snapshot.py): the peak |L̂_x|,
-#: |L̂_y| the adjustment loop saw (it engages when |L̂_i| > L_index,i, eq. 18) and the peak of
-#: the bounded strategy's bound Λ while a contact was detected (it triggers when Λ >= L_index,
-#: docs/model.md §9.2): what decides whether a run's L_index changes its pre-contact motion.
-STATE_FLOATS = (
-    "th1", "th2", "w1", "w2", "s1", "c1", "s2", "c2", "x", "y", "xh", "yh", "ix", "iy", "iex",
-    "iey", "xadj", "yadj", "z1", "z2", "f2", "f3", "shift", "vh", "p01", "p02", "oi1", "oi2",
-    "hh1", "hh2", "rr1", "rr2", "hx1", "hx2", "tf1", "tf2", "fs1", "fs2", "xq", "yq", "xqd",
-    "yqd", "vdx", "vdy", "xtr", "ytr", "wx", "wy", "sr", "dsr", "goal", "bound", "horizon",
-    "pen", "s_on", "qx", "qy", "nx", "ny", "F", "Lx", "Ly", "Lcx", "Lcy", "fzx", "fzy",
-    "flip_sign", "free_ss", "free_max", "peak_L", "peak_Lext", "peak_lcx", "peak_lcy",
-    "peak_Lh_c", "free_peak_Lh", "free_peak_Fh", "adjust_t", "peak_F", "obs_ss", "obs_peak",
-    "first_contact", "fcx", "fcy", "fnx", "fny", "retreat", "stop_t", "bounded_t", "detect_t",
-    "peak_bound", "peak_ratio", "ex", "ey", "vx", "vy", "peak_abs_lhx", "peak_abs_lhy",
-    "peak_detected_bound")
-STATE_INTS = ("link", "iseg", "n_free", "status", "reason", "last", "next_rec", "row")
-STATE_BOOLS = ("detected", "was_detected", "detected_ever", "triggered", "frozen",
-               "flip_armed", "engaged_seen", "in_contact_seen")
-#: Slot names of a state snapshot: the step k it was taken at (the top of step k: resuming
-#: runs steps k..n), then the loop state.
-STATE_NAMES = ("step",) + STATE_FLOATS + STATE_INTS + STATE_BOOLS
-X_INDEX = {n: i for i, n in enumerate(STATE_NAMES)}
-N_X_FLOAT = len(STATE_FLOATS)
-N_X_INT = len(STATE_INTS)
-N_X_BOOL = len(STATE_BOOLS)
-N_STATE = len(STATE_NAMES)
-X_STEP = X_INDEX["step"]
-X_FLOATS = X_INDEX[STATE_FLOATS[0]]
-X_INTS = X_INDEX[STATE_INTS[0]]
-X_BOOLS = X_INDEX[STATE_BOOLS[0]]
-X_PEAK_ABS_LHX = X_INDEX["peak_abs_lhx"]
-X_PEAK_ABS_LHY = X_INDEX["peak_abs_lhy"]
-X_PEAK_DETECTED_BOUND = X_INDEX["peak_detected_bound"]
 #: ``k_stop`` of :func:`run_steps` that pauses at the first step whose pose penetrates the
 #: environment, before any environment force acts.
 STOP_AT_CONTACT = -1
@@ -377,36 +311,6 @@ def prefix_holds(state, P) -> bool:
 
 
 @njit(cache=True, inline="always")
-def _pack_state(state, k, floats, ints, bools, tau_buf):
-    """Write the loop state at the top of step ``k`` into ``state`` (slots :data:`STATE_NAMES`,
-    then ``tau_buf``)."""
-    state[X_STEP] = k
-    for i in range(N_X_FLOAT):
-        state[X_FLOATS + i] = floats[i]
-    for i in range(N_X_INT):
-        state[X_INTS + i] = ints[i]
-    for i in range(N_X_BOOL):
-        state[X_BOOLS + i] = 1.0 if bools[i] else 0.0
-    m = tau_buf.shape[0]
-    for i in range(m):
-        state[N_STATE + 2 * i] = tau_buf[i, 0]
-        state[N_STATE + 2 * i + 1] = tau_buf[i, 1]
-
-
-@njit(cache=True, inline="always")
-def _unpack_state(state, tau_buf):
-    """The floats, ints and bools of a state snapshot (as tuples in :data:`STATE_FLOATS`,
-    :data:`STATE_INTS`, :data:`STATE_BOOLS` order); fills ``tau_buf``."""
-    m = tau_buf.shape[0]
-    for i in range(m):
-        tau_buf[i, 0] = state[N_STATE + 2 * i]
-        tau_buf[i, 1] = state[N_STATE + 2 * i + 1]
-    return (to_fixed_tuple(state[X_FLOATS:X_FLOATS + N_X_FLOAT], N_X_FLOAT),
-            to_fixed_tuple(state[X_INTS:X_INTS + N_X_INT].astype(np.int64), N_X_INT),
-            to_fixed_tuple(state[X_BOOLS:X_BOOLS + N_X_BOOL] != 0.0, N_X_BOOL))
-
-
-@njit(cache=True, inline="always")
 def _accumulate_error(sum_sq, peak_sq, dx, dy):
     """Running sum and peak of the squared norm of an error vector (for RMS and peak)."""
     e2 = dx * dx + dy * dy
@@ -414,15 +318,131 @@ def _accumulate_error(sum_sq, peak_sq, dx, dy):
 
 
 @njit(cache=True, inline="always")
-def _contact(geometry, x, y, s1, c1, s2, c2, C, sx, sy, ux, uy, lcx, lcy, lr, shift):
-    """Penetration [m], link, distance along it [m], contact point [m] and inward normal [-]
-    at the plant's pose; a free human's ``shift`` [m] along (ux, uy) moves the surface."""
-    if geometry == PLANE:
-        pen = plane_penetration(x, y, sx, sy, ux, uy) - shift
-        return pen, 2, C[1], x, y, ux, uy
-    s12 = s1 * c2 + c1 * s2
-    c12 = c1 * c2 - s1 * s2
-    return arm_circle_contact(s1, c1, s12, c12, C, lcx + shift * ux, lcy + shift * uy, lr)
+def _figures_of_merit(st, t, free_end, lhx, lhy, fhx, fhy, ilix, iliy, engaged, bounded):
+    """Accumulate the figures of merit of docs/model.md §6 in the loop state ``st`` at t [s]
+    (squared norms and sums; :func:`_summarise` takes the roots), from L̂_ext [N*s], F̂ [N],
+    1/L_index [1/(N*s)], whether the adjustment is engaged and whether the strategy is
+    ``bounded``."""
+    if st.F > 0.0:
+        if not st.in_contact_seen:
+            st.in_contact_seen = True
+            st.first_contact = t
+            st.fcx = st.x
+            st.fcy = st.y
+            st.fnx = st.nx
+            st.fny = st.ny
+        st.peak_F = max(st.peak_F, st.F)
+    if t < free_end:
+        err2 = st.ex * st.ex + st.ey * st.ey
+        st.free_ss += err2
+        st.n_free += 1
+        st.free_max = max(st.free_max, err2)
+    lh2 = lhx * lhx + lhy * lhy
+    if st.in_contact_seen:
+        # the momenta are 0 until the first contact: their peaks need no look before
+        st.peak_L = max(st.peak_L, st.Lcx * st.Lcx + st.Lcy * st.Lcy)
+        st.peak_Lext = max(st.peak_Lext, st.Lx * st.Lx + st.Ly * st.Ly)
+        st.peak_lcx = max(st.peak_lcx, abs(st.Lcx))
+        st.peak_lcy = max(st.peak_lcy, abs(st.Lcy))
+        st.peak_Lh_c = max(st.peak_Lh_c, lh2)
+        r = max(abs(lhx) * ilix, abs(lhy) * iliy)
+        st.peak_ratio = max(st.peak_ratio, r)
+        st.retreat = max(st.retreat, (st.fcx - st.x) * st.fnx + (st.fcy - st.y) * st.fny)
+    else:
+        st.free_peak_Lh = max(st.free_peak_Lh, lh2)
+        fh2 = fhx * fhx + fhy * fhy
+        st.free_peak_Fh = max(st.free_peak_Fh, fh2)
+    if engaged and not st.engaged_seen:
+        st.engaged_seen = True
+        st.adjust_t = t
+    if bounded:
+        st.peak_bound = max(st.peak_bound, st.bound)
+    st.obs_ss, st.obs_peak = _accumulate_error(st.obs_ss, st.obs_peak, lhx - st.Lx,
+                                               lhy - st.Ly)
+
+
+@njit(cache=True, inline="always")
+def _record(st, rec, t, xd, yd, fx, fy, lhx, lhy, fhx, fhy, tau1, tau2, fcx, fcy, te1, te2,
+            tau_hat1, tau_hat2):
+    """Write the next column of ``rec`` (the signals of :data:`SIGNALS` at t [s]) from the loop
+    state ``st`` and the step's x_d [m], F_ext [N], L̂_ext [N*s], F̂ [N], τ [N*m], the contact
+    force [N] and its τ_ext [N*m], and the joint-space estimate of τ_ext [N*m]."""
+    st.row += 1
+    row = int(st.row)
+    rec[R_T, row] = t
+    rec[R_THETA, row] = st.th1
+    rec[R_THETA + 1, row] = st.th2
+    rec[R_DTHETA, row] = st.w1
+    rec[R_DTHETA + 1, row] = st.w2
+    rec[R_X, row] = st.x
+    rec[R_X + 1, row] = st.y
+    rec[R_X_D, row] = xd
+    rec[R_X_D + 1, row] = yd
+    rec[R_X_ADJ, row] = st.xadj
+    rec[R_X_ADJ + 1, row] = st.yadj
+    rec[R_F_EXT, row] = fx
+    rec[R_F_EXT + 1, row] = fy
+    rec[R_L_EXT, row] = st.Lx
+    rec[R_L_EXT + 1, row] = st.Ly
+    rec[R_L_HAT, row] = lhx
+    rec[R_L_HAT + 1, row] = lhy
+    rec[R_F_HAT, row] = fhx
+    rec[R_F_HAT + 1, row] = fhy
+    rec[R_TAU, row] = tau1
+    rec[R_TAU + 1, row] = tau2
+    rec[R_DX, row] = st.vx
+    rec[R_DX + 1, row] = st.vy
+    rec[R_DELTA, row] = max(st.pen, 0.0) * 1000.0
+    rec[R_CONTACT_POINT, row] = st.qx
+    rec[R_CONTACT_POINT + 1, row] = st.qy
+    rec[R_F_CONTACT, row] = fcx
+    rec[R_F_CONTACT + 1, row] = fcy
+    rec[R_TAU_EXT, row] = te1
+    rec[R_TAU_EXT + 1, row] = te2
+    rec[R_L_CONTACT, row] = st.Lcx
+    rec[R_L_CONTACT + 1, row] = st.Lcy
+    rec[R_HUMAN_SHIFT, row] = st.shift
+    rec[R_TAU_HAT, row] = tau_hat1
+    rec[R_TAU_HAT + 1, row] = tau_hat2
+    rec[R_L_BOUND, row] = st.bound
+
+
+@njit(cache=True, inline="always")
+def _summarise(st, summ, dt, bounded):
+    """Write the figures of :data:`S_NAMES` into ``summ`` from the final loop state ``st``
+    (the run's step dt [s]; whether the strategy is ``bounded``)."""
+    steps = st.last + 1
+    summ[S_FREE_RMS_MM] = (math.sqrt(st.free_ss / st.n_free) * 1000.0 if st.n_free > 0
+                           else np.nan)
+    summ[S_FREE_MAX_MM] = math.sqrt(st.free_max) * 1000.0 if st.n_free > 0 else np.nan
+    summ[S_PEAK_L] = math.sqrt(st.peak_L)
+    summ[S_PEAK_LHAT_CONTACT] = math.sqrt(st.peak_Lh_c) if st.in_contact_seen else np.nan
+    summ[S_ADJUST_T] = st.adjust_t
+    summ[S_PEAK_F] = st.peak_F
+    summ[S_FINAL_F] = st.F
+    summ[S_FINAL_X_MM] = st.x * 1000.0
+    summ[S_FINAL_Y_MM] = st.y * 1000.0
+    summ[S_OBS_RMS] = math.sqrt(st.obs_ss / steps)
+    summ[S_FREE_PEAK_LHAT] = math.sqrt(st.free_peak_Lh)
+    summ[S_STEADY_ERR_MM] = st.ex * 1000.0 if st.F > 0.0 else np.nan
+    summ[S_FIRST_CONTACT_T] = st.first_contact
+    summ[S_SAFE_STOP_T] = st.stop_t
+    summ[S_OBS_PEAK] = math.sqrt(st.obs_peak)
+    summ[S_PEAK_RATIO] = st.peak_ratio
+    summ[S_FINAL_SPEED] = math.sqrt(st.vx * st.vx + st.vy * st.vy)
+    summ[S_PEAK_LHAT] = math.sqrt(max(st.free_peak_Lh, st.peak_Lh_c))
+    summ[S_FREE_PEAK_FHAT] = math.sqrt(st.free_peak_Fh)
+    summ[S_PEAK_L_EXT] = math.sqrt(st.peak_Lext)
+    summ[S_PEAK_LC_X] = st.peak_lcx
+    summ[S_PEAK_LC_Y] = st.peak_lcy
+    summ[S_MAX_RETREAT_MM] = st.retreat * 1000.0 if st.in_contact_seen else np.nan
+    summ[S_FINAL_JOINT_SPEED] = max(abs(st.w1), abs(st.w2))
+    summ[S_DIVERGE_REASON] = st.reason
+    summ[S_END_T] = st.last * dt
+    summ[S_HUMAN_VELOCITY] = st.vh
+    summ[S_BOUNDED_T] = st.bounded_t
+    summ[S_DETECT_T] = st.detect_t
+    summ[S_PEAK_BOUND] = st.peak_bound if bounded else np.nan
 
 
 @njit(cache=True, nogil=True)
@@ -468,8 +488,8 @@ def run_steps(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_noise, k_s
         (before any environment force acts; at step 0 if the start pose does).  Pausing writes
         the loop state into ``state`` and no summary.
     state : numpy.ndarray
-        Snapshot, :func:`state_size` long (layout :data:`STATE_NAMES`, then the delay
-        buffer), or empty (run from the start, never pause).  In: a snapshot with step k > 0
+        Snapshot, :func:`state_size` long (the state slots of :data:`STATE_NAMES`, then the
+        delay buffer), or empty (run from the start, never pause).  In: a snapshot with step k > 0
         resumes there (same ``P`` up to what the snapshot's taker vouches for, same ``seg``,
         ``n``, ``dt``, ``stride``, noise; ``rec`` holds the earlier samples, or none);
         step 0 runs from the start.  Out: the snapshot at the pause.  Resuming a snapshot of
@@ -503,12 +523,9 @@ def run_steps(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_noise, k_s
     stop_from, free_end = P[P_SAFE_STOP_ARMED_FROM], P[P_FREE_MOTION_END]
     exact_view = P[P_CTRL_EXACT] != 0.0
     resolution = P[P_ENCODER_RESOLUTION]
-    noisy_angles = encoder_noise.shape[0] > 0
-    noisy_torque = torque_noise.shape[0] > 0
     fric_c, fric_v = P[P_FRICTION_COULOMB], P[P_FRICTION_VISCOUS]
     delay = int(P[P_DELAY])
     wmax, reach2 = P[P_MAX_JOINT_SPEED], P[P_REACH] * P[P_REACH]
-    tau_buf = np.zeros((delay + 1, 2))
     residual = int(P[P_OBSERVER]) == _RESIDUAL
     bounded = strategy == _BOUNDED
     ko1, ko2 = P[P_KO_1], P[P_KO_2]
@@ -519,133 +536,37 @@ def run_steps(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_noise, k_s
     r_cap = P[P_MAX_RETREAT]
     monitor = residual or bounded
     l_lim = min(lix, liy)
-    th1, th2 = P[P_THETA1_0], P[P_THETA2_0]
-    w1 = 0.0
-    w2 = 0.0
-    s1, c1 = math.sin(th1), math.cos(th1)
-    s2, c2 = math.sin(th2), math.cos(th2)
-    x, y = pose_sc(s1, c1, s2, c2, C)[:2]
-    xh, yh = x, y                   # observer x̂(0) = x(0)
-    ix = 0.0                        # ∫x̃ dt
-    iy = 0.0
-    iex = 0.0                       # ∫e dt
-    iey = 0.0
-    xadj = 0.0
-    yadj = 0.0
-    z1 = 0.0                        # pseudo-derivative states
-    z2 = 0.0
-    f2 = 0.0                        # tissue Maxwell branches
-    f3 = 0.0
-    shift = 0.0                     # free human: displacement and velocity along (ux, uy)
-    vh = 0.0
-    p01 = 0.0                       # residual observer: generalized momentum at the start,
-    p02 = 0.0
-    oi1 = 0.0                       # its state I = ∫(τ + ∂K/∂θ − G + r) dt,
-    oi2 = 0.0
-    hh1 = 0.0                       # ∫r dt while a contact is detected
-    hh2 = 0.0
-    rr1 = 0.0                       # joint-space τ_ext estimate and lag-free impulse
-    rr2 = 0.0
-    hx1 = 0.0
-    hx2 = 0.0
-    tf1 = 0.0                       # commanded torque through the observer's lag
-    tf2 = 0.0
-    fs1 = 0.0                       # free-motion fit r ≈ ε̂ τ_f: its weighted sums
-    fs2 = 0.0
-    xq = 0.0                        # end effector where the monitor last saw no contact
-    yq = 0.0
-    xqd = 0.0                       # ... frozen at the latest detection
-    yqd = 0.0
-    detected = False                # contact monitor and the bounded strategy (§9)
-    was_detected = False
-    detected_ever = False
-    triggered = False
-    vdx = 0.0                       # end-effector velocity at the latest detection
-    vdy = 0.0
-    xtr = 0.0                       # the retreat: start, direction, arc length, goal
-    ytr = 0.0
-    wx = 0.0
-    wy = 0.0
-    sr = 0.0
-    dsr = 0.0
-    goal = 0.0
-    bound = np.nan
-    horizon = 0.0
-    pen, link, s_on, qx, qy, nx, ny = _contact(geometry, x, y, s1, c1, s2, c2, C, sx, sy, ux,
-                                               uy, lcx, lcy, lr, shift)
-    # the environment at rest at the start penetration: relaxed branches
-    F = environment_force(env, 0.0, 0.0, pen, pen, dt, E)[0] if pen > 0.0 else 0.0
-    Lx = 0.0                        # ∫F_ext dt (end-effector equivalent)
-    Ly = 0.0
-    Lcx = 0.0                       # ∫F_contact dt
-    Lcy = 0.0
-    frozen = False
-    fzx = 0.0
-    fzy = 0.0
-    iseg = 0
-    flip_armed = False
-    flip_sign = 0.0
-    # figures of merit (squared norms; roots taken at the end)
-    free_ss = 0.0
-    free_max = 0.0
-    n_free = 0
-    peak_L = 0.0
-    peak_Lext = 0.0
-    peak_lcx = 0.0
-    peak_lcy = 0.0
-    peak_Lh_c = 0.0
-    free_peak_Lh = 0.0
-    free_peak_Fh = 0.0
-    adjust_t = np.nan
-    engaged_seen = False
-    peak_F = 0.0
-    obs_ss = 0.0
-    obs_peak = 0.0
-    first_contact = np.nan
-    fcx = 0.0                        # end effector at the first contact, normal there
-    fcy = 0.0
-    fnx = ux
-    fny = uy
-    retreat = 0.0
-    stop_t = np.nan
-    bounded_t = np.nan
-    detect_t = np.nan
-    peak_bound = 0.0
-    peak_ratio = 0.0
-    in_contact_seen = False
-    status = OK
-    reason = 0
-    last = n
-    next_rec = 0
-    row = -1
-    ex = 0.0
-    ey = 0.0
-    vx = 0.0
-    vy = 0.0
-    peak_abs_lhx = 0.0              # what the L_index decisions saw (prefix_holds)
-    peak_abs_lhy = 0.0
-    peak_detected_bound = -np.inf
     if state.shape[0] > 0 and (state.shape[0] != N_STATE + 2 * (delay + 1)
                                or state[X_STEP] < 0 or state[X_STEP] > n):
         raise ValueError("run_steps: state is not a snapshot of this run (length, step)")
     if state.shape[0] == 0 and k_stop <= n:
         raise ValueError("run_steps: pausing needs a state array (state_size)")
     k0 = int(state[X_STEP]) if state.shape[0] > 0 else 0
+    # The loop state: the record of slots.STATE_DTYPE over a working copy of the snapshot, or
+    # of the declared start values (slots.STATE_INITIAL); the torque delay buffer after it.
+    mem = np.zeros(N_STATE + 2 * (delay + 1))
     if k0 > 0:                      # resume: the loop state of the snapshot
-        xf, xi, xb = _unpack_state(state, tau_buf)
-        (th1, th2, w1, w2, s1, c1, s2, c2, x, y, xh, yh, ix, iy, iex, iey, xadj, yadj, z1, z2,
-         f2, f3, shift, vh, p01, p02, oi1, oi2, hh1, hh2, rr1, rr2, hx1, hx2, tf1, tf2, fs1,
-         fs2, xq, yq, xqd, yqd, vdx, vdy, xtr, ytr, wx, wy, sr, dsr, goal, bound, horizon, pen,
-         s_on, qx, qy, nx, ny, F, Lx, Ly, Lcx, Lcy, fzx, fzy, flip_sign, free_ss, free_max,
-         peak_L, peak_Lext, peak_lcx, peak_lcy, peak_Lh_c, free_peak_Lh, free_peak_Fh,
-         adjust_t, peak_F, obs_ss, obs_peak, first_contact, fcx, fcy, fnx, fny, retreat, stop_t,
-         bounded_t, detect_t, peak_bound, peak_ratio, ex, ey, vx, vy, peak_abs_lhx,
-         peak_abs_lhy, peak_detected_bound) = xf
-        (link, iseg, n_free, status, reason, last, next_rec, row) = xi
-        (detected, was_detected, detected_ever, triggered, frozen, flip_armed, engaged_seen,
-         in_contact_seen) = xb
-    elif k_stop == STOP_AT_CONTACT and pen > 0.0:
-        k_stop = 0                  # the start pose penetrates: F(0) already reads the law
+        mem[:] = state
+    else:
+        mem[:N_STATE] = slots.STATE_INITIAL
+    st = mem[:N_STATE].view(slots.STATE_DTYPE)[0]
+    tau_buf = mem[N_STATE:].reshape((delay + 1, 2))
+    if k0 == 0:                     # the start pose, at rest
+        st.th1, st.th2 = P[P_THETA1_0], P[P_THETA2_0]
+        st.s1, st.c1 = math.sin(st.th1), math.cos(st.th1)
+        st.s2, st.c2 = math.sin(st.th2), math.cos(st.th2)
+        st.x, st.y = pose_sc(st.s1, st.c1, st.s2, st.c2, C)[:2]
+        st.xh, st.yh = st.x, st.y   # observer x̂(0) = x(0)
+        st.pen, st.link, st.s_on, st.qx, st.qy, st.nx, st.ny = arm_contact(
+            geometry, st.x, st.y, st.s1, st.c1, st.s2, st.c2, C, sx, sy, ux, uy, lcx, lcy, lr,
+            st.shift)
+        # the environment at rest at the start penetration: relaxed branches
+        if st.pen > 0.0:
+            st.F = environment_force(env, 0.0, 0.0, st.pen, st.pen, dt, E)[0]
+        st.fnx, st.fny = ux, uy
+        st.last = n
+        if k_stop == STOP_AT_CONTACT and st.pen > 0.0:
+            k_stop = 0              # the start pose penetrates: F(0) already reads the law
     paused = False
     pause_k = 0
     for k in range(k0, n + 1):
@@ -656,39 +577,35 @@ def run_steps(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_noise, k_s
             break
         # Heun's predictor angles depend only on the step-start state: their sin/cos can be
         # evaluated while the controller runs.
-        pth1 = th1 + dt * w1
-        pth2 = th2 + dt * w2
+        pth1 = st.th1 + dt * st.w1
+        pth2 = st.th2 + dt * st.w2
         ps1, pc1 = math.sin(pth1), math.cos(pth1)
         ps2, pc2 = math.sin(pth2), math.cos(pth2)
-        x, y, j11, j12, j21, j22, m11, m12, m22, h, gr1, gr2 = pose_sc(s1, c1, s2, c2, C)
+        (st.x, st.y, j11, j12, j21, j22, m11, m12, m22, h, gr1,
+         gr2) = pose_sc(st.s1, st.c1, st.s2, st.c2, C)
         if k > 0:
             # contact: penetration at the start and the end of the step just taken
-            pen1, link, s_on, qx, qy, nx, ny = _contact(geometry, x, y, s1, c1, s2, c2, C, sx,
-                                                        sy, ux, uy, lcx, lcy, lr, shift)
+            pen1, st.link, st.s_on, st.qx, st.qy, st.nx, st.ny = arm_contact(
+                geometry, st.x, st.y, st.s1, st.c1, st.s2, st.c2, C, sx, sy, ux, uy, lcx, lcy,
+                lr, st.shift)
             if pen1 > 0.0 and k_stop == STOP_AT_CONTACT:
                 # the first force is next: pause at the top of step k (what step k changed
                 # so far, the pose and the contact geometry, it recomputes on resuming)
                 paused = True
                 pause_k = k
                 break
-            if pen1 > 0.0 or pen > 0.0:
-                F, f2, f3 = environment_force(env, f2, f3, pen, pen1, dt, E)
-            pen = pen1
+            if pen1 > 0.0 or st.pen > 0.0:
+                st.F, st.f2, st.f3 = environment_force(env, st.f2, st.f3, st.pen, pen1, dt, E)
+            st.pen = pen1
         n11, n12, n22 = inverse_sym2(m11, m12, m22)                   # M⁻¹ of the plant
-        vx, vy = jacobian_apply(j11, j12, j21, j22, w1, w2)
+        st.vx, st.vy = jacobian_apply(j11, j12, j21, j22, st.w1, st.w2)
         # what the controller sees: measured angles through its model of the arm
         if exact_view:
-            xm, ym, jm11, jm12, jm21, jm22 = x, y, j11, j12, j21, j22
+            xm, ym, jm11, jm12, jm21, jm22 = st.x, st.y, j11, j12, j21, j22
             mn11, mn12, mn22, hm, gm1, gm2 = n11, n12, n22, h, gr1, gr2
             mm11, mm12, mm22 = m11, m12, m22
         else:
-            t1m, t2m = th1, th2
-            if noisy_angles:
-                t1m += encoder_noise[k, 0]
-                t2m += encoder_noise[k, 1]
-            if resolution > 0.0:
-                t1m = resolution * round(t1m / resolution)
-                t2m = resolution * round(t2m / resolution)
+            t1m, t2m = encoder_reading(st.th1, st.th2, encoder_noise, k, resolution)
             (xm, ym, jm11, jm12, jm21, jm22, mm11, mm12, mm22, hm, gm1,
              gm2) = pose_sc(math.sin(t1m), math.cos(t1m), math.sin(t2m), math.cos(t2m), Cc)
             mn11, mn12, mn22 = inverse_sym2(mm11, mm12, mm22)
@@ -696,47 +613,46 @@ def run_steps(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_noise, k_s
         a11, a12, a22 = regularise(a11, a12, a22, alpha)             # eq. 27
         deta = a11 * a22 - a12 * a12
         if not deta > 1e-12 * (a11 * a11 + a22 * a22 + 1e-300):
-            status = SINGULAR
-            reason = REASON_SINGULAR
-            last = k
+            st.status = SINGULAR
+            st.reason = REASON_SINGULAR
+            st.last = k
             break
         l11, l12, l22 = inverse_sym2(a11, a12, a22)                  # M̄
         # observer outputs: the paper's (eq. 15) or the residual observer's (§9.1)
         if residual:
-            pg1, pg2 = generalized_momentum(mm11, mm12, mm22, w1, w2)
+            pg1, pg2 = generalized_momentum(mm11, mm12, mm22, st.w1, st.w2)
             if k == 0:
-                p01 = pg1
-                p02 = pg2
-            ro1, ro2 = residual_output(pg1, pg2, p01, p02, oi1, oi2, ko1, ko2)
-            eh = model_scale(fs1, fs2, m_eps, FIT_FLOOR)
-            rr1 = ro1 - eh * tf1                  # the model-error part ε̂ τ_f removed
-            rr2 = ro2 - eh * tf2
-            was_detected = detected
-            detected = contact_monitor(detected, rr1, rr2, c_on, c_off)
-            hx1, hx2 = lag_free_impulse(hh1, hh2, rr1, rr2, ko1, ko2, detected)
-            lhx, lhy = floored_transpose_solve(jm11, jm12, jm21, jm22, lam, hx1, hx2)
-            fhx, fhy = floored_transpose_solve(jm11, jm12, jm21, jm22, lam, rr1, rr2)
+                st.p01 = pg1
+                st.p02 = pg2
+            ro1, ro2 = residual_output(pg1, pg2, st.p01, st.p02, st.oi1, st.oi2, ko1, ko2)
+            st.rr1, st.rr2 = model_corrected_residual(ro1, ro2, st.fs1, st.fs2, st.tf1, st.tf2,
+                                                      m_eps)
+            st.was_detected = st.detected
+            st.detected = contact_monitor(st.detected, st.rr1, st.rr2, c_on, c_off)
+            st.hx1, st.hx2 = lag_free_impulse(st.hh1, st.hh2, st.rr1, st.rr2, ko1, ko2,
+                                              st.detected)
+            lhx, lhy = floored_transpose_solve(jm11, jm12, jm21, jm22, lam, st.hx1, st.hx2)
+            fhx, fhy = floored_transpose_solve(jm11, jm12, jm21, jm22, lam, st.rr1, st.rr2)
         else:
-            lhx, lhy, fhx, fhy = observer_outputs(l11, l12, l22, xm, ym, xh, yh, ix, iy, k1x,
-                                                  k1y)
+            lhx, lhy, fhx, fhy = observer_outputs(l11, l12, l22, xm, ym, st.xh, st.yh, st.ix,
+                                                  st.iy, k1x, k1y)
             if bounded:   # the paper's estimates in joint space, lag-corrected by eq. 17
-                rr1, rr2 = jacobian_transpose_apply(jm11, jm12, jm21, jm22, fhx, fhy)
-                hx1, hx2 = jacobian_transpose_apply(jm11, jm12, jm21, jm22,
-                                                    lhx + k2x / k1x * fhx,
-                                                    lhy + k2y / k1y * fhy)
-                was_detected = detected
-                detected = contact_monitor(detected, rr1, rr2, c_on, c_off)
-        if monitor and not detected and rr1 * rr1 + rr2 * rr2 < c_off * c_off:
-            xq = xm
-            yq = ym
-        if monitor and detected and not was_detected:
-            xqd = xq
-            yqd = yq
-            vdx, vdy = jacobian_apply(jm11, jm12, jm21, jm22, w1, w2)
-            wx, wy = retreat_direction(vdx, vdy, fhx, fhy)
-            if not detected_ever:
-                detected_ever = True
-                detect_t = t
+                st.rr1, st.rr2 = jacobian_transpose_apply(jm11, jm12, jm21, jm22, fhx, fhy)
+                lfx, lfy = lag_corrected_momentum(lhx, lhy, fhx, fhy, k1x, k1y, k2x, k2y)
+                st.hx1, st.hx2 = jacobian_transpose_apply(jm11, jm12, jm21, jm22, lfx, lfy)
+                st.was_detected = st.detected
+                st.detected = contact_monitor(st.detected, st.rr1, st.rr2, c_on, c_off)
+        if monitor and not st.detected and st.rr1 * st.rr1 + st.rr2 * st.rr2 < c_off * c_off:
+            st.xq = xm
+            st.yq = ym
+        if monitor and st.detected and not st.was_detected:
+            st.xqd = st.xq
+            st.yqd = st.yq
+            st.vdx, st.vdy = jacobian_apply(jm11, jm12, jm21, jm22, st.w1, st.w2)
+            st.wx, st.wy = retreat_direction(st.vdx, st.vdy, fhx, fhy)
+            if not st.detected_ever:
+                st.detected_ever = True
+                st.detect_t = t
         # the strategy: the adjustment loop (eq. 18) or the bounded trigger (§9.2)
         rax = 0.0
         ray = 0.0
@@ -744,162 +660,72 @@ def run_steps(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_noise, k_s
         comp_on = compensate
         if strategy == _ADJUST:
             rax, ray, engaged = adjustment_rate(a11, a12, a22, lhx, lhy, lix, liy)
-            peak_abs_lhx = max(peak_abs_lhx, abs(lhx))
-            peak_abs_lhy = max(peak_abs_lhy, abs(lhy))
+            st.peak_abs_lhx = max(st.peak_abs_lhx, abs(lhx))
+            st.peak_abs_lhy = max(st.peak_abs_lhy, abs(lhy))
         elif bounded:
-            comp_on = compensate and not detected_ever
-            depth = retreat_length(xm, ym, xqd, yqd, wx, wy, 0.0, r_cap)
-            bound, horizon = momentum_bound(
-                inverse_transpose_bound(jm11, jm12, jm21, jm22, lam), hx1, hx2, rr1, rr2,
-                depth, t_react, v_ret)
-            if detected and bound > peak_detected_bound:
-                peak_detected_bound = bound
-            if detected and not triggered and bound >= l_lim:
-                triggered = True
-                bounded_t = t
-                xtr = xm                          # the setpoint restarts at the arm, ∫e
-                ytr = ym                          # takes over K_d e (p_ref continuous)
-                xo, yo, _vo, _wo, _io = desired_from(t, seg, iseg)
-                eox, eoy = tracking_error(xo, yo, xadj, yadj, xm, ym)
-                iex, iey = integral_handover(iex, iey, eox, eoy, kdx, kdy, kpx, kpy)
-                goal = retreat_length(xm, ym, xqd, yqd, wx, wy, clearance, r_cap)
-        if frozen:
-            xd, yd, vxd, vyd = fzx, fzy, 0.0, 0.0
-        elif triggered:                           # the bounded retreat (§9.3)
-            goal = retreat_goal(sr, goal, detected, clearance, r_cap)
-            dsr = retreat_rate(sr, goal, v_ret, t_brake)
-            xd, yd, vxd, vyd = xtr + wx * sr, ytr + wy * sr, wx * dsr, wy * dsr
+            comp_on = compensate and not st.detected_ever
+            depth = retreat_length(xm, ym, st.xqd, st.yqd, st.wx, st.wy, 0.0, r_cap)
+            st.bound, st.horizon = momentum_bound(
+                inverse_transpose_bound(jm11, jm12, jm21, jm22, lam), st.hx1, st.hx2, st.rr1,
+                st.rr2, depth, t_react, v_ret)
+            if st.detected and st.bound > st.peak_detected_bound:
+                st.peak_detected_bound = st.bound
+            if st.detected and not st.triggered and st.bound >= l_lim:
+                st.triggered = True
+                st.bounded_t = t
+                st.xtr = xm                       # the setpoint restarts at the arm, ∫e
+                st.ytr = ym                       # takes over K_d e (p_ref continuous)
+                xo, yo, _vo, _wo, _io = desired_from(t, seg, int(st.iseg))
+                eox, eoy = tracking_error(xo, yo, st.xadj, st.yadj, xm, ym)
+                st.iex, st.iey = integral_handover(st.iex, st.iey, eox, eoy, kdx, kdy, kpx,
+                                                   kpy)
+                st.goal = retreat_length(xm, ym, st.xqd, st.yqd, st.wx, st.wy, clearance,
+                                         r_cap)
+        if st.frozen:
+            xd, yd, vxd, vyd = st.fzx, st.fzy, 0.0, 0.0
+        elif st.triggered:                        # the bounded retreat (§9.3)
+            st.goal = retreat_goal(st.sr, st.goal, st.detected, clearance, r_cap)
+            st.dsr = retreat_rate(st.sr, st.goal, v_ret, t_brake)
+            xd, yd = st.xtr + st.wx * st.sr, st.ytr + st.wy * st.sr
+            vxd, vyd = st.wx * st.dsr, st.wy * st.dsr
         else:
-            xd, yd, vxd, vyd, iseg = desired_from(t, seg, iseg)
-        ex, ey = tracking_error(xd, yd, xadj, yadj, xm, ym)
-        vrx, vry = reference_velocity(vxd, vyd, rax, ray, ex, ey, iex, iey, kdx, kdy, kpx, kpy)
+            xd, yd, vxd, vyd, st.iseg = desired_from(t, seg, int(st.iseg))
+        st.ex, st.ey = tracking_error(xd, yd, st.xadj, st.yadj, xm, ym)
+        vrx, vry = reference_velocity(vxd, vyd, rax, ray, st.ex, st.ey, st.iex, st.iey, kdx,
+                                      kdy, kpx, kpy)
         px, py = momentum_reference(l11, l12, l22, vrx, vry, lhx, lhy, comp_on)
         u1, u2 = jacobian_transpose_apply(jm11, jm12, jm21, jm22, px, py)   # Jᵀ p_ref
         if k == 0:
-            z1 = u1                               # τ_ref(0) = 0
-            z2 = u2
-        tr1, tr2 = pseudo_derivative(u1, u2, z1, z2, gc)
-        dk1, dk2 = dkinetic_dtheta_sc(hm, w1, w2)
+            st.z1 = u1                            # τ_ref(0) = 0
+            st.z2 = u2
+        tr1, tr2 = pseudo_derivative(u1, u2, st.z1, st.z2, gc)
+        dk1, dk2 = dkinetic_dtheta_sc(hm, st.w1, st.w2)
         tau1, tau2 = compensator_torque(tr1, tr2, dk1, dk2, gm1, gm2)
         tc1 = tau1                                # commanded (what the residual observer uses)
         tc2 = tau2
-        # the torque that reaches the joints: `delay` steps late, with actuator noise
-        if delay > 0:
-            tau_buf[k % (delay + 1), 0] = tau1
-            tau_buf[k % (delay + 1), 1] = tau2
-            back = k - delay if k >= delay else 0
-            tau1 = tau_buf[back % (delay + 1), 0]
-            tau2 = tau_buf[back % (delay + 1), 1]
-        if noisy_torque:
-            tau1 += torque_noise[k, 0]
-            tau2 += torque_noise[k, 1]
-        # contact force on the arm (−F along the inward normal) and its joint torque
-        fcon_x = -F * nx
-        fcon_y = -F * ny
-        if geometry == PLANE:                     # at the end effector (MODEL.md §5)
-            fx, fy = fcon_x, fcon_y
-            te1, te2 = jacobian_transpose_apply(j11, j12, j21, j22, fx, fy)
-        else:                                     # on a link: τ_ext = J_cᵀ F
-            s12 = s1 * c2 + c1 * s2
-            c12 = c1 * c2 - s1 * s2
-            jc11, jc12, jc21, jc22 = point_jacobian_sc(link, s_on, s1, c1, s12, c12, C)
-            te1, te2 = jacobian_transpose_apply(jc11, jc12, jc21, jc22, fcon_x, fcon_y)
-            detj = j11 * j22 - j12 * j21          # end-effector equivalent J⁻ᵀ τ_ext
-            if detj != 0.0:
-                fx = (j22 * te1 - j21 * te2) / detj
-                fy = (j11 * te2 - j12 * te1) / detj
-            else:
-                fx = 0.0
-                fy = 0.0
-        # ---- figures of merit (state at t_k)
-        if F > 0.0:
-            if not in_contact_seen:
-                in_contact_seen = True
-                first_contact = t
-                fcx = x
-                fcy = y
-                fnx = nx
-                fny = ny
-            peak_F = max(peak_F, F)
-        if t < free_end:
-            err2 = ex * ex + ey * ey
-            free_ss += err2
-            n_free += 1
-            free_max = max(free_max, err2)
-        lh2 = lhx * lhx + lhy * lhy
-        if in_contact_seen:
-            # the momenta are 0 until the first contact: their peaks need no look before
-            peak_L = max(peak_L, Lcx * Lcx + Lcy * Lcy)
-            peak_Lext = max(peak_Lext, Lx * Lx + Ly * Ly)
-            peak_lcx = max(peak_lcx, abs(Lcx))
-            peak_lcy = max(peak_lcy, abs(Lcy))
-            peak_Lh_c = max(peak_Lh_c, lh2)
-            r = max(abs(lhx) * ilix, abs(lhy) * iliy)
-            peak_ratio = max(peak_ratio, r)
-            retreat = max(retreat, (fcx - x) * fnx + (fcy - y) * fny)
-        else:
-            free_peak_Lh = max(free_peak_Lh, lh2)
-            fh2 = fhx * fhx + fhy * fhy
-            free_peak_Fh = max(free_peak_Fh, fh2)
-        if engaged and not engaged_seen:
-            engaged_seen = True
-            adjust_t = t
-        if bounded:
-            peak_bound = max(peak_bound, bound)
-        obs_ss, obs_peak = _accumulate_error(obs_ss, obs_peak, lhx - Lx, lhy - Ly)
-        if k == next_rec:
-            next_rec += stride
-            row += 1
-            rec[R_T, row] = t
-            rec[R_THETA, row] = th1
-            rec[R_THETA + 1, row] = th2
-            rec[R_DTHETA, row] = w1
-            rec[R_DTHETA + 1, row] = w2
-            rec[R_X, row] = x
-            rec[R_X + 1, row] = y
-            rec[R_X_D, row] = xd
-            rec[R_X_D + 1, row] = yd
-            rec[R_X_ADJ, row] = xadj
-            rec[R_X_ADJ + 1, row] = yadj
-            rec[R_F_EXT, row] = fx
-            rec[R_F_EXT + 1, row] = fy
-            rec[R_L_EXT, row] = Lx
-            rec[R_L_EXT + 1, row] = Ly
-            rec[R_L_HAT, row] = lhx
-            rec[R_L_HAT + 1, row] = lhy
-            rec[R_F_HAT, row] = fhx
-            rec[R_F_HAT + 1, row] = fhy
-            rec[R_TAU, row] = tau1
-            rec[R_TAU + 1, row] = tau2
-            rec[R_DX, row] = vx
-            rec[R_DX + 1, row] = vy
-            rec[R_DELTA, row] = max(pen, 0.0) * 1000.0
-            rec[R_CONTACT_POINT, row] = qx
-            rec[R_CONTACT_POINT + 1, row] = qy
-            rec[R_F_CONTACT, row] = fcon_x
-            rec[R_F_CONTACT + 1, row] = fcon_y
-            rec[R_TAU_EXT, row] = te1
-            rec[R_TAU_EXT + 1, row] = te2
-            rec[R_L_CONTACT, row] = Lcx
-            rec[R_L_CONTACT + 1, row] = Lcy
-            rec[R_HUMAN_SHIFT, row] = shift
+        tau1, tau2 = applied_torque(tau1, tau2, tau_buf, k, delay, torque_noise)
+        # the environment's load: at the contact point, in the joints, at the end effector
+        fcon_x, fcon_y, te1, te2, fx, fy = contact_load(
+            geometry, st.F, st.nx, st.ny, st.link, st.s_on, st.s1, st.c1, st.s2, st.c2, C, j11,
+            j12, j21, j22)
+        _figures_of_merit(st, t, free_end, lhx, lhy, fhx, fhy, ilix, iliy, engaged, bounded)
+        if k == st.next_rec:
+            st.next_rec += stride
             if residual or bounded:
-                rec[R_TAU_HAT, row] = rr1
-                rec[R_TAU_HAT + 1, row] = rr2
+                tau_hat1, tau_hat2 = st.rr1, st.rr2
             else:
-                th_1, th_2 = jacobian_transpose_apply(jm11, jm12, jm21, jm22, fhx, fhy)
-                rec[R_TAU_HAT, row] = th_1
-                rec[R_TAU_HAT + 1, row] = th_2
-            rec[R_L_BOUND, row] = bound
+                tau_hat1, tau_hat2 = jacobian_transpose_apply(jm11, jm12, jm21, jm22, fhx, fhy)
+            _record(st, rec, t, xd, yd, fx, fy, lhx, lhy, fhx, fhy, tau1, tau2, fcon_x, fcon_y,
+                    te1, te2, tau_hat1, tau_hat2)
         if k == n:
             break
         # safe-stop baseline: freeze the setpoint where the robot is (MODEL.md §4)
-        if (strategy == _SAFE_STOP and not frozen and t >= stop_from
+        if (strategy == _SAFE_STOP and not st.frozen and t >= stop_from
                 and fhx * fhx + fhy * fhy > stop_force2):
-            frozen = True
-            fzx = xm
-            fzy = ym
-            stop_t = t
+            st.frozen = True
+            st.fzx = xm
+            st.fzy = ym
+            st.stop_t = t
         # ---- advance one step: the arm (Heun), then the controller's and observer's states
         ta1 = tau1
         ta2 = tau2
@@ -907,124 +733,85 @@ def run_steps(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_noise, k_s
             ta1 += te1
             ta2 += te2
         if fric_c != 0.0 or fric_v != 0.0:        # joint friction of the plant, held
-            ta1 -= fric_c * math.tanh(w1 / FRICTION_SMOOTHING) + fric_v * w1
-            ta2 -= fric_c * math.tanh(w2 / FRICTION_SMOOTHING) + fric_v * w2
+            fr1, fr2 = friction_torque(st.w1, st.w2, fric_c, fric_v)
+            ta1 -= fr1
+            ta2 -= fr2
         pfx = fx if geometry == PLANE else 0.0
         pfy = fy if geometry == PLANE else 0.0
         acc1, acc2 = joint_acceleration_pose(n11, n12, n22, j11, j12, j21, j22, h, gr1, gr2,
-                                             w1, w2, ta1, ta2, pfx, pfy)
-        th1, th2, w1, w2 = heun_step_sc(th1, th2, w1, w2, acc1, acc2, ps1, pc1, ps2, pc2,
-                                        ta1, ta2, pfx, pfy, dt, C)
+                                             st.w1, st.w2, ta1, ta2, pfx, pfy)
+        st.th1, st.th2, st.w1, st.w2 = heun_step_sc(st.th1, st.th2, st.w1, st.w2, acc1, acc2,
+                                                    ps1, pc1, ps2, pc2, ta1, ta2, pfx, pfy, dt, C)
         # NaN fails both comparisons; a non-finite θ implies a non-finite θ' here
-        if not (abs(w1) <= wmax and abs(w2) <= wmax):
-            status = DIVERGED
-            reason = (REASON_JOINT_SPEED if math.isfinite(w1) and math.isfinite(w2)
-                      else REASON_NON_FINITE)
-            last = k + 1
+        if not (abs(st.w1) <= wmax and abs(st.w2) <= wmax):
+            st.status = DIVERGED
+            st.reason = (REASON_JOINT_SPEED if math.isfinite(st.w1) and math.isfinite(st.w2)
+                         else REASON_NON_FINITE)
+            st.last = k + 1
             break
-        s1, c1 = math.sin(th1), math.cos(th1)
-        s2, c2 = math.sin(th2), math.cos(th2)
-        if flip_armed:
-            if s2 * flip_sign < -ELBOW_FLIP_SIN:
-                status = DIVERGED
-                reason = REASON_ELBOW_FLIP
-                last = k + 1
+        st.s1, st.c1 = math.sin(st.th1), math.cos(st.th1)
+        st.s2, st.c2 = math.sin(st.th2), math.cos(st.th2)
+        if st.flip_armed:
+            if st.s2 * st.flip_sign < -ELBOW_FLIP_SIN:
+                st.status = DIVERGED
+                st.reason = REASON_ELBOW_FLIP
+                st.last = k + 1
                 break
-        elif abs(s2) > ELBOW_FLIP_SIN:
-            flip_armed = True
-            flip_sign = 1.0 if s2 > 0.0 else -1.0
+        elif abs(st.s2) > ELBOW_FLIP_SIN:
+            st.flip_armed = True
+            st.flip_sign = 1.0 if st.s2 > 0.0 else -1.0
         if residual:
             oq1, oq2 = residual_rate(tc1, tc2, dk1, dk2, gm1, gm2, ro1, ro2)
-            oi1 += dt * oq1
-            oi2 += dt * oq2
-            if not detected:                      # the free-motion fit r ≈ ε̂ τ_f
-                fw = dt * fit_weight(rr1, rr2, c_on, c_off)
-                fq1, fq2 = model_scale_rates(fs1, fs2, ro1, ro2, tf1, tf2, fit_window)
-                fs1 += fw * fq1
-                fs2 += fw * fq2
-            if detected:                          # integrate only in contact (§9.1)
-                hh1 += dt * rr1
-                hh2 += dt * rr2
+            st.oi1 += dt * oq1
+            st.oi2 += dt * oq2
+            if not st.detected:                   # the free-motion fit r ≈ ε̂ τ_f
+                fw = dt * fit_weight(st.rr1, st.rr2, c_on, c_off)
+                fq1, fq2 = model_scale_rates(st.fs1, st.fs2, ro1, ro2, st.tf1, st.tf2,
+                                             fit_window)
+                st.fs1 += fw * fq1
+                st.fs2 += fw * fq2
+            if st.detected:                       # integrate only in contact (§9.1)
+                st.hh1 += dt * st.rr1
+                st.hh2 += dt * st.rr2
         else:
-            xhd, yhd, exo, eyo = observer_rates(a11, a12, a22, px, py, xm, ym, xh, yh, ix, iy,
-                                                k1x, k1y, k2x, k2y)
-            xh += dt * xhd
-            yh += dt * yhd
-            ix += dt * exo
-            iy += dt * eyo
+            xhd, yhd, exo, eyo = observer_rates(a11, a12, a22, px, py, xm, ym, st.xh, st.yh,
+                                                st.ix, st.iy, k1x, k1y, k2x, k2y)
+            st.xh += dt * xhd
+            st.yh += dt * yhd
+            st.ix += dt * exo
+            st.iy += dt * eyo
         if monitor:                               # after the fit: it pairs r and τ_f at t_k
-            ft1, ft2 = torque_filter_rate(tf1, tf2, tc1, tc2, ko1, ko2)
-            tf1 += dt * ft1
-            tf2 += dt * ft2
-            if triggered:
-                sr += dt * dsr
-        z1 += dt * tr1
-        z2 += dt * tr2
-        iex += dt * ex
-        iey += dt * ey
-        xadj += dt * rax
-        yadj += dt * ray
-        Lx += dt * fx
-        Ly += dt * fy
-        Lcx += dt * fcon_x
-        Lcy += dt * fcon_y
-        if human_free:                            # m_H s_H'' = F along the normal
-            vnew = vh + dt * F * (nx * ux + ny * uy) * inv_mh
-            shift += 0.5 * dt * (vh + vnew)
-            vh = vnew
-        sdx = xd - xadj
-        sdy = yd - yadj
+            ft1, ft2 = torque_filter_rate(st.tf1, st.tf2, tc1, tc2, ko1, ko2)
+            st.tf1 += dt * ft1
+            st.tf2 += dt * ft2
+            if st.triggered:
+                st.sr += dt * st.dsr
+        st.z1 += dt * tr1
+        st.z2 += dt * tr2
+        st.iex += dt * st.ex
+        st.iey += dt * st.ey
+        st.xadj += dt * rax
+        st.yadj += dt * ray
+        st.Lx += dt * fx
+        st.Ly += dt * fy
+        st.Lcx += dt * fcon_x
+        st.Lcy += dt * fcon_y
+        if human_free:
+            st.shift, st.vh = free_human_step(st.shift, st.vh, st.F, st.nx, st.ny, ux, uy,
+                                              inv_mh, dt)
+        sdx = xd - st.xadj
+        sdy = yd - st.yadj
         if sdx * sdx + sdy * sdy > reach2:
-            status = DIVERGED
-            reason = REASON_WORKSPACE
-            last = k + 1
+            st.status = DIVERGED
+            st.reason = REASON_WORKSPACE
+            st.last = k + 1
             break
     if paused:
-        _pack_state(state, pause_k, (
-            th1, th2, w1, w2, s1, c1, s2, c2, x, y, xh, yh, ix, iy, iex, iey, xadj, yadj, z1, z2,
-            f2, f3, shift, vh, p01, p02, oi1, oi2, hh1, hh2, rr1, rr2, hx1, hx2, tf1, tf2, fs1,
-            fs2, xq, yq, xqd, yqd, vdx, vdy, xtr, ytr, wx, wy, sr, dsr, goal, bound, horizon, pen,
-            s_on, qx, qy, nx, ny, F, Lx, Ly, Lcx, Lcy, fzx, fzy, flip_sign, free_ss, free_max,
-            peak_L, peak_Lext, peak_lcx, peak_lcy, peak_Lh_c, free_peak_Lh, free_peak_Fh,
-            adjust_t, peak_F, obs_ss, obs_peak, first_contact, fcx, fcy, fnx, fny, retreat,
-            stop_t, bounded_t, detect_t, peak_bound, peak_ratio, ex, ey, vx, vy, peak_abs_lhx,
-            peak_abs_lhy, peak_detected_bound), (
-            link, iseg, n_free, status, reason, last, next_rec, row), (
-            detected, was_detected, detected_ever, triggered, frozen, flip_armed, engaged_seen,
-            in_contact_seen), tau_buf)
+        st.step = pause_k
+        state[:] = mem
         return PAUSED, pause_k
-    steps = last + 1
-    summ[S_FREE_RMS_MM] = math.sqrt(free_ss / n_free) * 1000.0 if n_free > 0 else np.nan
-    summ[S_FREE_MAX_MM] = math.sqrt(free_max) * 1000.0 if n_free > 0 else np.nan
-    summ[S_PEAK_L] = math.sqrt(peak_L)
-    summ[S_PEAK_LHAT_CONTACT] = math.sqrt(peak_Lh_c) if in_contact_seen else np.nan
-    summ[S_ADJUST_T] = adjust_t
-    summ[S_PEAK_F] = peak_F
-    summ[S_FINAL_F] = F
-    summ[S_FINAL_X_MM] = x * 1000.0
-    summ[S_FINAL_Y_MM] = y * 1000.0
-    summ[S_OBS_RMS] = math.sqrt(obs_ss / steps)
-    summ[S_FREE_PEAK_LHAT] = math.sqrt(free_peak_Lh)
-    summ[S_STEADY_ERR_MM] = ex * 1000.0 if F > 0.0 else np.nan
-    summ[S_FIRST_CONTACT_T] = first_contact
-    summ[S_SAFE_STOP_T] = stop_t
-    summ[S_OBS_PEAK] = math.sqrt(obs_peak)
-    summ[S_PEAK_RATIO] = peak_ratio
-    summ[S_FINAL_SPEED] = math.sqrt(vx * vx + vy * vy)
-    summ[S_PEAK_LHAT] = math.sqrt(max(free_peak_Lh, peak_Lh_c))
-    summ[S_FREE_PEAK_FHAT] = math.sqrt(free_peak_Fh)
-    summ[S_PEAK_L_EXT] = math.sqrt(peak_Lext)
-    summ[S_PEAK_LC_X] = peak_lcx
-    summ[S_PEAK_LC_Y] = peak_lcy
-    summ[S_MAX_RETREAT_MM] = retreat * 1000.0 if in_contact_seen else np.nan
-    summ[S_FINAL_JOINT_SPEED] = max(abs(w1), abs(w2))
-    summ[S_DIVERGE_REASON] = reason
-    summ[S_END_T] = last * dt
-    summ[S_HUMAN_VELOCITY] = vh
-    summ[S_BOUNDED_T] = bounded_t
-    summ[S_DETECT_T] = detect_t
-    summ[S_PEAK_BOUND] = peak_bound if bounded else np.nan
-    return status, last
+    _summarise(st, summ, dt, bounded)
+    return int(st.status), int(st.last)
 
 
 def _stamp_with_dependencies(dispatcher, modules) -> None:
@@ -1050,7 +837,9 @@ def _stamp_with_dependencies(dispatcher, modules) -> None:
 def _dependencies(dispatcher=None) -> tuple:
     """Every module whose compiled functions ``dispatcher`` (default: :func:`run_closed_loop`)
     embeds, other than its own: the compiled functions its code names, followed recursively
-    (through module attributes too), so a new block function can never be left out."""
+    (through module attributes too), so a new block function can never be left out; and every
+    momsafe module whose attributes the compiled code reads (numba freezes them in: the slot
+    tables' state record and start values)."""
     dispatcher = dispatcher or run_closed_loop
     own = dispatcher.py_func.__module__
     seen = set()
@@ -1067,6 +856,8 @@ def _dependencies(dispatcher=None) -> tuple:
         for name in names:
             v = py.__globals__.get(name)
             if isinstance(v, types.ModuleType):
+                if v.__name__.startswith("momsafe_cli."):
+                    modules[v.__name__] = v
                 todo.extend(a for a in (getattr(v, n, None) for n in names)
                             if isinstance(a, CPUDispatcher))
             elif isinstance(v, CPUDispatcher):
