@@ -35,6 +35,7 @@ import io
 import math
 import re
 import tomllib
+import unicodedata
 import zipfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -78,8 +79,29 @@ PLAUSIBILITY_TOLERANCE = 0.2
 MAX_GAP_FACTOR = 100.0
 #: The ramp velocity is measured between these fractions of the peak compression.
 RAMP_LEVELS = (0.2, 0.8)
-#: The hold ends (retraction starts) when δ first drops this fraction below its peak.
+#: The hold ends (retraction starts) when δ drops this fraction below the hold's level for good.
 HOLD_DROP_FRACTION = 0.01
+#: A drop of δ by more than this fraction of its peak is a retraction, never the settling of an
+#: overshoot or creep: the hold is searched among the samples above it (:func:`find_hold`).
+RETRACT_FRACTION = 0.1
+#: Share of the time above the retraction level δ must spend within HOLD_DROP_FRACTION of its
+#: median there for the trial to count as having a hold (a load-unload test spends about 20 %).
+HOLD_SHARE = 0.5
+#: A measured hold shorter than this fraction of a declared ``[protocol] hold_s`` is an error.
+HOLD_SHORT_FRACTION = 1.0 - PLAUSIBILITY_TOLERANCE
+#: Samples either side of the running median against which glitches are measured (a run of up
+#: to this many bad samples is still found).
+GLITCH_HALF_WINDOW = 3
+#: A position sample departing from the running median by more than this many ramp steps
+#: (velocity_mm_s times the sampling interval), and by more than GLITCH_DEPTH_FRACTION of the
+#: depth, is a jump the machine cannot make within one sample.  A monotone motion, however
+#: fast, departs by nothing; a turning point by about one step.
+GLITCH_STEPS = 5.0
+GLITCH_DEPTH_FRACTION = 0.02
+#: A force sample departing from the running median by more than this multiple of the trial's
+#: force range (that of the running median) is a spike, not a measurement (clean traces depart
+#: by at most 0.05 of it, the peak of a ramp included).
+FORCE_SPIKE_FACTOR = 3.0
 
 #: Keys of [protocol] (and of each [trials.<name>] table): type and whether they must be > 0.
 PROTOCOL_KEYS = {
@@ -90,6 +112,9 @@ PROTOCOL_KEYS = {
     "tared": (bool, False),
 }
 REQUIRED_PROTOCOL_KEYS = ("velocity_mm_s", "max_compression_mm")
+#: Keys of a [trials.<name>] table besides the protocol's: file lines (spreadsheet rows) of
+#: samples the user has decided to drop (a glitch found by the checks).
+TRIAL_ONLY_KEYS = ("drop_rows",)
 #: Keys of [sensor] (acquisition metadata; rate_hz is checked against the data).
 SENSOR_KEYS = {"rate_hz": True, "noise_N": True, "noise_ar1": False, "bias_N": False}
 TOP_KEYS = ("subject_id", "body_region", "protocol", "columns", "trials", "truth", "synthetic",
@@ -353,6 +378,12 @@ def parse_subject_toml(text: str, path="subject.toml") -> dict:
     trials_in = doc.get("trials", {})
     if not isinstance(trials_in, dict):
         raise ConfigError("'trials' must be a table of [trials.<name>] tables", path=path)
+    drop_rows = {}
+    for name, table in list(trials_in.items()):
+        if isinstance(table, dict) and "drop_rows" in table:
+            table = dict(table)
+            drop_rows[name] = _drop_rows(table.pop("drop_rows"), path, f"trials.{name}.drop_rows")
+            trials_in[name] = table
     trials = {name: _protocol_table(table, path, f"trials.{name}.", ())
               for name, table in trials_in.items()}
 
@@ -379,8 +410,38 @@ def parse_subject_toml(text: str, path="subject.toml") -> dict:
         if key in doc and not isinstance(doc[key], str):
             raise ConfigError(f"'{key}' must be a string", path=path)
     return {"subject_id": subject_id, "body_region": body_region, "protocol": protocol,
-            "columns": columns, "trials": trials, "sensor": sensor, "truth": truth,
-            "synthetic": synthetic}
+            "columns": columns, "trials": {k: v for k, v in trials.items() if v},
+            "trial_names": sorted(trials), "drop_rows": drop_rows, "sensor": sensor,
+            "truth": truth, "synthetic": synthetic}
+
+
+def _drop_rows(value, path, name: str) -> tuple[int, ...]:
+    """``[trials.<name>] drop_rows``: file lines (spreadsheet rows) of samples to drop."""
+    if not isinstance(value, list) or not value or any(
+            isinstance(v, bool) or not isinstance(v, int) or v < 1 for v in value):
+        raise ConfigError(f"'{name}' must be a list of file line numbers (>= 1), as the "
+                          f"ingest errors name them, got {str(value)[:60]}", path=path)
+    return tuple(sorted(set(value)))
+
+
+def apply_drop_rows(parsed: ParsedTrial, rows, path) -> ParsedTrial:
+    """``parsed`` without the samples on file lines ``rows`` (the user's ``drop_rows``).
+
+    Raises
+    ------
+    ConfigError
+        A line that holds no data row of the file (a misprint would otherwise drop nothing).
+    """
+    rows = np.asarray(rows, dtype=np.int64)
+    hit = np.isin(parsed.lines, rows)
+    missing = sorted(set(rows.tolist()) - set(parsed.lines[hit].tolist()))
+    if missing:
+        raise ConfigError(f"drop_rows: line {missing[0]} is not a data row of "
+                          f"{Path(path).name}", path=path)
+    keep = ~hit
+    detected = {**parsed.detected, "dropped_rows": rows.tolist()}
+    return ParsedTrial(parsed.t[keep], parsed.position[keep], parsed.force[keep],
+                       parsed.lines[keep], detected)
 
 
 # --------------------------------------------------------------------------- text and cells
@@ -441,10 +502,16 @@ def _decode(data: bytes, encoding: str, path) -> tuple[str, str]:
     return text, "utf-8" if used == "utf-8-sig" else used
 
 
+#: Whitespace stripped around a cell: ASCII only, so that a non-breaking space or any other
+#: Unicode space next to a number is refused (numbers are plain ASCII), not silently removed.
+_CELL_SPACE = " \t\f\v"
+
+
 def _split(line: str, delimiter: str, path=None, lineno: int = 0) -> list[str]:
-    """Fields of one CSV line, stripped; quotes are honoured (a field must end on its line)."""
+    """Fields of one CSV line, ASCII-whitespace stripped; quotes are honoured (a field must end
+    on its line)."""
     if '"' not in line:
-        return [c.strip() for c in line.split(delimiter)]
+        return [c.strip(_CELL_SPACE) for c in line.split(delimiter)]
     try:
         row = next(csv.reader([line], delimiter=delimiter, strict=True))
     except csv.Error as exc:
@@ -452,7 +519,7 @@ def _split(line: str, delimiter: str, path=None, lineno: int = 0) -> list[str]:
             raise IngestError("unterminated quote (a quoted field must end on its line)",
                               path=path, line=lineno) from None
         raise IngestError(f"malformed CSV: {exc}", path=path, line=lineno) from None
-    return [c.strip() for c in row]
+    return [c.strip(_CELL_SPACE) for c in row]
 
 
 def _sniff_delimiter(lines: list[str], decimal: str) -> str | None:
@@ -531,7 +598,7 @@ def _read_text_table(data: bytes, path, columns: ColumnMap):
     if delimiter == "auto":
         delimiter = _sniff_delimiter([lines[i] for i in body[:21]], columns.decimal) or ","
     h = body[0]
-    header = _split(lines[h], delimiter, path, h + 1)
+    header = [c.strip() for c in _split(lines[h], delimiter, path, h + 1)]
     rows = ((i + 1, _split(lines[i], delimiter, path, i + 1)) for i in body[1:])
     return h + 1, header, rows, {"encoding": encoding, "delimiter": delimiter}
 
@@ -565,7 +632,7 @@ def _read_xlsx_table(data: bytes, path):
     if not table:
         raise IngestError("empty file (the first sheet has no cells)", path=path)
     (h, header), rows = table[0], table[1:]
-    header = [c if isinstance(c, str) else f"{c:g}" for c in header]
+    header = [c.strip() if isinstance(c, str) else f"{c:g}" for c in header]
     width = len(header)
     while width and header[width - 1] == "":  # a sheet's trailing empty columns
         width -= 1
@@ -580,7 +647,7 @@ def _xlsx_cell(value):
         return str(value).upper()
     if isinstance(value, (int, float)):
         return float(value)
-    return str(value).strip()
+    return str(value).strip(_CELL_SPACE)
 
 
 def _find_column(header, names, want, quantity: str, path, line: int, delimiter) -> int:
@@ -770,6 +837,10 @@ def _chain(first, rest):
 def _number_hint(cell, decimal: str) -> str:
     if not isinstance(cell, str):
         return ""
+    odd = next((ch for ch in cell if not ch.isascii()), None)
+    if odd is not None:
+        return (f" (character U+{ord(odd):04X} {unicodedata.name(odd, '')}: numbers are plain "
+                "ASCII, docs/data.md; fix the file)")
     if decimal == "." and re.fullmatch(r"[+-]?\d*,\d+", cell):
         return " (a decimal comma? set [columns] decimal = \",\")"
     if decimal == "," and re.fullmatch(r"[+-]?\d*\.\d+", cell):
@@ -832,6 +903,180 @@ def ramp_velocity(t, delta) -> float:
     t_lo = _crossing(t[:ipk + 1], delta[:ipk + 1], lo)
     t_hi = _crossing(t[:ipk + 1], delta[:ipk + 1], hi)
     return (hi - lo) / (t_hi - t_lo) if t_hi > t_lo else float("nan")
+
+
+@dataclass(frozen=True)
+class Hold:
+    """The hold of a trial as the machine produced it (:func:`find_hold`).
+
+    Attributes
+    ----------
+    start : int
+        First sample at the hold level (the ramp's arrival within HOLD_DROP_FRACTION of it).
+    last : int
+        Last sample of the hold; the fit window ends after it.
+    level_mm : float
+        The hold's level: the median compression over the plateau [mm] (the peak if none).
+    duration_s : float
+        ``t[last] - t[start]`` [s]; 0 without a hold.
+    has_hold : bool
+        False for a load-unload test (the compression never dwells near one level).
+    ends : str
+        Why the fit window ends there: ``"retraction"``, ``"end of file"`` or ``"no hold"``.
+    """
+
+    start: int
+    last: int
+    level_mm: float
+    duration_s: float
+    has_hold: bool
+    ends: str
+
+
+def find_hold(t, delta) -> Hold:
+    """The hold of a ramp-and-hold trial, however the machine reached and kept it.
+
+    A displacement-controlled machine overshoots the target and settles back (40.71 -> 40.00 mm
+    is −1.7 %), and its held position creeps a little as the force relaxes: the hold is not
+    "until δ first drops 1 % below its peak".  Among the samples from the ramp's last
+    RETRACT_FRACTION to the first drop below it after the peak (a retraction: settling and
+    creep never go that far), the hold's level is their median compression; the trial has a
+    hold when it spends HOLD_SHARE of that time within HOLD_DROP_FRACTION of the level, and the
+    hold ends at the last sample not below the level by more than HOLD_DROP_FRACTION.  Without a
+    hold (a load-unload test) the window ends at the 1 % drop from the peak.
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        Sample times, strictly increasing [s].
+    delta : numpy.ndarray
+        Compression δ [mm] (> 0 in contact).
+
+    Returns
+    -------
+    Hold
+    """
+    t = np.asarray(t, float)
+    delta = np.asarray(delta, float)
+    n = delta.size
+    ipk = int(np.argmax(delta))
+    dmax = float(delta[ipk])
+    high = (1.0 - RETRACT_FRACTION) * dmax
+    below = np.flatnonzero(delta[ipk:] < high)
+    i_ret = ipk + int(below[0]) if below.size else n
+    i_arr = int(np.argmax(delta[:ipk + 1] >= high))
+    band = delta[i_arr:i_ret]
+    level = float(np.median(band))
+    weight = t[np.minimum(np.arange(i_arr, i_ret) + 1, n - 1)] - t[i_arr:i_ret]
+    near = np.abs(band - level) <= HOLD_DROP_FRACTION * level
+    total = float(weight.sum())
+    if not (total > 0 and float(weight[near].sum()) >= HOLD_SHARE * total):
+        drop = np.flatnonzero(delta[ipk:] < dmax * (1.0 - HOLD_DROP_FRACTION))
+        last = ipk + int(drop[0]) - 1 if drop.size else n - 1
+        return Hold(ipk, last, dmax, 0.0, False, "no hold")
+    floor = (1.0 - HOLD_DROP_FRACTION) * level
+    start = i_arr + int(np.argmax(band >= floor))
+    last = i_arr + int(np.flatnonzero(band >= floor)[-1])
+    return Hold(start, last, level, float(t[last] - t[start]), True,
+                "end of file" if last == n - 1 else "retraction")
+
+
+@dataclass(frozen=True)
+class Glitch:
+    """A sample that breaks the physics of the protocol (:func:`find_glitches`).
+
+    Attributes
+    ----------
+    index : int
+        Sample index.
+    quantity : str
+        ``"position"`` or ``"force"``.
+    value : float
+        The sample [mm or N].
+    departure : float
+        |value − running median of its neighbours| [mm or N].
+    limit : float
+        The departure above which a sample is a glitch [mm or N].
+    """
+
+    index: int
+    quantity: str
+    value: float
+    departure: float
+    limit: float
+
+
+def _running_median(x: np.ndarray, half: int) -> np.ndarray:
+    padded = np.pad(x, half, mode="edge")
+    return np.median(np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1), axis=1)
+
+
+def find_glitches(t, position, force, velocity_mm_s: float, depth_mm: float) -> list[Glitch]:
+    """Samples that no testing machine and load cell can have produced.
+
+    Each sample is compared with the running median of its GLITCH_HALF_WINDOW neighbours either
+    side.  A position sample departing from it by more than GLITCH_STEPS ramp steps (and more
+    than GLITCH_DEPTH_FRACTION of the depth) is a jump the machine cannot make within one
+    sample: a monotone motion at any speed departs by nothing.  A force sample departing by more
+    than FORCE_SPIKE_FACTOR times the trial's force range is a spike.
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        Sample times [s].
+    position : numpy.ndarray
+        Position, increasing into the tissue [mm].
+    force : numpy.ndarray
+        Force [N].
+    velocity_mm_s : float
+        Declared ramp velocity [mm/s].
+    depth_mm : float
+        Declared depth [mm].
+
+    Returns
+    -------
+    list of Glitch
+        In sample order.
+    """
+    found: list[Glitch] = []
+    if position.size <= 2 * GLITCH_HALF_WINDOW:
+        return found
+    step = velocity_mm_s * float(np.median(np.diff(t)))
+    x_med = _running_median(np.asarray(position, float), GLITCH_HALF_WINDOW)
+    f_med = _running_median(np.asarray(force, float), GLITCH_HALF_WINDOW)
+    limits = {"position": max(GLITCH_STEPS * step, GLITCH_DEPTH_FRACTION * depth_mm),
+              "force": FORCE_SPIKE_FACTOR * float(np.ptp(f_med))}
+    for quantity, x, med in (("position", position, x_med), ("force", force, f_med)):
+        dev = np.abs(x - med)
+        for i in np.flatnonzero(dev > limits[quantity]):
+            found.append(Glitch(int(i), quantity, float(x[i]), float(dev[i]), limits[quantity]))
+    return sorted(found, key=lambda g: (g.index, g.quantity))
+
+
+def _refuse_glitches(name, t, position, force, protocol: dict, path, lines, columns) -> None:
+    """IngestError naming the first glitch's line and column, and the drop_rows that would
+    drop every one (the user decides: nothing is dropped silently)."""
+    found = find_glitches(t, position, force, float(protocol["velocity_mm_s"]),
+                          float(protocol["max_compression_mm"]))
+    if not found:
+        return
+    g = found[0]
+    unit = DEFAULT_UNITS[g.quantity]
+    if g.quantity == "position":
+        what = ("a jump the machine cannot make within one sample (more than "
+                f"{g.limit:.3g} mm at {protocol['velocity_mm_s']:g} mm/s)")
+    else:
+        what = (f"a spike of more than {FORCE_SPIKE_FACTOR:g} times the trial's force range "
+                f"({g.limit:.4g} N)")
+    rows = sorted({int(lines[x.index]) if lines is not None else x.index for x in found})
+    shown = ", ".join(str(r) for r in rows[:20]) + (", ..." if len(rows) > 20 else "")
+    more = f" ({len(found)} such samples)" if len(found) > 1 else ""
+    raise IngestError(f"{g.quantity} {g.value:.6g} {unit} at t = {t[g.index]:.6g} s departs from "
+                      f"its neighbours by {g.departure:.4g} {unit}: {what}{more}; if the "
+                      f"sample is bad, drop it in subject.toml: [trials.{name}] drop_rows = "
+                      f"[{shown}]", path=path,
+                      line=None if lines is None else int(lines[g.index]),
+                      column=(columns or {}).get(g.quantity))
 
 
 def _unit_hints(ratio: float, quantities, units: dict) -> str:
@@ -901,6 +1146,7 @@ def preprocess_trial(name, t, position, force, protocol: dict, path="trial.csv",
     units = detected.get("unit", DEFAULT_UNITS)
     tared = bool(protocol.get("tared", False))
     contact = float(protocol.get("contact_position_mm", 0.0))
+    _refuse_glitches(name, t, position, force, protocol, path, lines, detected.get("columns"))
     delta = position - contact
     in_contact = np.flatnonzero(delta > 0)
     if in_contact.size == 0:
@@ -948,8 +1194,9 @@ def preprocess_trial(name, t, position, force, protocol: dict, path="trial.csv",
         noise = float("nan")
     bias = 0.0 if tared else float(np.mean(force[:first]))
     fit_start = max(first - 1, 0)
-    drop = np.flatnonzero(delta[ipk:] < dmax * (1.0 - HOLD_DROP_FRACTION))
-    stop = ipk + int(drop[0]) if drop.size else delta.size
+    hold = find_hold(t, delta)
+    stop = hold.last + 1
+    _check_declared_hold(hold, protocol.get("hold_s"), path, line_at(hold.last))
     clean = np.asarray(force - bias, float)
     deep = slice(fit_start, stop)
     loaded = clean[deep][delta[deep] >= 0.5 * dmax]
@@ -966,10 +1213,46 @@ def preprocess_trial(name, t, position, force, protocol: dict, path="trial.csv",
     detected.pop("unit", None)
     detected.update({"rate_hz": measured_rate, "contact_s": float(tc),
                      "velocity_mm_s": float(velocity), "depth_mm": dmax,
-                     "n_samples": int(t.size), "bias_N": bias, "tared": tared})
+                     "n_samples": int(t.size), "bias_N": bias, "tared": tared,
+                     "fit_window_s": [float(t[fit_start]), float(t[stop - 1])],
+                     "hold": {"has_hold": hold.has_hold, "level_mm": hold.level_mm,
+                              "duration_s": hold.duration_s, "ends": hold.ends,
+                              "ends_at_s": float(t[stop - 1])}})
     return Trial(name=name, t=np.asarray(t, float), delta=np.asarray(delta, float),
                  force=clean, sha256=sha256, source=str(path), bias_N=bias, noise_N=noise,
                  fit_start=fit_start, fit_stop=stop, detected=detected)
+
+
+def _check_declared_hold(hold: Hold, declared, path, line) -> None:
+    """IngestError when ``[protocol] hold_s`` says the hold is longer than the one found."""
+    if declared is None or hold.duration_s >= HOLD_SHORT_FRACTION * float(declared):
+        return
+    found = (f"the hold found in the file lasts {hold.duration_s:.4g} s" if hold.has_hold else
+             "the file has no hold (the unloading starts at the peak)")
+    raise IngestError(f"{found} but [protocol] hold_s = {declared:g}: the compression leaves "
+                      f"the hold level {hold.level_mm:.4g} mm by more than "
+                      f"{HOLD_DROP_FRACTION:.0%} here; check the file (a cut or joined export?)"
+                      ", or hold_s", path=path, line=line)
+
+
+def fit_window_text(trial: Trial) -> str:
+    """Where a trial's fit window starts and ends, its length and why it ends there."""
+    d = trial.detected
+    t0, t1 = d.get("fit_window_s") or (float(trial.t[trial.fit_start]),
+                                       float(trial.t[trial.fit_stop - 1]))
+    hold = d.get("hold", {})
+    window = f"fit window {t0:.4g}–{t1:.4g} s ({t1 - t0:.4g} s)"
+    ends = hold.get("ends")
+    if ends == "no hold":
+        return (f"{window}, ending where the unloading starts: NO HOLD (a load-unload test): "
+                "the slow branch (gamma2, c2; tau2 ~ 3.7 s) is not identified by this trial, "
+                "give it a hold of at least 5 s")
+    if ends is None:
+        return window
+    why = ("the file ends during the hold" if ends == "end of file" else
+           f"the retraction starts (δ {HOLD_DROP_FRACTION:.0%} below the hold level "
+           f"{hold['level_mm']:.4g} mm)")
+    return f"{window}, hold {hold['duration_s']:.4g} s, ending where {why}"
 
 
 def describe_trial(trial: Trial) -> str:
@@ -988,10 +1271,12 @@ def describe_trial(trial: Trial) -> str:
                                             for q in QUANTITIES))
     head = ", ".join(parts)
     bias = "tared" if d.get("tared") else f"bias {trial.bias_N:+.4g} N"
+    rows = d.get("dropped_rows")
+    dropped = f", rows dropped (drop_rows): {', '.join(map(str, rows))}" if rows else ""
     return (f"{trial.source}: {head}; {d.get('rate_hz', trial.sample_rate_hz):.6g} Hz, "
             f"{trial.t.size} samples; contact at {d.get('contact_s', float('nan')):.4g} s, "
             f"ramp {d.get('velocity_mm_s', float('nan')):.4g} mm/s, depth "
-            f"{trial.max_compression_mm:.4g} mm, {bias}")
+            f"{trial.max_compression_mm:.4g} mm, {bias}{dropped}; {fit_window_text(trial)}")
 
 
 # --------------------------------------------------------------------------- folders
@@ -1016,7 +1301,9 @@ def trial_files(folder) -> list[Path]:
 def _read_toml(folder: Path):
     toml_path = folder / SUBJECT_FILE
     if not toml_path.is_file():
-        raise IngestError(f"no {SUBJECT_FILE} in subject folder", path=folder)
+        raise IngestError(f"no {SUBJECT_FILE} in subject folder; `momsafe ingest {folder} "
+                          f"--template` prints one to fill in and save there (docs/data.md)",
+                          path=folder)
     raw = toml_path.read_bytes()
     try:
         text = raw.decode("utf-8-sig")
@@ -1057,7 +1344,7 @@ def read_subject_dir(path) -> Subject:
         if p.stem in stems:
             raise IngestError(f"two files for trial {p.stem!r} ({stems[p.stem].name})", path=p)
         stems[p.stem] = p
-    unknown = sorted(set(meta["trials"]) - set(stems))
+    unknown = sorted(set(meta["trial_names"]) - set(stems))
     if unknown:
         raise ConfigError(f"[trials.{unknown[0]}] names no trial file (trials: "
                           f"{', '.join(stems)})", path=folder / SUBJECT_FILE)
@@ -1067,6 +1354,8 @@ def read_subject_dir(path) -> Subject:
         protocol = {**meta["protocol"], **override} if override else meta["protocol"]
         data = p.read_bytes()
         parsed = read_trial(data, p, meta["columns"])
+        if stem in meta["drop_rows"]:
+            parsed = apply_drop_rows(parsed, meta["drop_rows"][stem], p)
         trial = preprocess_trial(stem, parsed.t, parsed.position, parsed.force, protocol, p,
                                  hashlib.sha256(data).hexdigest(), parsed.lines,
                                  rate_hz=meta["sensor"].get("rate_hz"),
@@ -1095,6 +1384,8 @@ def subject_dirs(path) -> list[Path]:
         return [p]
     if not p.is_dir():
         raise InputError("not a subject folder, raw tree or store", path=path)
+    if trial_files(p):  # trial files but no subject.toml: a subject folder to describe
+        _read_toml(p)
     dirs = sorted(d for d in p.iterdir() if d.is_dir() and not d.name.startswith("."))
     if not dirs:
         raise InputError(f"no subject folders (each needs a {SUBJECT_FILE})", path=path)
@@ -1284,37 +1575,97 @@ def suggest_columns(folder) -> str | None:
         return None
     columns: ColumnMap = meta["columns"]
     for p in files:
-        probe = _probe(p.read_bytes(), p, columns)
-        if probe is None:
-            continue
-        header, cols = probe
-        if cols == columns and all(_column_found(header, getattr(columns, q))
-                                   for q in QUANTITIES):
-            continue
-        names = [m.group(1) if m else h for h, m in ((h, _NAME_UNIT.match(h)) for h in header)]
-        picked: dict[str, str | int] = {}
-        notes: dict[str, str] = {}
-        taken: set[int] = set()
-        for q in QUANTITIES:
-            j = _guess_column(names, q, taken)
-            if j is None:
-                j = next((k for k in range(len(header)) if k not in taken), None)
-                notes[q] = "  # guessed by position: check"
-            if j is None:
-                return None
-            taken.add(j)
-            picked[q] = f'"{header[j]}"' if header[j] and header.count(header[j]) == 1 else j
-        block = ["[columns]"] + [f"{q} = {picked[q]}{notes.get(q, '')}" for q in QUANTITIES]
-        for key in COLUMN_KEYS[3:]:
-            value = getattr(cols, key)
-            if value == getattr(ColumnMap, key):
-                continue
-            if isinstance(value, bool):
-                shown = str(value).lower()
-            elif isinstance(value, float):
-                shown = f"{value:g}"
-            else:
-                shown = '"' + value.replace("\t", "\\t") + '"'
-            block.append(f"{key} = {shown}")
-        return "\n".join(block)
+        block = _columns_block(p, columns)
+        if block is not None:
+            return block
     return None
+
+
+def _columns_block(p: Path, columns: ColumnMap) -> str | None:
+    """The ``[columns]`` block that reads trial file ``p``, or None if ``columns`` already
+    does (or the file cannot be read at all)."""
+    probe = _probe(p.read_bytes(), p, columns)
+    if probe is None:
+        return None
+    header, cols = probe
+    if cols == columns and all(_column_found(header, getattr(columns, q))
+                               for q in QUANTITIES):
+        return None
+    names = [m.group(1) if m else h for h, m in ((h, _NAME_UNIT.match(h)) for h in header)]
+    picked: dict[str, str | int] = {}
+    notes: dict[str, str] = {}
+    taken: set[int] = set()
+    for q in QUANTITIES:
+        j = _guess_column(names, q, taken)
+        if j is None:
+            j = next((k for k in range(len(header)) if k not in taken), None)
+            notes[q] = "  # guessed by position: check"
+        if j is None:
+            return None
+        taken.add(j)
+        picked[q] = f'"{header[j]}"' if header[j] and header.count(header[j]) == 1 else j
+    block = ["[columns]"] + [f"{q} = {picked[q]}{notes.get(q, '')}" for q in QUANTITIES]
+    for key in COLUMN_KEYS[3:]:
+        value = getattr(cols, key)
+        if value == getattr(ColumnMap, key):
+            continue
+        if isinstance(value, bool):
+            shown = str(value).lower()
+        elif isinstance(value, float):
+            shown = f"{value:g}"
+        else:
+            shown = '"' + value.replace("\t", "\\t") + '"'
+        block.append(f"{key} = {shown}")
+    return "\n".join(block)
+
+
+def subject_toml_template(folder) -> str:
+    """A subject.toml to fill in for ``folder`` (``momsafe ingest FOLDER --template``).
+
+    The ``[columns]`` table is guessed from the first trial file as ``--check`` guesses it, and
+    the protocol is measured in that file where it can be read (marked "check"); every value a
+    file cannot tell (the body region, whether the force was tared) is a commented choice.
+    """
+    folder = Path(folder)
+    sid = folder.name if _SAFE_NAME.match(folder.name) else "S01"
+    files = trial_files(folder) if folder.is_dir() else []
+    block, measured = None, {}
+    hold: Hold | None = None
+    if files:
+        first = files[0]
+        block = _columns_block(first, ColumnMap())
+        try:
+            columns = (_column_map(tomllib.loads(block)["columns"], first) if block
+                       else ColumnMap())
+            p = read_trial(first.read_bytes(), first, columns)
+            hold = find_hold(p.t, p.position)
+            measured = {"velocity_mm_s": ramp_velocity(p.t, p.position),
+                        "max_compression_mm": hold.level_mm,
+                        "rate_hz": float(1.0 / np.median(np.diff(p.t))),
+                        "tared": int(np.sum(p.position <= 0)) < MIN_PRECONTACT_SAMPLES}
+        except (MomsafeError, tomllib.TOMLDecodeError, ValueError):
+            measured, hold = {}, None
+    src = f"  # measured in {files[0].name}: check" if measured else "  # fill in"
+
+    def num(key, default):
+        v = measured.get(key)
+        return f"{v:.4g}" if isinstance(v, float) and math.isfinite(v) and v > 0 else default
+
+    lines = [
+        f"# subject.toml for {folder.name} (docs/data.md lists every key)",
+        f'subject_id = "{sid}"',
+        'body_region = "upper_arm_elbow"  # one of: ' + ", ".join(ISO_TS_15066_BODY_MODEL),
+        "", "[protocol]",
+        f"velocity_mm_s = {num('velocity_mm_s', '10.0')}{src}",
+        f"max_compression_mm = {num('max_compression_mm', '32.0')}{src}",
+    ]
+    if hold is not None and hold.has_hold:
+        lines.append(f"hold_s = {hold.duration_s:.4g}{src}")
+    lines.append(f"tared = {str(measured.get('tared', False)).lower()}  # true: the force was "
+                 "zeroed before the test (no pre-contact samples needed)")
+    lines += ["", "[sensor]", f"rate_hz = {num('rate_hz', '1000.0')}{src}"]
+    if block:
+        lines += ["", block]
+    lines += ["", "# [trials.<file stem>] overrides any [protocol] key for one trial, e.g.",
+              "# [trials.T2]", "# max_compression_mm = 40.0"]
+    return "\n".join(lines) + "\n"

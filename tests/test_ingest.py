@@ -307,9 +307,12 @@ def test_line_numbers_count_blank_lines(subj):
 
 
 def test_far_beyond_max_names_the_line(subj):
+    # one sample at 99 mm in a 32 mm trial: a jump no machine makes within a sample (a glitch,
+    # found before the depth check, which then never sees it)
     rewrite_csv(subj / "T1.csv", lambda ls: ls[:100] + [ls[100].split(",")[0] + ",99.0,1.0"]
                 + ls[101:])
-    _assert_one_line_error(_ingest_check(subj), "T1.csv:101", "99.00 mm far beyond")
+    _assert_one_line_error(_ingest_check(subj), "T1.csv:101", "column position_mm",
+                           "a jump the machine cannot make", "drop_rows = [101]")
 
 
 def test_old_format_store_is_rewritten_and_refused_until_then(tree, tmp_path):

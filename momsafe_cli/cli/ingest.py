@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import click
 
 from momsafe_cli.cli.options import common_options
@@ -14,7 +16,10 @@ from momsafe_cli.cli.options import common_options
               help="Store to write [default: out/store.h5].")
 @click.option("--check", is_flag=True, help="Validate every trial; write nothing.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary.")
-def ingest(raw, out, check, as_json):
+@click.option("--template", is_flag=True,
+              help="Print a subject.toml for the subject folder RAW to fill in (columns and "
+                   "protocol read from its first trial file); write nothing.")
+def ingest(raw, out, check, as_json, template):
     """Validate RAW (a subject folder or a tree of them) and write an HDF5 store.
 
     Removes each trial's sensor bias (mean of the pre-contact force), computes the
@@ -23,12 +28,29 @@ def ingest(raw, out, check, as_json):
     delimiter, units, sampling rate, contact, ramp velocity, depth) and, for files whose
     columns do not match subject.toml, a [columns] table that reads them (docs/data.md).
 
+    Each trial's fit window (contact through the hold, however the machine reached it:
+    an overshoot settling back, a small creep) is printed by --check with why it ends; a
+    sample no machine can produce (a jump in position within one sample, a force spike
+    beyond the trial's range) is an error naming its line, until subject.toml drops it
+    ([trials.<name>] drop_rows).  --template prints a subject.toml to start from.
+
     \b
     Examples:
       momsafe ingest data/raw -o out/store.h5
       momsafe ingest data/raw --check
+      momsafe ingest lab/raw/LAB01 --template > lab/raw/LAB01/subject.toml.new
     """
     import json
+
+    if template:
+        from momsafe_cli.errors import InputError
+        from momsafe_cli.rawdata import subject_toml_template
+
+        if not os.path.isdir(raw):
+            raise InputError("--template needs a subject folder (the one holding the trial "
+                             "files)", path=raw)
+        click.echo(subject_toml_template(raw), nl=False)
+        return
 
     from momsafe_cli.stages.ingest import ingest as ingest_stage
 

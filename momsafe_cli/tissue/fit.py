@@ -34,6 +34,7 @@ import numpy as np
 
 from momsafe_cli.errors import ConfigError, FitError, InputError
 from momsafe_cli.jsonsafe import json_ready
+from momsafe_cli.rawdata import find_hold
 from momsafe_cli.tissue.model import (
     DEFAULT_EXPONENTS,
     PARAM_NAMES,
@@ -56,6 +57,10 @@ Z95 = 1.959963984540054
 WIDE_CI = 0.5
 #: A log-parameter this close to a bound counts as "at the bound".
 AT_BOUND_LOG = 1e-3
+#: Human soft tissue lies within this factor of Table I (below or above) in every parameter; a
+#: fit beyond it, though inside the search range, is a unit or a column mistake (a force in kN
+#: read as N scales every parameter by about 1000) and is refused whichever model fitted it.
+PLAUSIBLE_FACTOR = 100.0
 #: Fewest residual samples per parameter a fit accepts (with fewer, s² and the CIs mean nothing).
 MIN_RESIDUALS_PER_PARAM = 10
 #: Smallest singular value of the log-parameter Jacobian, relative to its largest, for the
@@ -475,11 +480,15 @@ def _identification_problem(x, se, jac, r2: float) -> str | None:
         return (f"the model fits worse than a constant force (R^2 = {r2:.3g}): check the "
                 "force sign and the units (momsafe ingest --check)")
     lo, hi = _log_bounds()
-    at = [n for i, n in enumerate(PARAM_NAMES)
+    at = [_at_bound(n, x[i] - lo[i] < AT_BOUND_LOG, lo[i], hi[i])
+          for i, n in enumerate(PARAM_NAMES)
           if x[i] - lo[i] < AT_BOUND_LOG or hi[i] - x[i] < AT_BOUND_LOG]
     if at:
-        return (f"{', '.join(at)} at the search bound (Table I x/÷ {BOUND_FACTOR:g}): check the "
-                "units and the force sign, and that the hold is long enough")
+        return (f"{', '.join(at)}: check the units and the force sign, and that the hold is long "
+                "enough")
+    implausible = _implausible(x)
+    if implausible:
+        return implausible
     sv = np.linalg.svd(np.asarray(jac, float), compute_uv=False)
     if not np.all(np.isfinite(sv)) or sv[-1] <= JACOBIAN_RTOL * sv[0]:
         return "the parameters are not separately identifiable (rank-deficient Jacobian)"
@@ -493,6 +502,49 @@ def _identification_problem(x, se, jac, r2: float) -> str | None:
     return None
 
 
+def _at_bound(name: str, lower: bool, lo: float, hi: float) -> str:
+    """"gamma3 at the search bound (upper: 0.0123 N/mm^4 = Table I x 1000)"."""
+    value = math.exp(lo if lower else hi)
+    return (f"{name} at the search bound ({'lower' if lower else 'upper'}: {value:.4g} "
+            f"{PARAM_UNITS[name]} = Table I {'÷' if lower else 'x'} {BOUND_FACTOR:g})")
+
+
+def _implausible(x) -> str | None:
+    """Why fitted log-parameters ``x`` are no human soft tissue (beyond PLAUSIBLE_FACTOR of
+    Table I), or None; the one plausibility check of every model's fit."""
+    ratio = np.exp(np.asarray(x, float)) / TABLE_I.as_array()
+    off = [i for i, r in enumerate(ratio) if not 1.0 / PLAUSIBLE_FACTOR <= r <= PLAUSIBLE_FACTOR]
+    if not off:
+        return None
+    listed = ", ".join(f"{PARAM_NAMES[i]} = {ratio[i]:.3g} x Table I" for i in off)
+    scale = float(np.exp(np.mean(np.log(ratio))))
+    hint = ""
+    if 300.0 <= scale <= 3000.0:
+        hint = ("; every parameter is scaled alike, as by a force 1000 times too large: is the "
+                "force in kN read as N? (set [columns] force_unit)")
+    elif 1.0 / 3000.0 <= scale <= 1.0 / 300.0:
+        hint = ("; every parameter is scaled alike, as by a force 1000 times too small: is the "
+                "force in mN read as N, or in N read as kN? (set [columns] force_unit)")
+    return (f"{listed}: beyond the plausible range of human soft tissue (Table I x/÷ "
+            f"{PLAUSIBLE_FACTOR:g}){hint}")
+
+
+def fit_windows_text(series) -> str:
+    """The fit windows of a fit's trials, for its messages: name, start–end [s], length, hold."""
+    parts = []
+    for s in series:
+        hold = find_hold(s.t, s.delta)
+        held = f", hold {hold.duration_s:.4g} s" if hold.has_hold else ", no hold"
+        parts.append(f"{s.name} {s.t[0]:.4g}–{s.t[-1]:.4g} s ({s.t[-1] - s.t[0]:.4g} s{held})")
+    return "fit window" + ("s " if len(parts) > 1 else " ") + "; ".join(parts)
+
+
+def hold_duration(series) -> float:
+    """The shortest hold among a fit's trials, found as ingest finds it [s] (0: no hold)."""
+    holds = [find_hold(s.t, s.delta) for s in series]
+    return min(h.duration_s if h.has_hold else 0.0 for h in holds)
+
+
 def _warnings(params: TissueParams, ci: dict, hold_s: float) -> list:
     out = []
     for n in PARAM_NAMES:
@@ -501,17 +553,21 @@ def _warnings(params: TissueParams, ci: dict, hold_s: float) -> list:
         if ci_extent(v, a, b) > WIDE_CI:
             out.append(f"{n}: 95 % CI [{a:.4g}, {b:.4g}] {PARAM_UNITS[n]} is wider than "
                        f"±{WIDE_CI * 100:.0f} % of the value {v:.4g} (poorly identified)")
-    if hold_s < 5.0:
+    if hold_s <= 0.0:
+        out.append("no hold (a load-unload test): the slow branch (tau2 ~ 3.7 s at 32 mm) is "
+                   "seen only in the ramp, gamma2 and c2 are poorly identified")
+    elif hold_s < 5.0:
         out.append(f"hold of {hold_s:.2f} s is short for the slow branch (tau2 ~ 3.7 s at 32 mm): "
                    f"gamma2 and c2 are poorly identified")
     return out
 
 
-def _raise_if_unidentified(subject, x, se, jac, r2: float) -> None:
+def _raise_if_unidentified(subject, x, se, jac, r2: float, series) -> None:
     problem = _identification_problem(x, np.asarray(se, float), jac, r2)
     if problem:
         raise FitError(f"subject {subject.subject_id}: the fit does not identify the tissue "
-                       f"parameters: {problem}", path=subject.source or None)
+                       f"parameters: {problem} ({fit_windows_text(series)})",
+                       path=subject.source or None)
 
 
 def fit_subject(subject, model: str = "ode", *, n_bootstrap: int = 0,
@@ -574,7 +630,7 @@ def fit_subject(subject, model: str = "ode", *, n_bootstrap: int = 0,
     sizes = [f.size for f in fit["forces"]]
     se_iid, se_ess, corr = _jacobian_se(fit["jac"], ssr, n, tau_int,
                                         _bias_variance(trials, tau_int), sizes)
-    _raise_if_unidentified(subject, fit["x"], se_ess, fit["jac"], r2)
+    _raise_if_unidentified(subject, fit["x"], se_ess, fit["jac"], r2, fit["series"])
     ci_iid = _ci_from_log(fit["x"], se_iid)
     ci_ess = _ci_from_log(fit["x"], se_ess)
     extras = {}
@@ -583,14 +639,12 @@ def fit_subject(subject, model: str = "ode", *, n_bootstrap: int = 0,
         ci, boot = _bootstrap(fit, trials, subject.protocol, model, n_bootstrap,
                               bootstrap_method, seed, exponents, decimate, tau_int)
         _raise_if_unidentified(subject, fit["x"], [boot["se_log"][n] for n in PARAM_NAMES],
-                               fit["jac"], r2)
+                               fit["jac"], r2, fit["series"])
         ci_method, ci_note = "bootstrap", CI_NOTE_BOOTSTRAP.format(n=n_bootstrap,
                                                                    method=boot["method"])
     else:
         ci, ci_method, ci_note = ci_ess, "jacobian-ess", CI_NOTE_JACOBIAN
-    # hold: from the end of the ramp (peak compression) to the end of the fit window
-    hold = min(float(s.t[-1] - s.t[int(np.argmax(s.delta))]) for s in fit["series"])
-    warns = _warnings(fit["params"], ci, hold)
+    warns = _warnings(fit["params"], ci, hold_duration(fit["series"]))
 
     trial_rows = []
     if per_trial and len(trials) > 1:

@@ -254,6 +254,7 @@ def closed_form_force(t, params=TABLE_I, velocity_mm_s=250.0, max_compression_mm
     for g, c, n in ((g2, c2, n2), (g3, c3, n3)):
         a = g * xc ** n / c  # k_i(x_c(t)) / c_i  [1/s]
         ramp = c * v * -np.expm1(-a * tt)
-        hold = c * v * (np.exp(-a * (tt - tr)) - np.exp(-a * tt))
+        # the hold branch only where it is used: before tr its exp(+a (tr - t)) overflows
+        hold = c * v * (np.exp(-a * np.maximum(tt - tr, 0.0)) - np.exp(-a * tt))
         force = force + np.where(tt <= tr, ramp, hold)
     return np.where(t > 0, np.maximum(force, 0.0), 0.0)
