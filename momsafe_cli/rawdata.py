@@ -1007,8 +1007,15 @@ class Glitch:
 
 
 def _running_median(x: np.ndarray, half: int) -> np.ndarray:
-    padded = np.pad(x, half, mode="edge")
-    return np.median(np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1), axis=1)
+    """Median of each sample's window of ``half`` neighbours either side (``x`` longer than
+    ``2 half + 1``)."""
+    width = 2 * half + 1
+    inner = np.median(np.lib.stride_tricks.sliding_window_view(x, width), axis=1)
+    # the ends: the nearest whole window's median carried along its median slope, so that a
+    # file ending in motion is not a glitch
+    head = np.median(np.diff(x[:width])) * (np.arange(half) - half) + inner[0]
+    tail = np.median(np.diff(x[-width:])) * np.arange(1, half + 1) + inner[-1]
+    return np.concatenate([head, inner, tail])
 
 
 def find_glitches(t, position, force, velocity_mm_s: float, depth_mm: float) -> list[Glitch]:
