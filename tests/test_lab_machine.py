@@ -396,3 +396,22 @@ def test_template_without_trial_files_is_valid_toml(tmp_path):
 
     text = subject_toml_template(tmp_path)
     assert parse_subject_toml(text)["protocol"]["velocity_mm_s"] == 10.0
+
+
+@pytest.mark.parametrize("creep_mm", [0.35, -0.35])
+def test_hold_through_creep_of_nearly_1_percent_over_30_minutes(creep_mm):
+    t, x = _sampled(40.0, Motion(overshoot=REPORTED_OVERSHOOT, creep_mm=creep_mm), 1800.0)
+    h = find_hold(t, x)
+    assert h.has_hold and h.ends == "retraction" and h.duration_s > 1790.0
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_synth_output_passes_every_check(tmp_path, seed):
+    """``momsafe synth`` output: no glitch, hold or other refusal (zero false positives)."""
+    from momsafe_cli.rawdata import scan_subjects
+    from momsafe_cli.tissue.synth import write_synth
+
+    write_synth(tmp_path / "raw", n_subjects=6, seed=seed)
+    subjects, failures = scan_subjects(tmp_path / "raw")
+    assert failures == [] and len(subjects) == 6
+    assert all(t.detected["hold"]["has_hold"] for s in subjects for t in s.trials)
