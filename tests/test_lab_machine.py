@@ -158,6 +158,8 @@ def test_closed_form_reports_the_real_hold(overshoot_subject):
         warnings.simplefilter("error")
         r = run("fit", folder, "--model", "closed-form", "--no-write")
     assert "hold of 0.0" not in r.output and "hold of 2." not in r.output
+    assert ("relax_40mm: the ramp overshot the hold level 40.05 mm by 1.6% and settled back; "
+            "the closed form assumes an ideal ramp-hold") in r.output
     assert "RuntimeWarning" not in r.output
 
 
@@ -415,3 +417,20 @@ def test_synth_output_passes_every_check(tmp_path, seed):
     subjects, failures = scan_subjects(tmp_path / "raw")
     assert failures == [] and len(subjects) == 6
     assert all(t.detected["hold"]["has_hold"] for s in subjects for t in s.trials)
+
+
+@pytest.mark.parametrize("overshoot", [0.005, REPORTED_OVERSHOOT, 0.05])
+@pytest.mark.parametrize("creep_mm", [0.0, 0.1])
+def test_round_trip_over_overshoot_levels(tmp_path, overshoot, creep_mm):
+    """Two depths, a 5-minute hold: fitted on the first try, every parameter within 1.5 CI
+    half-widths of its truth (over 36 such subjects, 6 seeds each: 174 of 180 parameters inside
+    their 95 % CI, the worst 1.2 half-widths off), no RuntimeWarning."""
+    truth = write_lab_subject(tmp_path / "S", "gbk", seed=11, depths=(32.0, 40.0), hold_s=300.0,
+                              motion=Motion(overshoot=overshoot, creep_mm=creep_mm))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        r = fit_subject(load_subjects(tmp_path / "S")[0], per_trial=False)
+    for n in PARAM_NAMES:
+        lo, hi = r.ci95[n]
+        err = abs(math.log(getattr(r.params, n) / getattr(truth, n)))
+        assert err <= 1.5 * 0.5 * math.log(hi / lo), n

@@ -34,7 +34,7 @@ import numpy as np
 
 from momsafe_cli.errors import ConfigError, FitError, InputError
 from momsafe_cli.jsonsafe import json_ready
-from momsafe_cli.rawdata import find_hold
+from momsafe_cli.rawdata import HOLD_DROP_FRACTION, find_hold
 from momsafe_cli.tissue.model import (
     DEFAULT_EXPONENTS,
     PARAM_NAMES,
@@ -562,6 +562,20 @@ def _warnings(params: TissueParams, ci: dict, hold_s: float) -> list:
     return out
 
 
+def _closed_form_warnings(series) -> list:
+    """The closed form assumes the ideal ramp-hold (eq. 21): say where a trial departs from it
+    (an overshoot the machine settled back from), which the rate form follows exactly."""
+    out = []
+    for s in series:
+        hold = find_hold(s.t, s.delta)
+        over = s.xmax / hold.level_mm - 1.0
+        if hold.has_hold and over > HOLD_DROP_FRACTION:
+            out.append(f"{s.name}: the ramp overshot the hold level {hold.level_mm:.4g} mm by "
+                       f"{over:.1%} and settled back; the closed form assumes an ideal "
+                       "ramp-hold (eq. 21): fit the rate form (--model ode)")
+    return out
+
+
 def _raise_if_unidentified(subject, x, se, jac, r2: float, series) -> None:
     problem = _identification_problem(x, np.asarray(se, float), jac, r2)
     if problem:
@@ -645,6 +659,8 @@ def fit_subject(subject, model: str = "ode", *, n_bootstrap: int = 0,
     else:
         ci, ci_method, ci_note = ci_ess, "jacobian-ess", CI_NOTE_JACOBIAN
     warns = _warnings(fit["params"], ci, hold_duration(fit["series"]))
+    if model == "closed-form":
+        warns += _closed_form_warnings(fit["series"])
 
     trial_rows = []
     if per_trial and len(trials) > 1:
