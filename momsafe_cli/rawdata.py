@@ -262,7 +262,11 @@ def _protocol_table(table, path, where: str, required) -> dict:
     if missing:
         also = f" (and unknown key '{where}{unknown[0]}': misspelt?)" if unknown else ""
         raise ConfigError(f"missing key '{where}{missing[0]}'{also}", path=path)
-    _reject_unknown(table, PROTOCOL_KEYS, path, where)
+    if "drop_rows" in table:  # reached only from [protocol]: a [trials.<name>] pops it first
+        raise ConfigError(f"'{where}drop_rows': drop_rows belongs in the table of the trial "
+                          "whose rows it names, [trials.<name>]", path=path)
+    known = list(PROTOCOL_KEYS) + (list(TRIAL_ONLY_KEYS) if where.startswith("trials.") else [])
+    _reject_unknown(table, known, path, where)
     out = {}
     for key in required:
         kind, positive = PROTOCOL_KEYS[key]
@@ -378,7 +382,7 @@ def parse_subject_toml(text: str, path="subject.toml") -> dict:
     trials_in = doc.get("trials", {})
     if not isinstance(trials_in, dict):
         raise ConfigError("'trials' must be a table of [trials.<name>] tables", path=path)
-    drop_rows = {}
+    drop_rows = {}  # the TRIAL_ONLY_KEYS, kept apart from the trial's protocol
     for name, table in list(trials_in.items()):
         if isinstance(table, dict) and "drop_rows" in table:
             table = dict(table)

@@ -434,3 +434,18 @@ def test_round_trip_over_overshoot_levels(tmp_path, overshoot, creep_mm):
         lo, hi = r.ci95[n]
         err = abs(math.log(getattr(r.params, n) / getattr(truth, n)))
         assert err <= 1.5 * 0.5 * math.log(hi / lo), n
+
+
+@pytest.mark.parametrize("extra, needle", [
+    ("drop_rows = [3]\n", "drop_rows belongs in the table of the trial"),
+    ("[trials.T1]\ndrop_row = [3]\n", "did you mean 'drop_rows'?"),
+    ("[trials.T1]\ndrop_rows = [0]\n", "must be a list of file line numbers (>= 1)"),
+    ("[trials.T1]\ndrop_rows = []\n", "must be a list of file line numbers"),
+])
+def test_drop_rows_mistakes_are_named(extra, needle):
+    from momsafe_cli.rawdata import parse_subject_toml
+
+    base = ('subject_id = "S"\nbody_region = "face"\n[protocol]\nvelocity_mm_s = 1.0\n'
+            'max_compression_mm = 2.0\n')
+    with pytest.raises(ConfigError, match=re.escape(needle)):
+        parse_subject_toml(base + extra)
