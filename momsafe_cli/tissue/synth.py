@@ -169,7 +169,7 @@ included.  `subject.toml`:
 | table | keys |
 |---|---|
 | top level | `subject_id`, `body_region` (an ISO/TS 15066 region), `synthetic`, `notes`, `description` |
-| `[protocol]` | `velocity_mm_s`, `max_compression_mm` (required; each trial must agree within 20 %), `contact_position_mm` (default 0), `hold_s`, `tared` (force zeroed before the test: no bias estimated) |
+| `[protocol]` | `velocity_mm_s`, `max_compression_mm` (required; each trial must agree within 20 %), `contact_position_mm` (default 0), `hold_s` (the shortest hold: each trial's, as found, must last at least 80 % of it), `tared` (force zeroed before the test: no bias estimated) |
 | `[trials.<name>]` | any `[protocol]` key for one trial, e.g. a second depth |
 | `[columns]` | how a lab's own export is written: `time`, `position`, `force` (header names in any language, or 0-based indices), `time_unit`, `position_unit`, `force_unit`, `position_sign`, `force_sign`, `encoding`, `delimiter`, `decimal`, `units_row` |
 | `[sensor]` | `rate_hz` (checked against the files), `noise_N`, `noise_ar1`, `bias_N` |
