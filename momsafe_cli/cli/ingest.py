@@ -38,7 +38,7 @@ def ingest(raw, out, check, as_json, template):
     Examples:
       momsafe ingest data/raw -o out/store.h5
       momsafe ingest data/raw --check
-      momsafe ingest lab/raw/LAB01 --template > lab/raw/LAB01/subject.toml.new
+      momsafe ingest lab/raw/LAB01 --template > lab/raw/LAB01/subject.toml
     """
     import json
 
