@@ -324,3 +324,76 @@ def test_fits_are_byte_identical_in_process_on_the_pool_and_on_dask(tmp_path):
     assert sorted(in_process) == ["S03", "S04", "S05"]
     assert fits("local2") == in_process
     assert fits("dask2") == in_process
+
+
+# ----------------------------------------------------------------------------- page workers
+
+def _descendants(pid: int) -> list[int]:
+    found, todo = [], [pid]
+    while todo:
+        kids = _children(todo.pop())
+        found += kids
+        todo += kids
+    return found
+
+
+@pytest.fixture(scope="module")
+def report_run(tmp_path_factory):
+    """A finished small run with its report (built in this process): (its folder, its PDF)."""
+    root, spec = small_project(tmp_path_factory.mktemp("pages"), report=True)
+    out = root / "out"
+    done = CliRunner().invoke(cli, ["run", str(spec), "--out-dir", str(out)])
+    assert done.exit_code == 0, done.output
+    return out, out / "small.pdf"
+
+
+#: ``momsafe report RUN`` from a process with a second thread: its page workers come from a
+#: fork server (momsafe_cli/report/render.py), children of the server, not of this process.
+_WITH_A_THREAD = """
+import sys, threading
+threading.Thread(target=threading.Event().wait, daemon=True).start()
+from momsafe_cli.cli import cli
+cli(["report", *sys.argv[1:]])
+"""
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc (Linux)")
+@pytest.mark.parametrize("start", ["fork", "forkserver"])
+def test_page_workers_exit_when_the_report_is_killed(report_run, tmp_path, monkeypatch, start):
+    from conftest import PAGE_WORKERS
+
+    from momsafe_cli.report import render
+
+    monkeypatch.setattr(render, "MAX_WORKERS", PAGE_WORKERS)   # the library's default
+    n = render.worker_count(None)
+    if n < 2:
+        pytest.skip("one CPU: the pages are drawn in the main process")
+    run = tmp_path / report_run[0].name
+    shutil.copytree(report_run[0], run, copy_function=shutil.copy2)
+    shutil.rmtree(run / render.CACHE_DIR)          # every page to draw, by the workers
+    (run / report_run[1].name).unlink()
+    head = ([sys.executable, "-m", "momsafe_cli", "report"] if start == "fork"
+            else [sys.executable, "-c", _WITH_A_THREAD])
+    proc = subprocess.Popen([*head, str(run)], env=_env(), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)   # no pipes: a survivor holds them
+    workers: list[int] = []
+    try:
+        # every worker started (fork server: the server and its workers), pages being drawn
+        want = n + (start == "forkserver")
+        deadline = time.time() + 120
+        while time.time() < deadline and len(workers) < want and proc.poll() is None:
+            workers = _descendants(proc.pid)
+            time.sleep(0.02)
+        assert len(workers) >= want, f"the page workers did not start ({proc.poll()})"
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        deadline = time.time() + 10
+        while time.time() < deadline and any(_alive(w) for w in workers):
+            time.sleep(0.1)
+        assert [w for w in workers if _alive(w)] == []
+    finally:
+        proc.kill()
+        proc.wait()
+        for w in workers:
+            if _alive(w):
+                os.kill(w, signal.SIGKILL)

@@ -8,7 +8,7 @@ Every process that runs a task computes with one thread in the numeric libraries
 (:func:`pin_numeric_threads`): a multithreaded BLAS sums in an order that depends on its thread
 count, which moves the fitted parameters at 1e-6 relative, so results would otherwise depend on
 the executor and the machine.  Parallelism comes from ``--workers``.  The local pool's workers
-exit when the process that started them dies (:func:`_worker_init`), and a worker that dies
+exit when the process that started them dies (:func:`exit_with_parent`), and a worker that dies
 fails only the items it took down with it.
 """
 
@@ -140,6 +140,23 @@ def _worker_init(parent_pid: int) -> None:
     between items), one numeric thread, and exit when the main process dies."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     pin_numeric_threads()
+    exit_with_parent(parent_pid)
+
+
+def exit_with_parent(parent_pid: int) -> None:
+    """Make this process (a worker) exit when ``parent_pid``, the process whose pool it serves,
+    dies, even by SIGKILL.  A worker left alive would hold its pool's pipes and memory with
+    parent 1 for good.  The stage pool's workers and the report's page workers
+    (:mod:`momsafe_cli.report.render`) call it as they start.
+
+    Its parent: Linux kills it then (:func:`_die_with_parent`), elsewhere a thread watches
+    (:func:`_watch_parent`); it exits at once if the parent is already gone.  Another process
+    (a fork server forked it): a thread watches that process (:func:`_watch_process`) — the
+    server itself lives as long as its workers, which hold its liveness pipe."""
+    if os.getppid() != parent_pid:
+        threading.Thread(target=_watch_process, args=(parent_pid,), daemon=True,
+                         name="momsafe-parent-watch").start()
+        return
     if not _die_with_parent():
         threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True,
                          name="momsafe-parent-watch").start()
@@ -168,6 +185,29 @@ def _watch_parent(parent_pid: int, every: float = 1.0) -> None:
         time.sleep(every)
         if os.getppid() != parent_pid:
             os._exit(1)
+
+
+def _watch_process(pid: int, every: float = 1.0) -> None:
+    """Exit this worker once process ``pid`` (not its parent) has ended: at once through a
+    process file descriptor (Linux >= 5.3, readable when the process ends, a zombie too), else
+    polled every ``every`` seconds."""
+    try:
+        fd = os.pidfd_open(pid)
+    except (AttributeError, OSError):
+        fd = None
+    if fd is not None:
+        import select
+
+        select.select([fd], [], [])
+        os._exit(1)
+    while True:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            os._exit(1)
+        except OSError:
+            pass                         # alive, another user's (cannot be signalled)
+        time.sleep(every)
 
 
 def _guarded(fn: Callable, args: tuple) -> Outcome:

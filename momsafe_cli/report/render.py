@@ -192,12 +192,16 @@ WORKER_MODULES = ("matplotlib.backends.backend_agg", "matplotlib.backends.backen
                   "matplotlib.figure", "momsafe_cli.report.figures")
 
 
-def _start_worker(modules: tuple = ()) -> None:
+def _start_worker(modules: tuple = (), main_pid: int | None = None) -> None:
     import gc
     import importlib
     import signal
 
+    from momsafe_cli.pipeline.executor import exit_with_parent
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # the main process stops the build
+    if main_pid is not None:   # dies with the main process, as the stage workers do
+        exit_with_parent(main_pid)
     # matplotlib is imported here, while the main process reads the run (0.5 s each), and so
     # are the ``modules`` the run's pages need besides (the map pages': 0.35 s, pandas); a
     # worker from a fork server has them already.
@@ -281,7 +285,7 @@ class PagePool:
         from concurrent.futures import ProcessPoolExecutor
 
         pool = ProcessPoolExecutor(n, mp_context=self._context, initializer=_start_worker,
-                                   initargs=(preload,))
+                                   initargs=(preload, os.getpid()))
         pool.submit(_ready)                         # starts its processes now
         self._pools.append((pool, n))
 
