@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from momsafe_cli.errors import ParameterError
+from momsafe_cli.errors import ParameterError, quote
 
 #: Default contact velocity v_c [m/s] (the experiment's 250 mm/s).
 DEFAULT_VELOCITY = 0.25
@@ -77,7 +77,7 @@ def get_region(name: str) -> BodyRegion:
     try:
         return ISO_TS_15066_BODY_MODEL[name]
     except KeyError:
-        raise ParameterError(f"unknown body region {name!r}; valid regions: "
+        raise ParameterError(f"unknown body region {quote(name)}; valid regions: "
                              f"{', '.join(ISO_TS_15066_BODY_MODEL)}") from None
 
 
@@ -98,7 +98,8 @@ def region_energy(region: str, contact: str = "transient") -> float:
     """
     r = get_region(region)
     if contact not in TRANSIENT_FACTOR:
-        raise ParameterError(f"contact must be one of {list(TRANSIENT_FACTOR)}, got {contact!r}")
+        raise ParameterError(f"contact must be one of {list(TRANSIENT_FACTOR)}, "
+                             f"got {quote(contact)}")
     if contact == "transient" and not r.transient_permissible:
         raise ParameterError(f"transient contact with {region} is not permissible "
                              "(ISO/TS 15066); no energy limit exists")
@@ -118,9 +119,10 @@ def momentum_index(energy: float, velocity: float = DEFAULT_VELOCITY) -> float:
         Contact velocity v_c [m/s], > 0.
     """
     if not (isinstance(energy, (int, float)) and math.isfinite(energy) and energy > 0):
-        raise ParameterError(f"energy must be a finite number > 0 [J], got {energy!r}")
+        raise ParameterError(f"energy must be a finite number > 0 [J], got {quote(energy)}")
     if not (isinstance(velocity, (int, float)) and math.isfinite(velocity) and velocity > 0):
-        raise ParameterError(f"velocity v_c must be a finite number > 0 [m/s], got {velocity!r}")
+        raise ParameterError("velocity v_c must be a finite number > 0 [m/s], "
+                             f"got {quote(velocity)}")
     return 2.0 * energy / velocity
 
 

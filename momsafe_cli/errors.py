@@ -12,6 +12,36 @@ import errno
 import math
 import numbers
 
+#: Most characters of a user's value an error message quotes (:func:`quote`).
+QUOTE_LIMIT = 60
+#: Most characters of an error's message (:meth:`MomsafeError.__str__`): what a value quoted
+#: without :func:`quote` (or an error of another library inside it) cannot take beyond.
+MESSAGE_LIMIT = 600
+
+
+def shorten(text: str, limit: int = MESSAGE_LIMIT) -> str:
+    """``text`` if at most ``limit`` characters, else its start and end around
+    ``... [N characters left out] ...`` (the end says what to do, the start what went wrong)."""
+    if len(text) <= limit:
+        return text
+    tail = limit // 4
+    head = limit - tail
+    return f"{text[:head]} ... [{len(text) - head - tail} characters left out] ... {text[-tail:]}"
+
+
+def quote(value, limit: int = QUOTE_LIMIT) -> str:
+    """A user's value as an error message quotes it: ``repr(value)``, or, when longer than
+    ``limit`` characters, the repr of its first ones and its length (``'xxxx...' (1048576
+    characters)``): a 1 MB value must not make a 1 MB "one-line" error."""
+    text = repr(value)
+    if len(text) <= limit:
+        return text
+    size = f"{len(value)} characters" if isinstance(value, str) else f"{len(text)} characters " \
+        "as written"
+    if isinstance(value, str):
+        return f"{value[:limit]!r}... ({size})"
+    return f"{text[:limit]}... ({size})"
+
 
 class MomsafeError(Exception):
     """Base class of all momsafe errors."""
@@ -36,7 +66,8 @@ class MomsafeError(Exception):
         if self.column is not None:
             where.append(f"column {self.column}")
         prefix = ", ".join(where)
-        return f"{prefix}: {self.message}" if prefix else self.message
+        message = shorten(self.message)
+        return f"{prefix}: {message}" if prefix else message
 
 
 class InputError(MomsafeError, ValueError):
@@ -107,5 +138,5 @@ def positive(value, what: str, unit: str) -> float:
     """``float(value)`` of a parameter that must be a finite number > 0, else a
     :class:`ParameterError` naming ``what`` and its ``unit``."""
     if not (isinstance(value, numbers.Real) and math.isfinite(value) and float(value) > 0):
-        raise ParameterError(f"{what} must be finite and > 0 [{unit}], got {value!r}")
+        raise ParameterError(f"{what} must be finite and > 0 [{unit}], got {quote(value)}")
     return float(value)

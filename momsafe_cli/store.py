@@ -38,7 +38,7 @@ import numpy as np
 
 from momsafe_cli import __version__
 from momsafe_cli.atomic import atomic_path, guard_not_raw
-from momsafe_cli.errors import IngestError
+from momsafe_cli.errors import IngestError, quote
 
 STORE_FORMAT = "momsafe-store"
 STORE_FORMAT_VERSION = 1
@@ -299,8 +299,8 @@ def read_store(path, subject_ids=None):
                     for ds, unit in _UNITS.items():
                         if d[ds].attrs.get("units") != unit:
                             raise IngestError(f"trial {sid}/{name}: dataset {ds} has units "
-                                              f"{d[ds].attrs.get('units')!r}, expected "
-                                              f"{unit!r}", path=path)
+                                              f"{quote(d[ds].attrs.get('units'))}, expected "
+                                              f"{quote(unit)}", path=path)
                     trials.append(Trial(
                         name=name, t=d["t"][()], delta=d["delta"][()], force=d["force"][()],
                         sha256=str(d.attrs["sha256"]), source=str(d.attrs["source"]),

@@ -60,7 +60,7 @@ class LazyGroup(click.Group):
                 formatter.write_dl(rows)
 
     def invoke(self, ctx):
-        from momsafe_cli.errors import MomsafeError
+        from momsafe_cli.errors import MomsafeError, shorten
         from momsafe_cli.pipeline.executor import pin_numeric_threads
 
         # Before any command imports numpy: results must not depend on the BLAS thread count.
@@ -69,6 +69,9 @@ class LazyGroup(click.Group):
             return super().invoke(ctx)
         except MomsafeError as exc:
             raise _CleanError(str(exc), exc.exit_code) from None
+        except click.ClickException as exc:   # click's own (a bad choice quotes the value)
+            exc.message = shorten(exc.message)
+            raise
         except KeyboardInterrupt:
             raise _CleanError("interrupted; finished work is kept (outputs are written "
                               "atomically): run the same command again to resume", 130) from None

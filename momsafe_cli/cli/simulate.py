@@ -8,26 +8,27 @@ from momsafe_cli.cli.options import common_options, contact_option
 
 
 def _parse_l_index(text):
-    from momsafe_cli.errors import ConfigError
+    from momsafe_cli.errors import ConfigError, quote
 
     try:
         vals = [float(v) for v in text.split(",")]
     except ValueError:
-        raise ConfigError(f"--l-index must be LX,LY or one number [N*s], got {text!r}") from None
+        raise ConfigError(f"--l-index must be LX,LY or one number [N*s], got {quote(text)}") \
+            from None
     if len(vals) not in (1, 2):
-        raise ConfigError(f"--l-index must be LX,LY or one number [N*s], got {text!r}")
+        raise ConfigError(f"--l-index must be LX,LY or one number [N*s], got {quote(text)}")
     return vals
 
 
 def _parse_pair(text, option, units):
-    from momsafe_cli.errors import ConfigError
+    from momsafe_cli.errors import ConfigError, quote
 
     try:
         vals = tuple(float(v) for v in text.split(","))
     except ValueError:
         vals = ()
     if len(vals) != 2:
-        raise ConfigError(f"{option} must be two numbers A,B [{units}], got {text!r}")
+        raise ConfigError(f"{option} must be two numbers A,B [{units}], got {quote(text)}")
     return vals
 
 

@@ -23,13 +23,13 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from numba import njit
 
-from momsafe_cli.errors import ParameterError, positive
+from momsafe_cli.errors import ParameterError, positive, quote
 
 
 def _pair(name, v, unit):
     arr = np.broadcast_to(np.asarray(v, dtype=float), (2,)).copy()
     if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-        raise ParameterError(f"gain {name} must be finite and > 0 [{unit}], got {v!r}")
+        raise ParameterError(f"gain {name} must be finite and > 0 [{unit}], got {quote(v)}")
     return tuple(float(a) for a in arr)
 
 

@@ -44,7 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from momsafe_cli.errors import ParameterError
+from momsafe_cli.errors import ParameterError, quote
 
 
 @dataclass(frozen=True)
@@ -80,7 +80,7 @@ class ResidualParams:
         g = np.broadcast_to(np.asarray(self.gain, dtype=float), (2,))
         if not np.all(np.isfinite(g)) or np.any(g <= 0):
             raise ParameterError(f"residual observer gain K_O must be finite and > 0 [1/s], "
-                                 f"got {self.gain!r}")
+                                 f"got {quote(self.gain)}")
         object.__setattr__(self, "gain", (float(g[0]), float(g[1])))
         for name, unit in (("contact_on", "N*m"), ("contact_off", "N*m"), ("singular_floor", "m"),
                            ("model_uncertainty", "-"), ("fit_window", "s")):
@@ -88,7 +88,7 @@ class ResidualParams:
             if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 or (
                     v == 0 and name != "model_uncertainty"):
                 raise ParameterError(f"residual observer {name} must be finite and > 0 "
-                                     f"(>= 0 for model_uncertainty) [{unit}], got {v!r}")
+                                     f"(>= 0 for model_uncertainty) [{unit}], got {quote(v)}")
             object.__setattr__(self, name, float(v))
         if self.contact_off >= self.contact_on:
             raise ParameterError(f"contact_off ({self.contact_off:g} N*m) must be below "

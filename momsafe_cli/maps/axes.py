@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from momsafe_cli.criteria import ISO_TS_15066_BODY_MODEL
-from momsafe_cli.errors import ConfigError
+from momsafe_cli.errors import ConfigError, quote
 from momsafe_cli.units import unit
 
 #: Axis name -> (unit, description, integer?).  ``body_region`` is categorical.
@@ -61,9 +61,9 @@ def _number(text: str, where: str) -> float:
     try:
         v = float(text)
     except ValueError:
-        raise ConfigError(f"{where}: {text!r} is not a number") from None
+        raise ConfigError(f"{where}: {quote(text)} is not a number") from None
     if not math.isfinite(v):
-        raise ConfigError(f"{where}: {text!r} is not a finite number")
+        raise ConfigError(f"{where}: {quote(text)} is not a finite number")
     return v
 
 
@@ -76,14 +76,14 @@ def parse_axis(text: str) -> Axis:
     if not sep or not spec.strip():
         raise ConfigError(f"{where}: expected NAME=START:STOP:NUM[:log] or NAME=V1,V2,...")
     if name not in AXES:
-        raise ConfigError(f"{where}: unknown axis {name!r}; valid: {', '.join(AXES)}")
+        raise ConfigError(f"{where}: unknown axis {quote(name)}; valid: {', '.join(AXES)}")
     spec = spec.strip()
     if name == "body_region":
         regions = (tuple(ISO_TS_15066_BODY_MODEL) if spec == "all"
                    else tuple(s.strip() for s in spec.split(",")))
         bad = [r for r in regions if r not in ISO_TS_15066_BODY_MODEL]
         if bad:
-            raise ConfigError(f"{where}: unknown body region {bad[0]!r}; valid: "
+            raise ConfigError(f"{where}: unknown body region {quote(bad[0])}; valid: "
                               f"{', '.join(ISO_TS_15066_BODY_MODEL)}")
         return Axis(name, regions)
     if ":" in spec:
@@ -94,7 +94,7 @@ def parse_axis(text: str) -> Axis:
         start, stop = _number(parts[0], where), _number(parts[1], where)
         num = _number(parts[2], where)
         if num != int(num) or num < 2:
-            raise ConfigError(f"{where}: NUM must be a whole number >= 2, got {parts[2]!r}")
+            raise ConfigError(f"{where}: NUM must be a whole number >= 2, got {quote(parts[2])}")
         if log and (start <= 0 or stop <= 0):
             raise ConfigError(f"{where}: a log range needs START and STOP > 0")
         values = (np.geomspace(start, stop, int(num)) if log
@@ -123,7 +123,7 @@ def _check_values(axis: Axis, where: str) -> None:
 def axis_from_values(name: str, values, log: bool = False, where: str = "[map]") -> Axis:
     """An axis from a name and a list of values (pipeline files)."""
     if name not in AXES:
-        raise ConfigError(f"{where}: unknown axis {name!r}; valid: {', '.join(AXES)}")
+        raise ConfigError(f"{where}: unknown axis {quote(name)}; valid: {', '.join(AXES)}")
     if name == "body_region":
         return parse_axis(f"body_region={','.join(values)}")
     axis = Axis(name, tuple(float(v) for v in values), log)

@@ -10,7 +10,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 from momsafe_cli.criteria import criterion_inputs, criterion_record
-from momsafe_cli.errors import ConfigError, MomsafeError
+from momsafe_cli.errors import ConfigError, MomsafeError, quote
 from momsafe_cli.maps.axes import MAX_AXES, axis_from_values
 from momsafe_cli.maps.snapshot import cell_summary
 from momsafe_cli.sim.config import CASES, DEFAULT_BODY_REGION, NonIdeal
@@ -80,14 +80,14 @@ class MapSpec:
             raise ConfigError("a map needs at least one strategy")
         for s in self.strategies:
             if s not in CASES:
-                raise ConfigError(f"unknown strategy {s!r}; valid: {', '.join(CASES)}")
+                raise ConfigError(f"unknown strategy {quote(s)}; valid: {', '.join(CASES)}")
         if len(set(self.strategies)) != len(self.strategies):
             raise ConfigError("a strategy is given twice")
         if self.scenario not in SCENARIOS:
-            raise ConfigError(f"unknown scenario {self.scenario!r}; valid: "
+            raise ConfigError(f"unknown scenario {quote(self.scenario)}; valid: "
                               f"{', '.join(SCENARIOS)}")
         if self.l_index is not None and not (math.isfinite(self.l_index) and self.l_index > 0):
-            raise ConfigError(f"L_index must be > 0 [N*s], got {self.l_index!r}")
+            raise ConfigError(f"L_index must be > 0 [N*s], got {quote(self.l_index)}")
 
     @property
     def shape(self) -> tuple[int, ...]:

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from momsafe_cli.atomic import is_disk_full
-from momsafe_cli.errors import ConfigError, DiskFullError, MomsafeError
+from momsafe_cli.errors import ConfigError, DiskFullError, MomsafeError, quote, shorten
 
 log = logging.getLogger(__name__)
 
@@ -224,7 +224,7 @@ def _guarded(fn: Callable, args: tuple) -> Outcome:
             filename = getattr(exc, "filename", None)
             where = f"{filename}: " if filename else ""
             return Outcome(False, error=f"{where}no space left on device", disk_full=True)
-        return Outcome(False, error=f"{type(exc).__name__}: {exc}")
+        return Outcome(False, error=shorten(f"{type(exc).__name__}: {exc}"))
 
 
 class Executor:
@@ -232,7 +232,7 @@ class Executor:
 
     def __init__(self, kind: str = "local", workers: int = 1, scheduler: str | None = None):
         if kind not in EXECUTORS:
-            raise ConfigError(f"executor must be one of {', '.join(EXECUTORS)}, got {kind!r}")
+            raise ConfigError(f"executor must be one of {', '.join(EXECUTORS)}, got {quote(kind)}")
         if workers < 1:
             raise ConfigError(f"--workers must be >= 1, got {workers}")
         if scheduler and kind != "dask":

@@ -50,7 +50,7 @@ from momsafe_cli.atomic import (
     sha256_file,
     write_text_atomic,
 )
-from momsafe_cli.errors import ConfigError, DiskFullError, InputError
+from momsafe_cli.errors import ConfigError, DiskFullError, InputError, quote
 from momsafe_cli.maps.grid import MapSpec
 from momsafe_cli.pipeline.cache import SOURCE_INPUT, STAMPS_DIR, Cache, Decision, canonical_hash
 from momsafe_cli.pipeline.executor import Executor, pin_numeric_threads
@@ -176,7 +176,7 @@ def select_subjects(spec: PipelineSpec) -> list[Path]:
                           path=exc.filename or spec.raw) from None
     dirs = [d for d in found if fnmatch.fnmatch(d.name, spec.subjects)]
     if not dirs:
-        raise ConfigError(f"no subject folder under {spec.raw} matches {spec.subjects!r}",
+        raise ConfigError(f"no subject folder under {spec.raw} matches {quote(spec.subjects)}",
                           path=spec.path)
     return dirs
 
@@ -578,7 +578,7 @@ def _check_out_dir(spec: PipelineSpec, out: Path) -> None:
     name; :func:`momsafe_cli.atomic.guard_not_raw` knows only ``data/raw``)."""
     raw = spec.raw.resolve()
     out = out.resolve()
-    named = (f" (the default out/<name> of [pipeline] name = {spec.name!r})"
+    named = (f" (the default out/<name> of [pipeline] name = {quote(spec.name)})"
              if out == spec.default_out.resolve() else "")
     if out == raw or raw in out.parents:
         raise InputError(f"the output folder{named} is inside the raw data {raw}; choose one "

@@ -53,7 +53,7 @@ from pathlib import Path
 
 from momsafe_cli.atomic import guard_not_raw
 from momsafe_cli.criteria import ISO_TS_15066_BODY_MODEL, criterion_record
-from momsafe_cli.errors import ConfigError, InputError
+from momsafe_cli.errors import ConfigError, InputError, quote
 from momsafe_cli.maps.axes import AXES, MAX_AXES, axis_from_values
 from momsafe_cli.maps.grid import MapSpec
 from momsafe_cli.sim.config import CASES, DEFAULT_BODY_REGION, DEFAULT_DT, MAX_STEP_RATE
@@ -211,13 +211,13 @@ def _number(value, path, where, *, positive=True, integer=False) -> float:
     if not ok:
         kind = "integer" if integer else "number"
         form = f"a positive {kind}" if positive else f"an {kind}" if integer else f"a {kind}"
-        raise _err(path, f"{where} must be {form}, got {value!r}")
+        raise _err(path, f"{where} must be {form}, got {quote(value)}")
     return int(value) if integer else float(value)
 
 
 def _choice(value, choices, path, where) -> str:
     if value not in choices:
-        raise _err(path, f"{where} must be one of {', '.join(choices)}; got {value!r}")
+        raise _err(path, f"{where} must be one of {', '.join(choices)}; got {quote(value)}")
     return value
 
 
@@ -238,7 +238,8 @@ def _sweep_axis(value, path, where) -> tuple[float, ...]:
         if num < 2:
             raise _err(path, f"{where}.num must be >= 2, got {num}")
         return tuple(start + (stop - start) * i / (num - 1) for i in range(num))
-    raise _err(path, f"{where} must be a list of numbers or {{start, stop, num}}, got {value!r}")
+    raise _err(path, f"{where} must be a list of numbers or {{start, stop, num}}, "
+                     f"got {quote(value)}")
 
 
 def _check_criteria(criteria: dict, path) -> None:
@@ -265,11 +266,11 @@ def _report_file(target, given: str, where: str, spec_path=None) -> Path:
         return _err(spec_path, message) if spec_path is not None else ConfigError(message)
 
     if not str(given).endswith(".pdf"):
-        raise err(f"{where} must be a path ending in .pdf, got {given!r}")
+        raise err(f"{where} must be a path ending in .pdf, got {quote(given)}")
     try:
         return guard_not_raw(target)
     except InputError:
-        raise err(f"{where} {given!r} is under data/raw (raw data is read-only)") from None
+        raise err(f"{where} {quote(given)} is under data/raw (raw data is read-only)") from None
 
 
 def find_default_pipeline(start=None) -> Path:
@@ -396,7 +397,8 @@ def load_spec(path) -> PipelineSpec:
                  path, "pipeline")
     name = pipe.get("name", path.stem)
     if not isinstance(name, str) or not name.strip() or "/" in name:
-        raise _err(path, f"[pipeline] name must be a non-empty string without '/', got {name!r}")
+        raise _err(path, "[pipeline] name must be a non-empty string without '/', "
+                         f"got {quote(name)}")
 
     data = _take(doc.get("data", {}), {"raw": "path", "subjects": "glob"}, path, "data")
     raw = data.get("raw", "data/raw")
@@ -440,7 +442,7 @@ def load_spec(path) -> PipelineSpec:
     else:
         region = crit.get("body_region", "upper_arm_elbow")
         if not isinstance(region, str):
-            raise _err(path, f"[criteria] body_region must be a string, got {region!r}")
+            raise _err(path, f"[criteria] body_region must be a string, got {quote(region)}")
         criteria["body_region"] = region
 
     _check_criteria(criteria, path)
@@ -461,7 +463,7 @@ def load_spec(path) -> PipelineSpec:
     tissue = _choice(sim.get("tissue", "fit"), _TISSUES, path, "[simulate] tissue")
     dt_s = _number(sim["dt_s"], path, "[simulate] dt_s") if "dt_s" in sim else None
     if model != "ode" and tissue == "fit":
-        raise _err(path, f"[fit] model = {model!r} cannot feed the simulation, which needs "
+        raise _err(path, f"[fit] model = {quote(model)} cannot feed the simulation, which needs "
                          "rate-form (ode) tissue parameters: use model = 'ode' or "
                          "[simulate] tissue = 'table1'")
 
@@ -514,11 +516,11 @@ def load_spec(path) -> PipelineSpec:
     report_output = None
     if output is not None:
         if not isinstance(output, str):
-            raise _err(path, f"[report] output must be a path ending in .pdf, got {output!r}")
+            raise _err(path, f"[report] output must be a path ending in .pdf, got {quote(output)}")
         report_output = _report_file(root / output, output, "[report] output", path)
     enabled = rep.get("enabled", True)
     if not isinstance(enabled, bool):
-        raise _err(path, f"[report] enabled must be true or false, got {enabled!r}")
+        raise _err(path, f"[report] enabled must be true or false, got {quote(enabled)}")
 
     map_spec, map_chunk = _map_table(doc.get("map"), path, criteria, scenario, tissue_scale, dt_s)
 

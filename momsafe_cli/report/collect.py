@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from momsafe_cli import layout
-from momsafe_cli.errors import InputError, StageMissingError
+from momsafe_cli.errors import InputError, StageMissingError, quote
 from momsafe_cli.layout import (
     CRITERIA_NAME,
     FIT_NAME,
@@ -152,7 +152,7 @@ def _read_store(run_dir: Path):
                          path=p) from None
     if fmt != STORE_FORMAT or version is None or int(version) != STORE_FORMAT_VERSION:
         shown = None if version is None else int(version)
-        raise InputError(f"store from an older or unknown format (format {fmt!r}, version "
+        raise InputError(f"store from an older or unknown format (format {quote(fmt)}, version "
                          f"{shown}; this momsafe reads {STORE_FORMAT} version "
                          f"{STORE_FORMAT_VERSION}); re-run `momsafe ingest RAW -o {p}`", path=p)
     subjects = read_store(p)
@@ -229,7 +229,8 @@ def _read_fits(run_dir: Path, stored: dict, source: str = "", excluded=frozenset
         doc = _read_json(p, hint)
         if doc.get("format") != FIT_FORMAT or doc.get("format_version") != FIT_FORMAT_VERSION:
             raise InputError(f"fit from an older or unknown format (format "
-                             f"{doc.get('format')!r}, version {doc.get('format_version')!r}; this "
+                             f"{quote(doc.get('format'))}, version "
+                             f"{quote(doc.get('format_version'))}; this "
                              f"momsafe reads {FIT_FORMAT} version {FIT_FORMAT_VERSION}); re-run "
                              f"{hint}", path=p)
         try:
@@ -238,7 +239,7 @@ def _read_fits(run_dir: Path, stored: dict, source: str = "", excluded=frozenset
             raise InputError(f"{exc.message}; re-run {hint}", path=p) from None
         sid = doc.get("subject")
         if sid != d.name:
-            raise InputError(f"fit is for subject {sid!r} but lies in {d.name}/ (outputs are "
+            raise InputError(f"fit is for subject {quote(sid)} but lies in {d.name}/ (outputs are "
                              f"named by subject_id): {_misplaced_hint(run_dir, d.name, sid)}",
                              path=p)
         if sid not in stored:
@@ -266,7 +267,7 @@ def _read_criteria(run_dir: Path) -> dict:
     vals = li if isinstance(li, list) else [li]
     if not vals or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0
                            for v in vals):
-        raise InputError(f"L_index_Ns must be a positive number [N*s], got {li!r}; re-run "
+        raise InputError(f"L_index_Ns must be a positive number [N*s], got {quote(li)}; re-run "
                          f"{hint}", path=p)
     return doc
 
@@ -299,7 +300,7 @@ def _read_run(p: Path, hint: str) -> dict:
     try:
         with h5py.File(p, "r") as f:
             if f.attrs.get("format") != RUN_FORMAT:
-                raise InputError(f"not a momsafe run file (format {f.attrs.get('format')!r}) "
+                raise InputError(f"not a momsafe run file (format {quote(f.attrs.get('format'))}) "
                                  + older, path=p)
             group = f["signals"]
             lacking = [n for n in REPORT_SIGNALS if n not in group]
@@ -441,8 +442,8 @@ def _read_runs(run_dir: Path, subjects, crit: dict) -> dict:
             res = _read_run(p, hint)
             s = res["summary"]
             if s.get("strategy") != strategy or bool(s.get("compensator")) != comp:
-                raise InputError(f"run file is strategy {s.get('strategy')!r}, compensator "
-                                 f"{s.get('compensator')!r}, not the {case} case; re-run "
+                raise InputError(f"run file is strategy {quote(s.get('strategy'))}, compensator "
+                                 f"{quote(s.get('compensator'))}, not the {case} case; re-run "
                                  f"{rerun(res.get('config'))}", path=p)
             used = [float(x) for x in s.get("L_index_Ns", expected)]
             if any(abs(a - b) > 1e-9 * max(abs(b), 1.0) for a, b in zip(used, expected)):

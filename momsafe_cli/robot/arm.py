@@ -32,7 +32,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from numba import njit
 
-from momsafe_cli.errors import ParameterError
+from momsafe_cli.errors import ParameterError, quote
 
 #: Order of :meth:`ArmParams.as_array`.
 ARM_FIELDS = ("l1", "l2", "m1", "m2", "r1", "r2", "I1", "I2", "g")
@@ -78,15 +78,15 @@ class ArmParams:
             v = getattr(self, name)
             if not isinstance(v, (int, float, np.floating)) or not math.isfinite(v):
                 raise ParameterError(f"arm parameter {name} must be a finite number "
-                                     f"[{ARM_UNITS[name]}], got {v!r}")
+                                     f"[{ARM_UNITS[name]}], got {quote(v)}")
         for name in ("l1", "l2", "m1", "m2"):
             if getattr(self, name) <= 0:
                 raise ParameterError(f"arm parameter {name} must be > 0 "
-                                     f"[{ARM_UNITS[name]}], got {getattr(self, name)!r}")
+                                     f"[{ARM_UNITS[name]}], got {quote(getattr(self, name))}")
         for name in ("r1", "r2", "I1", "I2", "g"):
             if getattr(self, name) < 0:
                 raise ParameterError(f"arm parameter {name} must be >= 0 "
-                                     f"[{ARM_UNITS[name]}], got {getattr(self, name)!r}")
+                                     f"[{ARM_UNITS[name]}], got {quote(getattr(self, name))}")
         if self.r2 == 0 and self.I2 == 0:
             raise ParameterError("link 2 has no inertia (r2 = 0 and I2 = 0): M would be singular")
 

@@ -13,7 +13,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from momsafe_cli.criteria import get_region
-from momsafe_cli.errors import ParameterError, SimulationError
+from momsafe_cli.errors import ParameterError, SimulationError, quote
 from momsafe_cli.jsonsafe import finite_or_none
 from momsafe_cli.sim.config import CASES, SimConfig
 from momsafe_cli.sim.kernel import (
@@ -292,7 +292,7 @@ def case_config(case: str, base: SimConfig | None = None, **overrides) -> SimCon
     try:
         strategy, compensator = CASES[case]
     except KeyError:
-        raise ParameterError(f"unknown case {case!r}; valid: {', '.join(CASES)}") from None
+        raise ParameterError(f"unknown case {quote(case)}; valid: {', '.join(CASES)}") from None
     return (base or SimConfig()).replace(strategy=strategy, compensator=compensator, **overrides)
 
 

@@ -13,7 +13,7 @@ from momsafe_cli.control.bounded import BOUNDED_DEFAULTS, BoundedParams
 from momsafe_cli.control.controller import PAPER_GAINS, Gains
 from momsafe_cli.control.residual import RESIDUAL_DEFAULTS, ResidualParams
 from momsafe_cli.criteria import get_region
-from momsafe_cli.errors import ParameterError
+from momsafe_cli.errors import ParameterError, quote
 from momsafe_cli.robot.arm import ARM_FIELDS, TABLE_II, ArmParams
 from momsafe_cli.sim.contact import GEOMETRIES
 from momsafe_cli.sim.environment import (
@@ -107,16 +107,16 @@ class NonIdeal:
                         ("Coulomb friction [N*m]", fr[0] if fr else 0.0),
                         ("viscous friction [N*m*s/rad]", fr[1] if len(fr) > 1 else 0.0)):
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ParameterError(f"{name} must be a finite number >= 0, got {v!r}")
+                raise ParameterError(f"{name} must be a finite number >= 0, got {quote(v)}")
         if len(fr) != 2:
             raise ParameterError(f"friction is (Coulomb [N*m], viscous [N*m*s/rad]), got {fr}")
         if not (math.isfinite(self.model_error) and self.model_error > -1):
-            raise ParameterError(f"model_error must be > -1, got {self.model_error!r}")
+            raise ParameterError(f"model_error must be > -1, got {quote(self.model_error)}")
         if isinstance(self.delay, bool) or not isinstance(self.delay, int) or self.delay < 0:
             raise ParameterError(f"delay must be a whole number of steps >= 0, got "
-                                 f"{self.delay!r}")
+                                 f"{quote(self.delay)}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ParameterError(f"seed must be a whole number >= 0, got {self.seed!r}")
+            raise ParameterError(f"seed must be a whole number >= 0, got {quote(self.seed)}")
 
     @property
     def active(self) -> bool:
@@ -236,7 +236,7 @@ class SimConfig:
         if not (isinstance(self.tissue_scale, (int, float)) and math.isfinite(self.tissue_scale)
                 and self.tissue_scale > 0):
             raise ParameterError(f"tissue_scale must be a finite number > 0, got "
-                                 f"{self.tissue_scale!r}")
+                                 f"{quote(self.tissue_scale)}")
         get_region(self.region)  # an unknown region lists the valid ones
         if self.scenario.environment != "tissue":
             k, _c = self.linear_law()
@@ -248,20 +248,20 @@ class SimConfig:
                     f"resolved (dt * sqrt(k / {REFERENCE_MASS:g} kg) <= "
                     f"{MAX_CONTACT_STEP_RATE:g}); got dt = {self.dt:g} s")
         if self.strategy not in STRATEGIES:
-            raise ParameterError(f"unknown strategy {self.strategy!r}; valid: "
+            raise ParameterError(f"unknown strategy {quote(self.strategy)}; valid: "
                                  f"{', '.join(STRATEGIES)}")
         if self.observer is not None and self.observer not in OBSERVERS:
-            raise ParameterError(f"unknown observer {self.observer!r}; valid: "
+            raise ParameterError(f"unknown observer {quote(self.observer)}; valid: "
                                  f"{', '.join(OBSERVERS)}")
         li = np.broadcast_to(np.asarray(self.l_index, dtype=float), (2,))
         if not np.all(np.isfinite(li)) or np.any(li <= 0):
-            raise ParameterError(f"L_index must be finite and > 0 [N*s], got {self.l_index!r}")
+            raise ParameterError(f"L_index must be finite and > 0 [N*s], got {quote(self.l_index)}")
         object.__setattr__(self, "l_index", (float(li[0]), float(li[1])))
         object.__setattr__(self, "compensator", bool(self.compensator))
         for name in ("dt", "record_dt"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ParameterError(f"{name} must be a finite number > 0 [s], got {v!r}")
+                raise ParameterError(f"{name} must be a finite number > 0 [s], got {quote(v)}")
         rate = self.gains.max_rate()
         if self.observer_name == "residual":
             rate = max(rate, self.residual.max_rate())

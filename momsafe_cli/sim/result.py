@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from momsafe_cli.atomic import atomic_path, write_text_atomic
-from momsafe_cli.errors import InputError
+from momsafe_cli.errors import InputError, quote
 from momsafe_cli.jsonsafe import json_ready  # noqa: F401  (re-exported: sim.result.json_ready)
 from momsafe_cli.sim.kernel import SIGNALS
 
@@ -147,7 +147,7 @@ def load_run(path) -> SimResult:
     try:
         with h5py.File(p, "r") as f:
             if f.attrs.get("format") != RUN_FORMAT:
-                raise InputError(f"not a momsafe run file (format {f.attrs.get('format')!r})",
+                raise InputError(f"not a momsafe run file (format {quote(f.attrs.get('format'))})",
                                  path=path)
             signals = {name: ds[()] for name, ds in f["signals"].items()}
             # ``units`` as in the store; run files written before spelt it ``unit``

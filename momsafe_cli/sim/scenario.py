@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from momsafe_cli.errors import ParameterError
+from momsafe_cli.errors import ParameterError, quote
 from momsafe_cli.sim.contact import GEOMETRIES
 from momsafe_cli.sim.environment import ENVIRONMENTS
 
@@ -65,7 +65,7 @@ class Segment:
                                  f"got {self.t0}, {self.t1}")
         if self.profile not in _KINDS:
             raise ParameterError(f"segment profile must be one of {sorted(_KINDS)}, "
-                                 f"got {self.profile!r}")
+                                 f"got {quote(self.profile)}")
         object.__setattr__(self, "start", tuple(float(v) for v in self.start))
         object.__setattr__(self, "end", tuple(float(v) for v in self.end))
 
@@ -146,16 +146,16 @@ class ScenarioConfig:
                                    ("human", self.human, HUMANS)):
             if value not in valid:
                 raise ParameterError(f"scenario {name} must be one of {', '.join(valid)}, "
-                                     f"got {value!r}")
+                                     f"got {quote(value)}")
         norm = math.hypot(*self.normal)
         if not (math.isfinite(norm) and abs(norm - 1.0) < 1e-9):
             raise ParameterError(f"the contact normal must be a unit vector, got {self.normal}")
         if self.geometry == "circle" and not (math.isfinite(self.limb_radius)
                                               and self.limb_radius > 0):
             raise ParameterError(f"a limb cross-section needs a radius > 0 [m], got "
-                                 f"{self.limb_radius!r}")
+                                 f"{quote(self.limb_radius)}")
         if not (math.isfinite(self.duration) and self.duration > 0):
-            raise ParameterError(f"duration must be > 0 [s], got {self.duration!r}")
+            raise ParameterError(f"duration must be > 0 [s], got {quote(self.duration)}")
         if self.duration < self.motion_end - 1e-9:
             raise ParameterError(f"duration {self.duration:g} s is shorter than the scenario "
                                  f"'{self.name}' (its motions end at {self.motion_end:g} s)")
@@ -231,7 +231,7 @@ def paper_clamp(approach_speed: float = 0.25, surface_x: float = 0.250,
                     ("compression", compression)):
         if not (math.isfinite(v) and v > 0):
             raise ParameterError(f"{name} must be > 0 [m/s for the speed, m for the "
-                                 f"compression], got {v!r}")
+                                 f"compression], got {quote(v)}")
     if not (math.isfinite(approach_start) and approach_start >= 7.0):
         raise ParameterError("approach_start must be >= 7 s (after M-II)")
     p0 = (0.0, -0.370)
@@ -297,7 +297,7 @@ def oblique_clamp(approach_speed: float = 0.25, duration: float = 20.0,
         Commanded penetration [m].
     """
     if not (math.isfinite(approach_speed) and approach_speed > 0):
-        raise ParameterError(f"approach speed must be > 0 [m/s], got {approach_speed!r}")
+        raise ParameterError(f"approach speed must be > 0 [m/s], got {quote(approach_speed)}")
     ux, uy = OBLIQUE_NORMAL
     a = OBLIQUE_START
     s = (a[0] + OBLIQUE_GAP * ux, a[1] + OBLIQUE_GAP * uy)
@@ -392,7 +392,8 @@ def get_scenario(name: str, **kw) -> ScenarioConfig:
     try:
         return SCENARIOS[name](**kw)
     except KeyError:
-        raise ParameterError(f"unknown scenario {name!r}; valid: {', '.join(sorted(SCENARIOS))}"
+        raise ParameterError(f"unknown scenario {quote(name)}; valid: "
+                             f"{', '.join(sorted(SCENARIOS))}"
                              ) from None
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import h5py
 
 from momsafe_cli.atomic import guard_not_raw, write_text_atomic
-from momsafe_cli.errors import InputError, MomsafeError
+from momsafe_cli.errors import InputError, MomsafeError, quote
 from momsafe_cli.layout import FIT_NAME, FITS_DIR
 from momsafe_cli.rawdata import is_store, subject_dirs
 from momsafe_cli.stages.common import StageReport, read_subjects
@@ -75,7 +75,7 @@ def fit(source, out_dir=None, *, subject: str | None = None, model: str = "ode",
         not be read or fitted.
     """
     if model not in MODELS:
-        raise InputError(f"unknown model {model!r} (known: {', '.join(MODELS)})")
+        raise InputError(f"unknown model {quote(model)} (known: {', '.join(MODELS)})")
     out_dir = Path(out_dir) if out_dir is not None else default_fits_dir(source)
     if write:
         guard_not_raw(out_dir)

@@ -32,7 +32,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from numba import njit
 
-from momsafe_cli.errors import ParameterError
+from momsafe_cli.errors import ParameterError, quote
 
 #: Parameter order used by every array interface.
 PARAM_NAMES = ("gamma1", "gamma2", "gamma3", "c2", "c3")
@@ -74,7 +74,7 @@ class TissueParams:
                     and value > 0):
                 raise ParameterError(
                     f"tissue parameter {name} must be a finite positive number "
-                    f"[{PARAM_UNITS[name]}], got {value!r}")
+                    f"[{PARAM_UNITS[name]}], got {quote(value)}")
 
     def as_array(self) -> np.ndarray:
         """Parameters as a float array in :data:`PARAM_NAMES` order."""
