@@ -1086,7 +1086,8 @@ def subject_dirs(path) -> list[Path]:
     Raises
     ------
     InputError
-        ``path`` does not exist or holds no subject folder.
+        ``path`` does not exist or holds no subject folder (not one of its folders has a
+        subject.toml: ``/etc`` is not a raw tree of 400 bad subjects).
     """
     p = Path(path)
     if not p.exists():
@@ -1096,8 +1097,9 @@ def subject_dirs(path) -> list[Path]:
     if not p.is_dir():
         raise InputError("not a subject folder, raw tree or store", path=path)
     dirs = sorted(d for d in p.iterdir() if d.is_dir() and not d.name.startswith("."))
-    if not dirs:
-        raise InputError(f"no subject folders (each needs a {SUBJECT_FILE})", path=path)
+    if not any(is_subject_dir(d) for d in dirs):
+        none = f"; none of its {len(dirs)} folders has one" if dirs else ""
+        raise InputError(f"no subject folders (each needs a {SUBJECT_FILE}{none})", path=path)
     return dirs
 
 

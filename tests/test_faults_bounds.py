@@ -100,3 +100,80 @@ def test_a_huge_value_comes_back_in_a_short_line(tmp_path, where, size):
     line = _refused(args)
     assert len(line) < MESSAGE_LIMIT + 200, (where, len(line))
     assert "q" * 20 in line or size < 20          # the value is still recognisable
+
+
+# ----------------------------------------------------------------------------- paths
+
+@pytest.mark.parametrize("output", ["../../../../tmp/evil.pdf", "../evil.pdf", "/tmp/evil.pdf",
+                                    "reports/../../evil.pdf", "link/evil.pdf"])
+def test_a_pipeline_file_cannot_send_the_report_outside_the_project(tmp_path, output):
+    root, spec = small_project(tmp_path, subjects=("S01",), report=True, report_output=output)
+    (root / "link").symlink_to(tmp_path)             # a folder of the project that leads out
+    before = sorted(p for p in tmp_path.rglob("*.pdf"))
+    line = _refused(["run", spec, "--out-dir", root / "out", "--dry-run"])
+    assert "[report] output" in line and "leads outside the project" in line, line
+    assert "--report FILE" in line
+    line = _refused(["run", spec])
+    assert sorted(p for p in tmp_path.rglob("*.pdf")) == before
+    assert not (root / "out").exists()
+
+
+@pytest.mark.parametrize("output", ["reports/a.pdf", "out/elsewhere/b.pdf", "./c.pdf",
+                                    "reports/../d.pdf"])
+def test_a_report_inside_the_project_is_accepted(tmp_path, output):
+    from momsafe_cli.pipeline.spec import load_spec
+
+    root, spec = small_project(tmp_path, subjects=("S01",), report=True, report_output=output)
+    assert load_spec(spec).report_path(root / "out") == (root / output).resolve()
+
+
+def test_the_command_line_may_send_the_report_anywhere(tmp_path):
+    from momsafe_cli.pipeline.spec import load_spec
+
+    root, spec = small_project(tmp_path, subjects=("S01",), report=True)
+    elsewhere = tmp_path.parent / "elsewhere.pdf"
+    assert load_spec(spec).with_report(elsewhere).report_path(root / "out") == elsewhere
+
+
+@pytest.mark.parametrize("name", ["..", ".", ".hidden", "a/b", "a\\\\b", "", "   ", "tab\\tname",
+                                  "../../x"])
+def test_bad_pipeline_names_are_refused_where_the_file_is_read(tmp_path, name):
+    _, spec = small_project(tmp_path, subjects=("S01",), name=name)
+    line = _refused(["status", spec])
+    assert "[pipeline] name must be a file name" in line and "small.toml" in line, line
+
+
+@pytest.mark.parametrize("name", ["study", "upper arm v2", "S01-2026.12", "étude"])
+def test_plain_pipeline_names_are_accepted(tmp_path, name):
+    from momsafe_cli.pipeline.spec import load_spec
+
+    _, spec = small_project(tmp_path, subjects=("S01",), name=name)
+    assert load_spec(spec).name == name
+
+
+@pytest.mark.parametrize("folders", [0, 1, 40])
+def test_a_tree_without_one_subject_folder_is_not_a_raw_tree(tmp_path, folders):
+    raw = tmp_path / "etc"
+    raw.mkdir()
+    for i in range(folders):
+        (raw / f"d{i}").mkdir()
+        (raw / f"d{i}" / "conf.csv").write_text("a,b\n1,2\n")
+    _, spec = small_project(tmp_path, subjects=("S01",), extra="")
+    spec.write_text(spec.read_text().replace('raw = "data/raw"', f'raw = "{raw}"'))
+    for args in (["ingest", raw, "--check"], ["fit", raw, "--out-dir", tmp_path / "fits"],
+                 ["status", spec], ["run", spec, "--out-dir", tmp_path / "out"]):
+        line = _refused(args)
+        assert f"{raw}: no subject folders (each needs a subject.toml" in line, (args, line)
+        if folders:
+            assert f"none of its {folders} folders has one" in line
+    assert not (tmp_path / "fits").exists()
+
+
+def test_one_subject_folder_among_others_makes_a_raw_tree(tmp_path):
+    raw = tmp_path / "raw"
+    shutil.copytree(REPO / "data/raw/S01", raw / "S01")
+    (raw / "notes").mkdir()
+    result = CliRunner().invoke(cli, ["ingest", str(raw), "--check"])
+    assert result.exit_code == 2                      # notes/ rejected, S01 checked
+    assert "notes: no subject.toml in subject folder" in result.stderr, result.stderr
+    assert "1 subject valid, 1 invalid" in result.output

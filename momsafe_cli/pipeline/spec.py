@@ -273,6 +273,29 @@ def _report_file(target, given: str, where: str, spec_path=None) -> Path:
         raise err(f"{where} {quote(given)} is under data/raw (raw data is read-only)") from None
 
 
+def _inside_project(root: Path, given: str, where: str, spec_path) -> Path:
+    """``root / given``, refused unless it lies inside the project ``root`` (after ``..`` and
+    symbolic links): a pipeline file, which may come from anyone, writes nowhere else.  A file
+    outside the project is named on the command line (``momsafe run --report FILE``)."""
+    target = root / given
+    if Path(given).is_absolute() or root.resolve() not in target.resolve().parents:
+        raise _err(spec_path, f"{where} {quote(given)} leads outside the project {root}: give "
+                              "a path inside it, or name a file elsewhere on the command line "
+                              "(momsafe run --report FILE)")
+    return target
+
+
+def _check_name(name, path) -> str:
+    """A pipeline's name, which names its output folder and report (``out/<name>/<name>.pdf``):
+    a non-empty string that is one plain file name, without a leading dot (``..`` would be the
+    folder above ``out/``, ``.x`` a hidden report), a separator or a control character."""
+    if (not isinstance(name, str) or not name.strip() or name.startswith(".")
+            or any(c in name for c in "/\\") or any(ord(c) < 32 or ord(c) == 127 for c in name)):
+        raise _err(path, "[pipeline] name must be a file name (not empty, no '/' or '\\', no "
+                         f"leading '.', no control character), got {quote(name)}")
+    return name
+
+
 def find_default_pipeline(start=None) -> Path:
     """The default study (:data:`DEFAULT_PIPELINE`) of the project holding ``start`` (the
     current folder by default): looked up in ``start`` and each of its parents.
@@ -395,10 +418,7 @@ def load_spec(path) -> PipelineSpec:
 
     pipe = _take(doc.get("pipeline", {}), {"name": "string", "description": "string"},
                  path, "pipeline")
-    name = pipe.get("name", path.stem)
-    if not isinstance(name, str) or not name.strip() or "/" in name:
-        raise _err(path, "[pipeline] name must be a non-empty string without '/', "
-                         f"got {quote(name)}")
+    name = _check_name(pipe.get("name", path.stem), path)
 
     data = _take(doc.get("data", {}), {"raw": "path", "subjects": "glob"}, path, "data")
     raw = data.get("raw", "data/raw")
@@ -517,7 +537,8 @@ def load_spec(path) -> PipelineSpec:
     if output is not None:
         if not isinstance(output, str):
             raise _err(path, f"[report] output must be a path ending in .pdf, got {quote(output)}")
-        report_output = _report_file(root / output, output, "[report] output", path)
+        report_output = _report_file(_inside_project(root, output, "[report] output", path),
+                                     output, "[report] output", path)
     enabled = rep.get("enabled", True)
     if not isinstance(enabled, bool):
         raise _err(path, f"[report] enabled must be true or false, got {quote(enabled)}")
