@@ -22,6 +22,7 @@ import math
 from dataclasses import dataclass
 
 from momsafe_cli.errors import ParameterError, quote
+from momsafe_cli.ranges import check_range
 
 #: Default contact velocity v_c [m/s] (the experiment's 250 mm/s).
 DEFAULT_VELOCITY = 0.25
@@ -196,11 +197,13 @@ def criterion_record(inputs: dict) -> dict:
 
     ``L_index_Ns`` is a list [x, y] when given directly, else one number (2 E / v_c).
     """
-    v = inputs["velocity_m_s"]
+    v = check_range("velocity", inputs["velocity_m_s"])
     if "l_index_Ns" in inputs:
         li = [float(x) for x in inputs["l_index_Ns"]]
         if len(li) != 2 or not all(math.isfinite(x) and x > 0 for x in li):
             raise ParameterError(f"L_index must be one or two finite numbers > 0 [N*s], got {li}")
+        for x in li:
+            check_range("l_index", x)
         return {"E_index_J": None, "v_c_m_s": v, "L_index_Ns": li,
                 "source": "L_index given directly"}
     if "energy_J" in inputs:

@@ -51,7 +51,7 @@ def test_axis_forms():
 @pytest.mark.parametrize("text,match", [
     ("nope=1:2:3", "unknown axis"), ("velocity", "expected NAME="),
     ("velocity=1:2", "START:STOP:NUM"), ("velocity=0:1:1", ">= 2"),
-    ("tissue_scale=0:1:3:log", "log range"), ("velocity=-1,2", "> 0"),
+    ("tissue_scale=0:1:3:log", "log range"), ("velocity=-1,2", "must be 0.001 to 5 m/s"),
     ("body_region=banana", "unknown body region"), ("delay=0.5,1", "whole numbers"),
     ("velocity=1,1", "repeated"), ("l_index=a,b", "not a number")])
 def test_bad_axes(text, match):

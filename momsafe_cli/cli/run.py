@@ -133,11 +133,12 @@ def run(pipeline, out_dir, report_file, workers, executor, scheduler, force, dry
 
     spec = _load(pipeline, report_file)
     out = _out_dir(spec, out_dir)
+    pool = Executor(executor, workers, scheduler)   # checks the options; starts nothing yet
     if dry_run:
         report = runner.status(spec, out, force=force)
         click.echo(json.dumps(report.to_dict(), indent=1) if as_json else _status_table(report))
         return
-    with Executor(executor, workers, scheduler) as ex:
+    with pool as ex:
         report = runner.run(spec, out, ex, force=force, progress=_progress_factory(),
                             wait=not no_wait)
     # The summary beside the PDF, whether the report ran now or was reused.

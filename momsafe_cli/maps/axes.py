@@ -8,12 +8,14 @@ logarithmically spaced), ``NAME=V1,V2,...`` (listed values) or, for ``body_regio
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
 
 from momsafe_cli.criteria import ISO_TS_15066_BODY_MODEL
-from momsafe_cli.errors import ConfigError, quote
+from momsafe_cli.errors import ConfigError, ParameterError, quote
+from momsafe_cli.ranges import RANGES, check_range
 from momsafe_cli.units import unit
 
 #: Axis name -> (unit, description, integer?).  ``body_region`` is categorical.
@@ -29,6 +31,31 @@ AXES = {
     "delay": ("steps", "torque delay", True),
 }
 MAX_AXES = 3
+
+#: Memory a map needs per cell and strategy where its chunks are joined [bytes]: its row
+#: (1.3 kB measured, 25 fields), its record in the chunk file read back and its line in the
+#: tables map.csv and map.h5 are written from.
+CELL_BYTES = 4096
+#: Where the machine's memory cannot be read [bytes].
+_ASSUMED_MEMORY = 8 << 30
+
+
+def max_cells() -> int:
+    """Most cells x strategies a map may have on this machine: a quarter of its memory at
+    :data:`CELL_BYTES` each (about a million on 16 GB), at least 10,000."""
+    try:
+        memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        memory = _ASSUMED_MEMORY
+    return max(10_000, memory // 4 // CELL_BYTES)
+
+
+def too_many_cells(n: int, what: str) -> str:
+    """The refusal of a map of ``n`` cells x strategies (``what`` says what asked for them)."""
+    return (f"{what}: {n:,} cells x strategies is more than a map holds on this machine "
+            f"({max_cells():,}: a quarter of its memory at {CELL_BYTES // 1024} kB a cell); "
+            "split it into several maps (ranges of an axis) and run them as chunks on a Dask "
+            "cluster (--executor dask --scheduler ADDR)")
 
 
 @dataclass(frozen=True)
@@ -95,6 +122,8 @@ def parse_axis(text: str) -> Axis:
         num = _number(parts[2], where)
         if num != int(num) or num < 2:
             raise ConfigError(f"{where}: NUM must be a whole number >= 2, got {quote(parts[2])}")
+        if num > max_cells():  # before the grid is built: 1e8 values would take minutes and 4 GB
+            raise ConfigError(too_many_cells(int(num), where))
         if log and (start <= 0 or stop <= 0):
             raise ConfigError(f"{where}: a log range needs START and STOP > 0")
         values = (np.geomspace(start, stop, int(num)) if log
@@ -111,13 +140,14 @@ def _check_values(axis: Axis, where: str) -> None:
         raise ConfigError(f"{where}: repeated values")
     if AXES[axis.name][2] and any(v != int(v) or v < 0 for v in axis.values):
         raise ConfigError(f"{where}: {axis.name} takes whole numbers >= 0")
-    if axis.name in ("tissue_scale", "velocity", "l_index", "k1", "k2") and \
-            any(v <= 0 for v in axis.values):
+    if axis.name in ("k1", "k2") and any(v <= 0 for v in axis.values):
         raise ConfigError(f"{where}: {axis.name} must be > 0")
-    if axis.name == "encoder_noise" and any(v < 0 for v in axis.values):
-        raise ConfigError(f"{where}: encoder_noise must be >= 0")
-    if axis.name == "model_error" and any(v <= -1 for v in axis.values):
-        raise ConfigError(f"{where}: model_error must be > -1")
+    if axis.name in RANGES:  # the range a run takes (momsafe_cli/ranges.py), refused now
+        for v in axis.values:
+            try:
+                check_range(axis.name, v)
+            except ParameterError as exc:
+                raise ConfigError(f"{where}: {exc}") from None
 
 
 def axis_from_values(name: str, values, log: bool = False, where: str = "[map]") -> Axis:

@@ -10,9 +10,10 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 from momsafe_cli.criteria import criterion_inputs, criterion_record
-from momsafe_cli.errors import ConfigError, MomsafeError, quote
-from momsafe_cli.maps.axes import MAX_AXES, axis_from_values
+from momsafe_cli.errors import ConfigError, MomsafeError, ParameterError, quote
+from momsafe_cli.maps.axes import MAX_AXES, axis_from_values, max_cells, too_many_cells
 from momsafe_cli.maps.snapshot import cell_summary
+from momsafe_cli.ranges import check_range
 from momsafe_cli.sim.config import CASES, DEFAULT_BODY_REGION, NonIdeal
 from momsafe_cli.sim.scenario import SCENARIOS
 from momsafe_cli.stages.simulate import sim_config
@@ -88,6 +89,17 @@ class MapSpec:
                               f"{', '.join(SCENARIOS)}")
         if self.l_index is not None and not (math.isfinite(self.l_index) and self.l_index > 0):
             raise ConfigError(f"L_index must be > 0 [N*s], got {quote(self.l_index)}")
+        for name in ("velocity", "tissue_scale"):
+            try:
+                check_range(name, getattr(self, name))
+            except ParameterError as exc:
+                raise ConfigError(str(exc)) from None
+        if self.n_cells * len(self.strategies) > max_cells():   # before any cell is listed
+            raise ConfigError(too_many_cells(self.n_cells * len(self.strategies),
+                                             " x ".join(f"{len(a.values):,} {a.name}"
+                                                        for a in self.axes)
+                                             + f" x {len(self.strategies)} strateg"
+                                             + ("y" if len(self.strategies) == 1 else "ies")))
 
     @property
     def shape(self) -> tuple[int, ...]:

@@ -45,6 +45,10 @@ LOCAL_CLUSTER_CONFIG = {"distributed.worker.profile.enabled": False,
                         "distributed.admin.system-monitor.interval": "5s",
                         "distributed.worker.memory.monitor-interval": "1s"}
 
+#: Most local worker processes per CPU (``--workers``): more only share the CPUs, each a
+#: process with its own memory (docs/cli.md).  Above the CPU count a warning says so.
+MAX_WORKERS_PER_CPU = 4
+
 #: The error of an item whose worker process died under it (or while it waited in the pool).
 WORKER_DIED = ("a worker process died (killed, or crashed in native code) before this item "
                "finished; run again to retry it")
@@ -227,6 +231,29 @@ def _guarded(fn: Callable, args: tuple) -> Outcome:
         return Outcome(False, error=shorten(f"{type(exc).__name__}: {exc}"))
 
 
+def cpu_count() -> int:
+    """The CPUs this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:                      # not Linux
+        return os.cpu_count() or 1
+
+
+def check_workers(workers: int) -> None:
+    """Refuse more local workers than :data:`MAX_WORKERS_PER_CPU` times the CPUs (``--workers
+    100000`` ran the machine out of memory), and warn above the CPU count."""
+    cpus = cpu_count()
+    cap = MAX_WORKERS_PER_CPU * cpus
+    if workers > cap:
+        raise ConfigError(f"--workers {workers:,} is more than {MAX_WORKERS_PER_CPU} x the "
+                          f"{cpus} CPUs of this machine ({cap}): each worker is a process with "
+                          f"its own memory; give at most {cap} (a Dask cluster for more: "
+                          "--executor dask --scheduler ADDR)")
+    if workers > cpus:
+        log.warning("--workers %d is more than the %d CPUs: the workers share them (no "
+                    "faster, more memory)", workers, cpus)
+
+
 class Executor:
     """Runs batches of tasks; use as a context manager so pools and clusters are shut down."""
 
@@ -237,6 +264,8 @@ class Executor:
             raise ConfigError(f"--workers must be >= 1, got {workers}")
         if scheduler and kind != "dask":
             raise ConfigError("--scheduler goes with --executor dask")
+        if not scheduler:   # processes on this machine (a cluster's workers are its own)
+            check_workers(workers)
         self.kind, self.workers, self.scheduler = kind, workers, scheduler
         self._pool: ProcessPoolExecutor | None = None
         self._client: Any = None

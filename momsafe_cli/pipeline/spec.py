@@ -56,6 +56,7 @@ from momsafe_cli.criteria import ISO_TS_15066_BODY_MODEL, criterion_record
 from momsafe_cli.errors import ConfigError, InputError, quote
 from momsafe_cli.maps.axes import AXES, MAX_AXES, axis_from_values
 from momsafe_cli.maps.grid import MapSpec
+from momsafe_cli.ranges import check_range
 from momsafe_cli.sim.config import CASES, DEFAULT_BODY_REGION, DEFAULT_DT, MAX_STEP_RATE
 from momsafe_cli.sim.scenario import SCENARIOS
 from momsafe_cli.stages.simulate import gains_with
@@ -215,6 +216,14 @@ def _number(value, path, where, *, positive=True, integer=False) -> float:
     return int(value) if integer else float(value)
 
 
+def _in_range(name: str, value, path, where) -> float:
+    """A value of option ``name`` within the range a run takes (:mod:`momsafe_cli.ranges`)."""
+    try:
+        return check_range(name, value, where)
+    except InputError as exc:
+        raise _err(path, str(exc)) from None
+
+
 def _choice(value, choices, path, where) -> str:
     if value not in choices:
         raise _err(path, f"{where} must be one of {', '.join(choices)}; got {quote(value)}")
@@ -237,6 +246,8 @@ def _sweep_axis(value, path, where) -> tuple[float, ...]:
         num = _integer(num, path, f"{where}.num")
         if num < 2:
             raise _err(path, f"{where}.num must be >= 2, got {num}")
+        if num > MAX_SWEEP_POINTS:   # before the values are listed
+            raise _err(path, f"{where}.num = {num:,} is more than {MAX_SWEEP_POINTS:,} values")
         return tuple(start + (stop - start) * i / (num - 1) for i in range(num))
     raise _err(path, f"{where} must be a list of numbers or {{start, stop, num}}, "
                      f"got {quote(value)}")
@@ -474,7 +485,8 @@ def load_spec(path) -> PipelineSpec:
                 path, "simulate")
     scenario = _choice(sim.get("scenario", "paper-clamp"), tuple(SCENARIOS), path,
                        "[simulate] scenario")
-    tissue_scale = _number(sim.get("tissue_scale", 1.0), path, "[simulate] tissue_scale")
+    tissue_scale = _in_range("tissue_scale", sim.get("tissue_scale", 1.0), path,
+                             "[simulate] tissue_scale")
     cases = sim.get("cases", list(CASES))
     if not isinstance(cases, list) or not cases:
         raise _err(path, f"[simulate] cases must be a non-empty list from {', '.join(CASES)}")
@@ -501,6 +513,11 @@ def load_spec(path) -> PipelineSpec:
         if "velocity" in sweep else ()
     scale_axis = _sweep_axis(sweep["tissue_scale"], path, "[sweep] tissue_scale") \
         if "tissue_scale" in sweep else ()
+    for option, axis, key in (("l_index", l_axis, said.get("l_index")),
+                              ("velocity", v_axis, said.get("velocity")),
+                              ("tissue_scale", scale_axis, "tissue_scale")):
+        for v in axis:
+            _in_range(option, v, path, f"[sweep] {key}")
     gains = {}
     if "gains" in sweep:
         gain_names = {"Kp": "list or range", "Kd": "list or range", "K1": "list or range",

@@ -246,11 +246,9 @@ def worker_count(workers: int | None, pages: int | None = None) -> int:
     if (pages is not None and pages < 2) or mp.current_process().daemon:
         return 1                                    # daemons (Dask workers) cannot fork
     if workers is None:
-        try:
-            cpus = len(os.sched_getaffinity(0))
-        except AttributeError:                      # not Linux
-            cpus = os.cpu_count() or 1
-        workers = min(cpus, MAX_WORKERS)
+        from momsafe_cli.pipeline.executor import cpu_count
+
+        workers = min(cpu_count(), MAX_WORKERS)
     return max(1, min(int(workers), pages if pages is not None else int(workers)))
 
 

@@ -14,6 +14,7 @@ from momsafe_cli.control.controller import PAPER_GAINS, Gains
 from momsafe_cli.control.residual import RESIDUAL_DEFAULTS, ResidualParams
 from momsafe_cli.criteria import get_region
 from momsafe_cli.errors import ParameterError, quote
+from momsafe_cli.ranges import check_range
 from momsafe_cli.robot.arm import ARM_FIELDS, TABLE_II, ArmParams
 from momsafe_cli.sim.contact import GEOMETRIES
 from momsafe_cli.sim.environment import (
@@ -101,17 +102,14 @@ class NonIdeal:
     def __post_init__(self):
         fr = tuple(float(v) for v in self.friction)
         object.__setattr__(self, "friction", fr)
-        for name, v in (("encoder_resolution [rad]", self.encoder_resolution),
-                        ("encoder_noise [rad]", self.encoder_noise),
-                        ("torque_noise [N*m]", self.torque_noise),
-                        ("Coulomb friction [N*m]", fr[0] if fr else 0.0),
+        for name in ("encoder_resolution", "encoder_noise", "torque_noise", "model_error"):
+            check_range(name, getattr(self, name))
+        for name, v in (("Coulomb friction [N*m]", fr[0] if fr else 0.0),
                         ("viscous friction [N*m*s/rad]", fr[1] if len(fr) > 1 else 0.0)):
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ParameterError(f"{name} must be a finite number >= 0, got {quote(v)}")
         if len(fr) != 2:
             raise ParameterError(f"friction is (Coulomb [N*m], viscous [N*m*s/rad]), got {fr}")
-        if not (math.isfinite(self.model_error) and self.model_error > -1):
-            raise ParameterError(f"model_error must be > -1, got {quote(self.model_error)}")
         if isinstance(self.delay, bool) or not isinstance(self.delay, int) or self.delay < 0:
             raise ParameterError(f"delay must be a whole number of steps >= 0, got "
                                  f"{quote(self.delay)}")
@@ -233,10 +231,8 @@ class SimConfig:
     bounded: BoundedParams = BOUNDED_DEFAULTS
 
     def __post_init__(self):
-        if not (isinstance(self.tissue_scale, (int, float)) and math.isfinite(self.tissue_scale)
-                and self.tissue_scale > 0):
-            raise ParameterError(f"tissue_scale must be a finite number > 0, got "
-                                 f"{quote(self.tissue_scale)}")
+        check_range("tissue_scale", self.tissue_scale)
+        check_range("velocity", self.scenario.approach_speed)
         get_region(self.region)  # an unknown region lists the valid ones
         if self.scenario.environment != "tissue":
             k, _c = self.linear_law()
@@ -254,8 +250,8 @@ class SimConfig:
             raise ParameterError(f"unknown observer {quote(self.observer)}; valid: "
                                  f"{', '.join(OBSERVERS)}")
         li = np.broadcast_to(np.asarray(self.l_index, dtype=float), (2,))
-        if not np.all(np.isfinite(li)) or np.any(li <= 0):
-            raise ParameterError(f"L_index must be finite and > 0 [N*s], got {quote(self.l_index)}")
+        for v in li:
+            check_range("l_index", float(v))
         object.__setattr__(self, "l_index", (float(li[0]), float(li[1])))
         object.__setattr__(self, "compensator", bool(self.compensator))
         for name in ("dt", "record_dt"):
@@ -274,6 +270,14 @@ class SimConfig:
         if self.n_steps > MAX_STEPS:
             raise ParameterError(f"{self.n_steps:,} control steps (duration / dt) is more than "
                                  f"{MAX_STEPS:,}: shorten the duration or enlarge dt")
+        if self.record_dt > self.scenario.duration:
+            raise ParameterError(f"record_dt = {self.record_dt:g} s is longer than the run "
+                                 f"({self.scenario.duration:g} s): record_dt must be dt "
+                                 f"({self.dt:g} s) to the duration")
+        if self.nonideal.delay > self.n_steps:
+            raise ParameterError(f"delay = {self.nonideal.delay:,} steps is more than the run's "
+                                 f"{self.n_steps:,} control steps (duration / dt): the torque "
+                                 f"would never arrive; delay must be 0 to {self.n_steps:,}")
         if self.n_steps // self.stride + 1 > MAX_RECORDED_SAMPLES:
             raise ParameterError(f"{self.n_steps // self.stride + 1:,} recorded samples is more "
                                  f"than {MAX_RECORDED_SAMPLES:,}: enlarge record_dt")

@@ -25,6 +25,7 @@ import numpy as np
 from numba import njit
 
 from momsafe_cli.errors import ParameterError, quote
+from momsafe_cli.ranges import check_range
 from momsafe_cli.sim.contact import GEOMETRIES
 from momsafe_cli.sim.environment import ENVIRONMENTS
 
@@ -227,11 +228,9 @@ def paper_clamp(approach_speed: float = 0.25, surface_x: float = 0.250,
     approach_start : float
         Start time of M-III [s] (paper: 10).
     """
-    for name, v in (("approach speed (contact velocity v_c)", approach_speed),
-                    ("compression", compression)):
-        if not (math.isfinite(v) and v > 0):
-            raise ParameterError(f"{name} must be > 0 [m/s for the speed, m for the "
-                                 f"compression], got {quote(v)}")
+    check_range("velocity", approach_speed)
+    if not (math.isfinite(compression) and compression > 0):
+        raise ParameterError(f"compression must be > 0 [m], got {quote(compression)}")
     if not (math.isfinite(approach_start) and approach_start >= 7.0):
         raise ParameterError("approach_start must be >= 7 s (after M-II)")
     p0 = (0.0, -0.370)
@@ -296,8 +295,7 @@ def oblique_clamp(approach_speed: float = 0.25, duration: float = 20.0,
     compression : float
         Commanded penetration [m].
     """
-    if not (math.isfinite(approach_speed) and approach_speed > 0):
-        raise ParameterError(f"approach speed must be > 0 [m/s], got {quote(approach_speed)}")
+    check_range("velocity", approach_speed)
     ux, uy = OBLIQUE_NORMAL
     a = OBLIQUE_START
     s = (a[0] + OBLIQUE_GAP * ux, a[1] + OBLIQUE_GAP * uy)
