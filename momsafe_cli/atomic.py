@@ -176,7 +176,11 @@ def atomic_path(path: os.PathLike | str, suffix: str | None = None, *, allow_raw
     OutputError
         The temporary file cannot be made or renamed (e.g. a read-only file system).
     """
-    target = Path(path).resolve() if allow_raw else guard_not_raw(path)
+    if not allow_raw:
+        guard_not_raw(path)
+    # A symbolic link at ``path`` is replaced, not the file it points to (which may lie
+    # anywhere: a --force that takes over the link must not overwrite the user's file there).
+    target = Path(path).parent.resolve() / Path(path).name
     _check_target(target, path)
     suffix = suffix or ".tmp"
     if not suffix.endswith(".tmp"):

@@ -130,6 +130,8 @@ def test_only_what_the_stamps_record_in_the_runs_own_folders_is_removed(finished
     stamp["outputs"] = {name: None for name in ("../outside.txt", "sims/../../outside.txt",
                                                  "store.h5", "criteria.json",
                                                  str(outside), "sims/S01/gone.json")}
+    st = (out / "sims/S01/gone.json").stat()   # as momsafe wrote it (else it is kept)
+    stamp["outputs"]["sims/S01/gone.json"] = {"size": st.st_size, "mtime_ns": st.st_mtime_ns}
     (stamps / "S01__gone.json").write_text(json.dumps(stamp))
     report = runner.status(load_spec(spec), out)
     assert report.departed == {"case gone": ["sims/S01/gone.json"]}

@@ -205,17 +205,17 @@ def test_a_store_momsafe_did_not_write_is_refused_and_good_outputs_stay(finished
     before = _files(out)
     (out / ".momsafe/stamps/ingest/store.json").unlink()  # no record that momsafe wrote it
     (out / "store.h5").write_text("my own notes")
-    report = _run(spec, out)
-    statuses = _statuses(report)
-    assert statuses["ingest/store"] == "failed"
-    assert "refusing to overwrite" in report.items[0].message
+    with pytest.raises(InputError, match="store.h5: exists and momsafe did not write it .*"
+                                         "--force to take it over"):
+        _run(spec, out)      # refused before anything runs (tests/test_foreign_outputs.py)
     assert (out / "store.h5").read_text() == "my own notes"
-    assert statuses["fit/S01"] == statuses["simulate/S01/adjust"] == "reused"
-    assert statuses["report/small"] == "reused"
     after = _files(out)
     for name, data in before.items():
         if name not in ("store.h5", ".momsafe/stamps/ingest/store.json"):
             assert after.get(name) == data, name  # fits, simulations, the report: kept
+    report = _run(spec, out, force=True)            # taken over
+    assert _statuses(report)["ingest/store"] == "ran"
+    assert (out / "store.h5").read_bytes()[:4] == b"\x89HDF"
 
 
 # ----------------------------------------------------------------------------- unreadable inputs
@@ -303,7 +303,7 @@ def test_an_output_folder_around_the_raw_tree_is_refused(tmp_path):
     spec.write_text(spec.read_text().replace('name = "small"', 'name = ".."'))
     result = CliRunner().invoke(cli, ["run", str(spec)])
     assert result.exit_code == 2, result.output
-    assert "[pipeline] name = '..'" in _one_error_line(result.output)
+    assert "[pipeline] name must be a file name" in _one_error_line(result.output)
     assert decoy.read_text() == "a lab note"
     assert not (root / "data/store.h5").exists() and not (root / "store.h5").exists()
     assert not (root / ".momsafe").exists() and not (root / "data/.momsafe").exists()

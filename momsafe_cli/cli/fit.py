@@ -47,8 +47,10 @@ def _table(doc: dict) -> str:
 @click.option("--json", "as_json", is_flag=True,
               help="Print fit.json to stdout (a list for a tree).")
 @click.option("--no-write", is_flag=True, help="Fit and print only; write no files.")
+@click.option("--force", is_flag=True,
+              help="Replace a fit.json momsafe did not write (refused otherwise).")
 def fit(path, out_dir, model, n_bootstrap, bootstrap_method, seed, decimate, max_nfev, as_json,
-        no_write):
+        no_write, force):
     """Fit the nonlinear 5-element tissue model to every subject under PATH.
 
     PATH is a subject folder, a raw tree or a store from `momsafe ingest`.  One global fit per
@@ -70,7 +72,7 @@ def fit(path, out_dir, model, n_bootstrap, bootstrap_method, seed, decimate, max
 
     report = fit_stage(path, out_dir, model=model, n_bootstrap=n_bootstrap,
                      bootstrap_method=bootstrap_method, seed=seed, max_nfev=max_nfev,
-                     decimate=decimate, write=not no_write, progress=bar)
+                     decimate=decimate, write=not no_write, progress=bar, force=force)
     docs = [json.loads(r.to_json()) for r in report.results]
     from momsafe_cli.rawdata import is_subject_dir
 

@@ -37,9 +37,11 @@ from momsafe_cli.cli.options import common_options, contact_option, out_dir_opti
 @click.option("--executor", type=click.Choice(["local", "dask"]), default="local",
               show_default=True, help="Where the cells run.")
 @click.option("--scheduler", default=None, help="Dask scheduler address (--executor dask).")
+@click.option("--force", is_flag=True,
+              help="Replace map.csv, map.h5 or map.pdf even if momsafe did not write them.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 def map_command(scenario, strategies, vary, l_index, body_region, contact, velocity, tissue,
-                tissue_scale, dt, out_dir, workers, executor, scheduler, as_json):
+                tissue_scale, dt, out_dir, workers, executor, scheduler, force, as_json):
     """Map where each strategy keeps the human safe, over a grid of 1 to 3 axes.
 
     Every cell is a full closed-loop run.  Writes map.csv (a row per cell and strategy),
@@ -58,20 +60,24 @@ def map_command(scenario, strategies, vary, l_index, body_region, contact, veloc
       momsafe map --vary k2=10:80:8 --vary delay=0,1,2,4 --l-index 10 --executor dask
     """
     import json
+    from pathlib import Path
 
     from momsafe_cli.maps.axes import parse_axis
     from momsafe_cli.maps.grid import MapSpec
+    from momsafe_cli.owned import refuse_foreign
     from momsafe_cli.pipeline.executor import Executor
-    from momsafe_cli.stages.map_files import run_map
+    from momsafe_cli.stages.map_files import MAP_FILES, run_map
 
     spec = MapSpec(axes=tuple(parse_axis(v) for v in vary),
                    strategies=tuple(strategies) or ("adjust",), scenario=scenario,
                    l_index=l_index, body_region=body_region, contact=contact,
                    velocity=velocity, tissue=tissue, tissue_scale=tissue_scale, dt=dt)
     total = spec.n_cells * len(spec.strategies)
+    out_dir = Path(out_dir or "out/map")
+    refuse_foreign([out_dir / name for name in MAP_FILES], force)   # before any cell runs
     with Executor(executor, workers, scheduler) as ex, \
             progress_bar(total=total, desc="map", unit="cell") as bar:
-        result = run_map(spec, out_dir or "out/map", ex, progress=bar.update)
+        result = run_map(spec, out_dir, ex, progress=bar.update)
     s = result.summary
     if as_json:
         click.echo(json.dumps(result.to_dict(), indent=2))

@@ -18,7 +18,9 @@ from momsafe_cli.cli.options import common_options
 @click.option("--json", "as_json", is_flag=True, help="Print the summary (summary.json).")
 @click.option("--strict", is_flag=True,
               help="Exit 1 when any check fails (default: exit 0 and print the verdict).")
-def report(run_dir, out, title, as_json, strict):
+@click.option("--force", is_flag=True,
+              help="Replace the PDF or its summary files even if momsafe did not write them.")
+def report(run_dir, out, title, as_json, strict, force):
     """Build the validation report of RUN_DIR (the outputs of ingest, fit, criteria, simulate).
 
     One PDF: cover, verdict table, tissue fits against Table I and the truth, the criterion,
@@ -39,12 +41,14 @@ def report(run_dir, out, title, as_json, strict):
     import logging
 
     from momsafe_cli.cli.verdict import all_passed, verdict_line
-    from momsafe_cli.layout import default_report_path
+    from momsafe_cli.layout import default_report_path, report_summary_paths
+    from momsafe_cli.owned import refuse_foreign
     from momsafe_cli.report import build_report
 
     log = logging.getLogger(__name__)
     if out is None:
         out = str(default_report_path(run_dir))
+    refuse_foreign([out, *report_summary_paths(out)], force)   # before reading the run
     log.info("report: reading the run in %s", run_dir)
     summary = build_report(run_dir, out, title=title, progress=_page_bar())
     o = summary["outputs"]

@@ -70,6 +70,8 @@ def _status_table(report) -> str:
     lines.append(f"{n} of {len(report.items)} items would run")
     if report.report_path is not None:
         lines.append(f"report: {report.report_path}")
+    if report.foreign:
+        lines.append(f"a run would refuse: {report.foreign_line()}")
     return "\n".join(lines)
 
 
@@ -93,7 +95,9 @@ def _progress_factory():
               show_default=True, help="Where the independent items run.")
 @click.option("--scheduler", default=None,
               help="Dask scheduler address (with --executor dask; default: a local cluster).")
-@click.option("--force", is_flag=True, help="Recompute every stage.")
+@click.option("--force", is_flag=True,
+              help="Recompute every stage; take over files at its output paths that momsafe "
+                   "did not write (refused otherwise).")
 @click.option("--dry-run", is_flag=True, help="Say what would run and why; run nothing.")
 @click.option("--strict", is_flag=True,
               help="Exit 1 when a check of the report fails (default: exit 0 and print the "

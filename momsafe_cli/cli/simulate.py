@@ -159,12 +159,14 @@ def _list_scenarios(as_json: bool) -> None:
               help="Apply the torque N control steps late.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="Seed of the noise.")
+@click.option("--force", is_flag=True,
+              help="Replace -o FILE even if momsafe did not write it (refused otherwise).")
 @click.option("--strict", is_flag=True, help="Exit 1 if the run diverges.")
 @click.option("--json", "as_json", is_flag=True, help="Print the JSON summary.")
 def simulate(scenario, list_scenarios, tissue_spec, strategy, observer, no_compensator, l_index,
              energy, region, tissue_scale, contact, velocity, duration, dt, record_dt, out, plot,
              check_step, encoder_resolution, encoder_noise, torque_noise, friction,
-             model_error, delay, seed, strict, as_json):
+             model_error, delay, seed, force, strict, as_json):
     """Simulate the 2-DOF arm clamping a human upper arm under the momentum controller.
 
     The defaults reproduce the paper: paper-clamp, Table I tissue, adjust, compensator on,
@@ -197,6 +199,10 @@ def simulate(scenario, list_scenarios, tissue_spec, strategy, observer, no_compe
         from momsafe_cli.report.figures import figure_format
 
         figure_format(plot)  # refuse a bad plot path before running
+    if out:
+        from momsafe_cli.owned import refuse_foreign
+
+        refuse_foreign([out], force)   # before running: a file momsafe did not write
     from momsafe_cli.criteria import criterion_inputs, criterion_record
     from momsafe_cli.errors import ConfigError
     from momsafe_cli.sim.config import NonIdeal

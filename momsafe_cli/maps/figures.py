@@ -13,6 +13,7 @@ from matplotlib.backends.backend_pdf import PdfPages
 from matplotlib.colors import BoundaryNorm, ListedColormap, TwoSlopeNorm
 from matplotlib.figure import Figure
 
+from momsafe_cli import __version__
 from momsafe_cli.atomic import atomic_path
 from momsafe_cli.maps.axes import Axis
 from momsafe_cli.maps.grid import MapSpec
@@ -306,7 +307,9 @@ def map_figures(spec: MapSpec, frame: pd.DataFrame) -> list:
 def write_pdf(spec: MapSpec, frame: pd.DataFrame, path) -> int:
     """Write ``map.pdf`` atomically; return its number of pages."""
     figs = map_figures(spec, frame)
-    with atomic_path(path, suffix=".pdf") as tmp, PdfPages(tmp) as pdf:
+    # Creator: the mark by which a later map knows the file as its own (momsafe_cli/owned.py)
+    with atomic_path(path, suffix=".pdf") as tmp, \
+            PdfPages(tmp, metadata={"Creator": f"momsafe {__version__}"}) as pdf:
         for fig in figs:
             pdf.savefig(fig)
     return len(figs)

@@ -9,12 +9,20 @@ and every output is still the file the stamp describes; otherwise it says why it
 
 Downstream stages take an upstream item's *key* as the hash of that input, so a change
 propagates without rehashing large files.
+
+The stamps are also how a run knows which files in its folder are its own: a file at an output
+path that no stamp records was not written by momsafe and is never replaced or removed
+(:meth:`Cache.owned`).  Before a run writes, it *claims* the outputs it may write
+(``OUT/.momsafe/claims.json``), so that the files of an item killed after its outputs and before
+its stamp are still known as momsafe's when the run resumes; a run that ends keeps only the
+claims of files that exist without a stamp (:meth:`Cache.settle_claims`).
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,6 +30,10 @@ from momsafe_cli import __version__
 from momsafe_cli.atomic import write_text_atomic
 
 STAMPS_DIR = Path(".momsafe") / "stamps"
+#: The reason of an item run because of ``--force``.
+FORCED = "forced (--force)"
+#: The outputs a run may write, recorded before it writes them (see the module's docstring).
+CLAIMS_FILE = Path(".momsafe") / "claims.json"
 #: The input ``source:<subject_id>`` of a subject's items: the subject folder it came from
 #: (its path relative to the raw root), so that a renamed folder reruns them and says so.
 SOURCE_INPUT = "source:"
@@ -71,6 +83,12 @@ class Decision:
     reason: str
     key: str | None
     stale: bool = False
+
+
+def _normal(path) -> str:
+    """An absolute path with ``..`` and ``.`` resolved (not symbolic links: a link at an
+    output path is the file there)."""
+    return os.path.normpath(os.path.abspath(path))
 
 
 def _output_fingerprint(path: Path) -> dict | None:
@@ -147,7 +165,7 @@ class Cache:
         """Decide whether ``stage/item`` must run; ``outputs`` are the files it writes."""
         found = self._compare(stage, item, inputs, options, outputs)
         if force:
-            return Decision(True, "forced (--force)", found.key, found.stale)
+            return Decision(True, FORCED, found.key, found.stale)
         return found
 
     def _compare(self, stage: str, item: str, inputs: dict, options: dict, outputs) -> Decision:
@@ -200,6 +218,53 @@ class Cache:
         write_text_atomic(self._stamp_path(stage, item), json.dumps(stamp, indent=1,
                                                                     sort_keys=True))
         return key
+
+    def intact(self, stage: str, item: str) -> list[Path]:
+        """The outputs the stamp of ``stage/item`` records that are still the files momsafe
+        wrote there (same size and modification time): the only ones a run may remove."""
+        recorded = (self.read(stage, item) or {}).get("outputs")
+        if not isinstance(recorded, dict):
+            return []
+        return [p for p in self.written(stage, item)
+                if _output_fingerprint(p) == recorded.get(self.relative(p))
+                and _output_fingerprint(p) is not None]
+
+    def _claims(self) -> list[str]:
+        try:
+            claims = json.loads((self.out_dir / CLAIMS_FILE).read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return []
+        return [c for c in claims if isinstance(c, str)] if isinstance(claims, list) else []
+
+    def _stamped(self) -> set[str]:
+        names: list[str] = []
+        for stage_dir in sorted(self.root.glob("*")) if self.root.is_dir() else []:
+            for stamp in stage_dir.glob("*.json"):
+                outputs = (self.read(stage_dir.name, stamp.stem) or {}).get("outputs")
+                names += list(outputs) if isinstance(outputs, dict) else []
+        return {_normal(self.out_dir / n) for n in names}
+
+    def owned(self) -> set[str]:
+        """Every path (absolute, normalised) a stamp or a claim of this folder records: the
+        files at an output path that momsafe wrote (or was writing when it was stopped)."""
+        return self._stamped() | {_normal(self.out_dir / c) for c in self._claims()}
+
+    def claim(self, paths) -> None:
+        """Record ``paths`` as outputs this run may write, before it writes any."""
+        before = self._claims()
+        claims = sorted(set(before) | {self.relative(p) for p in paths})
+        if claims != before:     # a run that writes nothing new leaves the file alone
+            write_text_atomic(self.out_dir / CLAIMS_FILE, json.dumps(claims, indent=0))
+
+    def settle_claims(self) -> None:
+        """Keep only the claims of files that exist and that no stamp records (an item that
+        wrote its outputs and stopped before its stamp); the rest were never written or are
+        stamped."""
+        stamped, claims = self._stamped(), self._claims()
+        keep = [c for c in claims if _normal(self.out_dir / c) not in stamped
+                and os.path.lexists(self.out_dir / c)]
+        if keep != claims:
+            write_text_atomic(self.out_dir / CLAIMS_FILE, json.dumps(keep, indent=0))
 
     def forget(self, stage: str, item: str) -> None:
         """Remove an item's stamp (its outputs are gone or stale)."""

@@ -52,7 +52,15 @@ from momsafe_cli.atomic import (
 )
 from momsafe_cli.errors import ConfigError, DiskFullError, InputError, quote
 from momsafe_cli.maps.grid import MapSpec
-from momsafe_cli.pipeline.cache import SOURCE_INPUT, STAMPS_DIR, Cache, Decision, canonical_hash
+from momsafe_cli.owned import has_mark
+from momsafe_cli.pipeline.cache import (
+    FORCED,
+    SOURCE_INPUT,
+    STAMPS_DIR,
+    Cache,
+    Decision,
+    canonical_hash,
+)
 from momsafe_cli.pipeline.executor import Executor, pin_numeric_threads
 from momsafe_cli.pipeline.lock import run_lock
 from momsafe_cli.pipeline.sources import fingerprint, reached_modules
@@ -140,6 +148,12 @@ class RunReport:
     departed: dict = field(default_factory=dict)
     #: Reports of earlier runs no longer built, kept -> why (:func:`unbuilt_reports`).
     unbuilt: dict = field(default_factory=dict)
+    #: Files at output paths that momsafe did not write (:func:`foreign_outputs`): a run
+    #: refuses them (:func:`status` lists them).
+    foreign: list = field(default_factory=list)
+
+    def foreign_line(self) -> str:
+        return foreign_line([Path(p) for p in self.foreign])
 
     def counts(self) -> dict:
         out: dict = {}
@@ -160,6 +174,7 @@ class RunReport:
                 "sources": stage_sources(self.items),
                 "departed": self.departed,
                 "not_rebuilt": self.unbuilt,
+                "foreign": [str(p) for p in self.foreign],
                 "items": [{"id": it.id, "status": it.status,
                            "reason": it.decision.reason if it.decision else "",
                            "message": it.message} for it in self.items]}
@@ -417,8 +432,11 @@ def _remove_outputs(cache: Cache, stage: str, name: str, outputs=None) -> list[P
     """Remove the outputs of stamp ``stage/name`` that are among ``outputs`` (default: all it
     records) — only files momsafe wrote there —, the folders of the run they leave empty, and
     the stamp; the files removed."""
-    ours = cache.written(stage, name)
+    ours = cache.intact(stage, name)   # a file changed since (the user's now) is kept
     wanted = ours if outputs is None else [p for p in map(Path, outputs) if p in set(ours)]
+    for path in set(cache.written(stage, name)) - set(ours):
+        if os.path.lexists(path) and (outputs is None or path in set(map(Path, outputs))):
+            log.warning("%s: kept: it changed since momsafe wrote it", path)
     removed = []
     for path in wanted:
         try:
@@ -465,10 +483,11 @@ def _unplanned(items: list[Item], cache: Cache) -> list[tuple[str, str]]:
 
 def _owned(cache: Cache, stage: str, name: str) -> list[Path]:
     """The outputs the stamp of ``stage/name`` records inside the run's own folders
-    (:data:`OWN_FOLDERS`): the files momsafe wrote there.  Never one outside the run folder
-    (a report's folder is the user's), nor one a stamp names through ``..``."""
+    (:data:`OWN_FOLDERS`) that are still the files momsafe wrote there (:meth:`Cache.intact`:
+    one changed since is the user's now).  Never one outside the run folder (a report's
+    folder is the user's), nor one a stamp names through ``..``."""
     out = []
-    for path in cache.written(stage, name):
+    for path in cache.intact(stage, name):
         rel = Path(os.path.relpath(os.path.normpath(path), cache.out_dir))
         if len(rel.parts) > 1 and rel.parts[0] in OWN_FOLDERS:
             out.append(cache.out_dir / rel)
@@ -605,7 +624,7 @@ def status(spec: PipelineSpec, out_dir, force: bool = False, read_source=None) -
     gone = {what: _rel_outputs(cache, [p for _, _, files in stamps for p in files])
             for what, stamps in departed(items, cache).items()}
     return RunReport(out, items, spec.report_path(out), departed=gone,
-                     unbuilt=unbuilt_reports(items, cache))
+                     unbuilt=unbuilt_reports(items, cache), foreign=foreign_outputs(items, cache))
 
 
 def run(spec: PipelineSpec, out_dir, executor, force: bool = False,
@@ -651,15 +670,65 @@ def run(spec: PipelineSpec, out_dir, executor, force: bool = False,
                             "are kept and the run resumes", path=exc.path) from None
 
 
+def _records(out: Path) -> list[Path]:
+    """The run's own records (:data:`layout.PIPELINE_RECORD`, :data:`layout.FAILURES_RECORD`)."""
+    return [out / layout.PIPELINE_RECORD, out / layout.FAILURES_RECORD]
+
+
+def foreign_outputs(items: list[Item], cache: Cache) -> list[Path]:
+    """The files at this run's output paths that momsafe did not write: no stamp or claim of
+    the run folder records them (:meth:`Cache.owned`) and they carry no mark of momsafe's
+    (:func:`momsafe_cli.owned.has_mark`: a store the ingest wrote beside rejected subjects is
+    not stamped; a fit written by ``momsafe fit`` into the folder).  A run never replaces nor
+    removes them unless forced.  The run's records count as its own in a folder with stamps
+    (runs before claims were kept)."""
+    owned = cache.owned()
+    records = _records(cache.out_dir)
+    found = []
+    for path in [*(Path(o) for it in items for o in it.outputs), *records]:
+        if not os.path.lexists(path) or os.path.normpath(os.path.abspath(path)) in owned:
+            continue
+        if (path in records and owned) or has_mark(path):
+            continue
+        found.append(path)
+    return found
+
+
+def foreign_line(found: list[Path]) -> str:
+    """The refusal of a run with files momsafe did not write at its output paths."""
+    more = f" (and {len(found) - 1} more)" if len(found) > 1 else ""
+    return (f"{found[0]}: exists and momsafe did not write it (no stamp of its own)"
+            f"{more}; refusing to replace it: move it away, or --force to take it over")
+
+
 def _run_locked(spec, out, executor, force, progress) -> RunReport:
     cache = Cache(out)
     items = plan(spec, out)  # after taking the lock: a run that held it has stamped its work
     _decide(items, cache, force)
+    found = foreign_outputs(items, cache)
+    if found and not force:
+        raise InputError(foreign_line(found))
+    # Before anything is written: an item killed between its outputs and its stamp leaves
+    # files the next run must know as its own.  The items that will run (the report, decided
+    # again once the others ran, may run if any does).
+    running = any(it.decision.run for it in items)
+    reports = [it for it in items if it.stage == "report"]
+    cache.claim([*(o for it in items if it.decision.run or (running and it in reports)
+                   for o in it.outputs),
+                 *_records(out)[:1 + bool(reports)]])   # failures.json: with a report only
+    try:
+        return _run_claimed(spec, out, executor, force, progress, cache, items)
+    finally:
+        with contextlib.suppress(OSError, InputError):
+            cache.settle_claims()
+
+
+def _run_claimed(spec, out, executor, force, progress, cache, items) -> RunReport:
     removed = _clean_temp_files(out, items)
     if removed:
         log.info("removed %d temporary files left by an interrupted run", removed)
     gone = remove_departed(items, cache)  # before the report: it must not find them
-    _allow_store_rebuild(items, cache)
+    _allow_store_rebuild(items, cache)   # after the refusal of foreign files above
     write_text_atomic(out / layout.PIPELINE_RECORD, json.dumps(
         {"name": spec.name, "pipeline_file": spec.path.name, "raw": spec.raw.name,
          "subjects": spec.subjects, "fit": {"model": spec.fit_model,
@@ -679,7 +748,8 @@ def _allow_store_rebuild(items: list[Item], cache: Cache) -> None:
     a momsafe store (damaged); a file it did not write stays refused."""
     it = next(it for it in items if it.stage == "ingest")
     store = Path(it.outputs[0])
-    if it.decision is not None and it.decision.run and store in cache.written(it.stage, it.name):
+    if it.decision is not None and it.decision.run and (
+            store in cache.written(it.stage, it.name) or it.decision.reason == FORCED):
         it.task = functools.partial(ingest_stage, overwrite=True)
 
 

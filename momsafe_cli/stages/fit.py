@@ -16,6 +16,7 @@ import h5py
 from momsafe_cli.atomic import guard_not_raw, write_text_atomic
 from momsafe_cli.errors import InputError, MomsafeError, quote
 from momsafe_cli.layout import FIT_NAME, FITS_DIR
+from momsafe_cli.owned import refuse_foreign
 from momsafe_cli.rawdata import is_store, subject_dirs
 from momsafe_cli.stages.common import StageReport, read_subjects
 from momsafe_cli.store import read_store
@@ -49,7 +50,7 @@ def _store_subject(store, subject: str):
 def fit(source, out_dir=None, *, subject: str | None = None, model: str = "ode",
         n_bootstrap: int = 0, bootstrap_method: str = "blocks", seed: int = 0,
         max_nfev: int | None = None, decimate: int = 1, write: bool = True,
-        progress=None) -> StageReport:
+        progress=None, force: bool | None = None) -> StageReport:
     """Fit every subject of ``source`` and write ``<out_dir>/<name>/fit.json``.
 
     Parameters
@@ -65,6 +66,10 @@ def fit(source, out_dir=None, *, subject: str | None = None, model: str = "ode",
         See :func:`momsafe_cli.tissue.fit.fit_subject` (``n_bootstrap`` [-], ``decimate`` [-]).
     write : bool
         Write fit.json files.
+    force : bool or None
+        Replace a fit.json momsafe did not write (False: refuse it before fitting,
+        :func:`momsafe_cli.owned.refuse_foreign`); None: the caller knows its outputs (the
+        pipeline runner, by its stamps).
     progress : callable, optional
         Wraps the subject iterable (e.g. a progress bar).
 
@@ -88,6 +93,8 @@ def fit(source, out_dir=None, *, subject: str | None = None, model: str = "ode",
         subjects = read_store(source)
     else:
         subjects, failures = read_subjects(subject_dirs(source))
+    if write and force is not None:
+        refuse_foreign([out_dir / s.subject_id / FIT_NAME for s in subjects], force)
     report = StageReport(failures=list(failures))
     log.info("read %d subject(s) from %s%s; fitting model %s with %s", len(subjects), source,
              f" ({len(failures)} unreadable)" if failures else "", model,

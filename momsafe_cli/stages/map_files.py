@@ -17,6 +17,8 @@ from momsafe_cli.stages.map import CHUNK, chunks, map_chunk
 log = logging.getLogger(__name__)
 
 MAP_CSV, MAP_H5, MAP_PDF = "map.csv", "map.h5", "map.pdf"
+#: The files of a map, in its folder.
+MAP_FILES = (MAP_CSV, MAP_H5, MAP_PDF)
 
 
 def safe_shares(frame) -> dict:
