@@ -711,9 +711,9 @@ def _run_locked(spec, out, executor, force, progress) -> RunReport:
     # Before anything is written: an item killed between its outputs and its stamp leaves
     # files the next run must know as its own.  The items that will run (the report, decided
     # again once the others ran, may run if any does).
-    running = any(it.decision.run for it in items)
+    runs = [it for it in items if it.decision is not None and it.decision.run]
     reports = [it for it in items if it.stage == "report"]
-    cache.claim([*(o for it in items if it.decision.run or (running and it in reports)
+    cache.claim([*(o for it in items if it in runs or (runs and it in reports)
                    for o in it.outputs),
                  *_records(out)[:1 + bool(reports)]])   # failures.json: with a report only
     try:
