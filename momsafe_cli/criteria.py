@@ -21,7 +21,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from momsafe_cli.errors import ParameterError
+from momsafe_cli.errors import ParameterError, quote
+from momsafe_cli.ranges import check_range
 
 #: Default contact velocity v_c [m/s] (the experiment's 250 mm/s).
 DEFAULT_VELOCITY = 0.25
@@ -77,7 +78,7 @@ def get_region(name: str) -> BodyRegion:
     try:
         return ISO_TS_15066_BODY_MODEL[name]
     except KeyError:
-        raise ParameterError(f"unknown body region {name!r}; valid regions: "
+        raise ParameterError(f"unknown body region {quote(name)}; valid regions: "
                              f"{', '.join(ISO_TS_15066_BODY_MODEL)}") from None
 
 
@@ -98,7 +99,8 @@ def region_energy(region: str, contact: str = "transient") -> float:
     """
     r = get_region(region)
     if contact not in TRANSIENT_FACTOR:
-        raise ParameterError(f"contact must be one of {list(TRANSIENT_FACTOR)}, got {contact!r}")
+        raise ParameterError(f"contact must be one of {list(TRANSIENT_FACTOR)}, "
+                             f"got {quote(contact)}")
     if contact == "transient" and not r.transient_permissible:
         raise ParameterError(f"transient contact with {region} is not permissible "
                              "(ISO/TS 15066); no energy limit exists")
@@ -118,9 +120,10 @@ def momentum_index(energy: float, velocity: float = DEFAULT_VELOCITY) -> float:
         Contact velocity v_c [m/s], > 0.
     """
     if not (isinstance(energy, (int, float)) and math.isfinite(energy) and energy > 0):
-        raise ParameterError(f"energy must be a finite number > 0 [J], got {energy!r}")
+        raise ParameterError(f"energy must be a finite number > 0 [J], got {quote(energy)}")
     if not (isinstance(velocity, (int, float)) and math.isfinite(velocity) and velocity > 0):
-        raise ParameterError(f"velocity v_c must be a finite number > 0 [m/s], got {velocity!r}")
+        raise ParameterError("velocity v_c must be a finite number > 0 [m/s], "
+                             f"got {quote(velocity)}")
     return 2.0 * energy / velocity
 
 
@@ -194,11 +197,13 @@ def criterion_record(inputs: dict) -> dict:
 
     ``L_index_Ns`` is a list [x, y] when given directly, else one number (2 E / v_c).
     """
-    v = inputs["velocity_m_s"]
+    v = check_range("velocity", inputs["velocity_m_s"])
     if "l_index_Ns" in inputs:
         li = [float(x) for x in inputs["l_index_Ns"]]
         if len(li) != 2 or not all(math.isfinite(x) and x > 0 for x in li):
             raise ParameterError(f"L_index must be one or two finite numbers > 0 [N*s], got {li}")
+        for x in li:
+            check_range("l_index", x)
         return {"E_index_J": None, "v_c_m_s": v, "L_index_Ns": li,
                 "source": "L_index given directly"}
     if "energy_J" in inputs:

@@ -184,10 +184,10 @@ class LIndex(click.ParamType):
         except ValueError:
             vals = ()
         if len(vals) not in (1, 2) or not all(v > 0 and v < float("inf") for v in vals):
-            from momsafe_cli.errors import ConfigError  # one line, as every bad input
+            from momsafe_cli.errors import ConfigError, quote  # one line, as every bad input
 
             raise ConfigError(f"--l-index must be one number or LX,LY, each a finite L_index "
-                              f"> 0 [N*s], got {value!r}")
+                              f"> 0 [N*s], got {quote(value)}")
         return vals
 
 

@@ -77,6 +77,8 @@ def _status_table(report) -> str:
     lines.append(f"{n} of {counted(len(report.items), 'item')} would run")
     if report.report_path is not None:
         lines.append(f"report: {report.report_path}")
+    if report.foreign:
+        lines.append(f"a run would refuse: {report.foreign_line()}")
     return "\n".join(lines)
 
 
@@ -118,7 +120,9 @@ def _progress_factory():
               show_default=True, help="Where the independent items run.")
 @click.option("--scheduler", default=None,
               help="Dask scheduler address (with --executor dask; default: a local cluster).")
-@click.option("--force", is_flag=True, help="Recompute every stage.")
+@click.option("--force", is_flag=True,
+              help="Recompute every stage; take over files at its output paths that momsafe "
+                   "did not write (refused otherwise).")
 @click.option("--dry-run", is_flag=True, help="Say what would run and why; run nothing.")
 @click.option("--strict", is_flag=True,
               help="Exit 1 when a check of the report fails (default: exit 0 and print the "
@@ -158,11 +162,12 @@ def run(pipeline, out_dir, report_file, workers, executor, scheduler, force, dry
 
     spec = _load(pipeline, report_file)
     out = _out_dir(spec, out_dir)
+    pool = Executor(executor, workers, scheduler)   # checks the options; starts nothing yet
     if dry_run:
         report = runner.status(spec, out, force=force)
         _print_status(report, as_json)
         return
-    with Executor(executor, workers, scheduler) as ex:
+    with pool as ex:
         report = runner.run(spec, out, ex, force=force, progress=_progress_factory(),
                             wait=not no_wait)
     # The summary beside the PDF, whether the report ran now or was reused.

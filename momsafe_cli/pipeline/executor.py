@@ -8,7 +8,7 @@ Every process that runs a task computes with one thread in the numeric libraries
 (:func:`pin_numeric_threads`): a multithreaded BLAS sums in an order that depends on its thread
 count, which moves the fitted parameters at 1e-6 relative, so results would otherwise depend on
 the executor and the machine.  Parallelism comes from ``--workers``.  The local pool's workers
-exit when the process that started them dies (:func:`_worker_init`), and a worker that dies
+exit when the process that started them dies (:func:`exit_with_parent`), and a worker that dies
 fails only the items it took down with it.
 """
 
@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from momsafe_cli.atomic import is_disk_full
-from momsafe_cli.errors import ConfigError, DiskFullError, MomsafeError
+from momsafe_cli.errors import ConfigError, DiskFullError, MomsafeError, quote, shorten
 
 log = logging.getLogger(__name__)
 
@@ -44,6 +44,10 @@ THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 LOCAL_CLUSTER_CONFIG = {"distributed.worker.profile.enabled": False,
                         "distributed.admin.system-monitor.interval": "5s",
                         "distributed.worker.memory.monitor-interval": "1s"}
+
+#: Most local worker processes per CPU (``--workers``): more only share the CPUs, each a
+#: process with its own memory (docs/cli.md).  Above the CPU count a warning says so.
+MAX_WORKERS_PER_CPU = 4
 
 #: The error of an item whose worker process died under it (or while it waited in the pool).
 WORKER_DIED = ("a worker process died (killed, or crashed in native code) before this item "
@@ -140,6 +144,23 @@ def _worker_init(parent_pid: int) -> None:
     between items), one numeric thread, and exit when the main process dies."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     pin_numeric_threads()
+    exit_with_parent(parent_pid)
+
+
+def exit_with_parent(parent_pid: int) -> None:
+    """Make this process (a worker) exit when ``parent_pid``, the process whose pool it serves,
+    dies, even by SIGKILL.  A worker left alive would hold its pool's pipes and memory with
+    parent 1 for good.  The stage pool's workers and the report's page workers
+    (:mod:`momsafe_cli.report.render`) call it as they start.
+
+    Its parent: Linux kills it then (:func:`_die_with_parent`), elsewhere a thread watches
+    (:func:`_watch_parent`); it exits at once if the parent is already gone.  Another process
+    (a fork server forked it): a thread watches that process (:func:`_watch_process`) — the
+    server itself lives as long as its workers, which hold its liveness pipe."""
+    if os.getppid() != parent_pid:
+        threading.Thread(target=_watch_process, args=(parent_pid,), daemon=True,
+                         name="momsafe-parent-watch").start()
+        return
     if not _die_with_parent():
         threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True,
                          name="momsafe-parent-watch").start()
@@ -170,6 +191,29 @@ def _watch_parent(parent_pid: int, every: float = 1.0) -> None:
             os._exit(1)
 
 
+def _watch_process(pid: int, every: float = 1.0) -> None:
+    """Exit this worker once process ``pid`` (not its parent) has ended: at once through a
+    process file descriptor (Linux >= 5.3, readable when the process ends, a zombie too), else
+    polled every ``every`` seconds."""
+    try:
+        fd = os.pidfd_open(pid)
+    except (AttributeError, OSError):
+        fd = None
+    if fd is not None:
+        import select
+
+        select.select([fd], [], [])
+        os._exit(1)
+    while True:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            os._exit(1)
+        except OSError:
+            pass                         # alive, another user's (cannot be signalled)
+        time.sleep(every)
+
+
 def _guarded(fn: Callable, args: tuple) -> Outcome:
     pin_numeric_threads()
     try:
@@ -184,7 +228,30 @@ def _guarded(fn: Callable, args: tuple) -> Outcome:
             filename = getattr(exc, "filename", None)
             where = f"{filename}: " if filename else ""
             return Outcome(False, error=f"{where}no space left on device", disk_full=True)
-        return Outcome(False, error=f"{type(exc).__name__}: {exc}")
+        return Outcome(False, error=shorten(f"{type(exc).__name__}: {exc}"))
+
+
+def cpu_count() -> int:
+    """The CPUs this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:                      # not Linux
+        return os.cpu_count() or 1
+
+
+def check_workers(workers: int) -> None:
+    """Refuse more local workers than :data:`MAX_WORKERS_PER_CPU` times the CPUs (``--workers
+    100000`` ran the machine out of memory), and warn above the CPU count."""
+    cpus = cpu_count()
+    cap = MAX_WORKERS_PER_CPU * cpus
+    if workers > cap:
+        raise ConfigError(f"--workers {workers:,} is more than {MAX_WORKERS_PER_CPU} x the "
+                          f"{cpus} CPUs of this machine ({cap}): each worker is a process with "
+                          f"its own memory; give at most {cap} (a Dask cluster for more: "
+                          "--executor dask --scheduler ADDR)")
+    if workers > cpus:
+        log.warning("--workers %d is more than the %d CPUs: the workers share them (no "
+                    "faster, more memory)", workers, cpus)
 
 
 class Executor:
@@ -192,11 +259,13 @@ class Executor:
 
     def __init__(self, kind: str = "local", workers: int = 1, scheduler: str | None = None):
         if kind not in EXECUTORS:
-            raise ConfigError(f"executor must be one of {', '.join(EXECUTORS)}, got {kind!r}")
+            raise ConfigError(f"executor must be one of {', '.join(EXECUTORS)}, got {quote(kind)}")
         if workers < 1:
             raise ConfigError(f"--workers must be >= 1, got {workers}")
         if scheduler and kind != "dask":
             raise ConfigError("--scheduler goes with --executor dask")
+        if not scheduler:   # processes on this machine (a cluster's workers are its own)
+            check_workers(workers)
         self.kind, self.workers, self.scheduler = kind, workers, scheduler
         self._pool: ProcessPoolExecutor | None = None
         self._client: Any = None

@@ -53,9 +53,10 @@ from pathlib import Path
 
 from momsafe_cli.atomic import guard_not_raw
 from momsafe_cli.criteria import ISO_TS_15066_BODY_MODEL, criterion_record
-from momsafe_cli.errors import ConfigError, InputError
+from momsafe_cli.errors import ConfigError, InputError, quote
 from momsafe_cli.maps.axes import AXES, MAX_AXES, axis_from_values
 from momsafe_cli.maps.grid import MapSpec
+from momsafe_cli.ranges import check_range
 from momsafe_cli.sim.config import CASES, DEFAULT_BODY_REGION, DEFAULT_DT, MAX_STEP_RATE
 from momsafe_cli.sim.scenario import SCENARIOS
 from momsafe_cli.stages.simulate import gains_with
@@ -211,13 +212,21 @@ def _number(value, path, where, *, positive=True, integer=False) -> float:
     if not ok:
         kind = "integer" if integer else "number"
         form = f"a positive {kind}" if positive else f"an {kind}" if integer else f"a {kind}"
-        raise _err(path, f"{where} must be {form}, got {value!r}")
+        raise _err(path, f"{where} must be {form}, got {quote(value)}")
     return int(value) if integer else float(value)
+
+
+def _in_range(name: str, value, path, where) -> float:
+    """A value of option ``name`` within the range a run takes (:mod:`momsafe_cli.ranges`)."""
+    try:
+        return check_range(name, value, where)
+    except InputError as exc:
+        raise _err(path, str(exc)) from None
 
 
 def _choice(value, choices, path, where) -> str:
     if value not in choices:
-        raise _err(path, f"{where} must be one of {', '.join(choices)}; got {value!r}")
+        raise _err(path, f"{where} must be one of {', '.join(choices)}; got {quote(value)}")
     return value
 
 
@@ -237,8 +246,11 @@ def _sweep_axis(value, path, where) -> tuple[float, ...]:
         num = _integer(num, path, f"{where}.num")
         if num < 2:
             raise _err(path, f"{where}.num must be >= 2, got {num}")
+        if num > MAX_SWEEP_POINTS:   # before the values are listed
+            raise _err(path, f"{where}.num = {num:,} is more than {MAX_SWEEP_POINTS:,} values")
         return tuple(start + (stop - start) * i / (num - 1) for i in range(num))
-    raise _err(path, f"{where} must be a list of numbers or {{start, stop, num}}, got {value!r}")
+    raise _err(path, f"{where} must be a list of numbers or {{start, stop, num}}, "
+                     f"got {quote(value)}")
 
 
 def _check_criteria(criteria: dict, path) -> None:
@@ -265,11 +277,34 @@ def _report_file(target, given: str, where: str, spec_path=None) -> Path:
         return _err(spec_path, message) if spec_path is not None else ConfigError(message)
 
     if not str(given).endswith(".pdf"):
-        raise err(f"{where} must be a path ending in .pdf, got {given!r}")
+        raise err(f"{where} must be a path ending in .pdf, got {quote(given)}")
     try:
         return guard_not_raw(target)
     except InputError:
-        raise err(f"{where} {given!r} is under data/raw (raw data is read-only)") from None
+        raise err(f"{where} {quote(given)} is under data/raw (raw data is read-only)") from None
+
+
+def _inside_project(root: Path, given: str, where: str, spec_path) -> Path:
+    """``root / given``, refused unless it lies inside the project ``root`` (after ``..`` and
+    symbolic links): a pipeline file, which may come from anyone, writes nowhere else.  A file
+    outside the project is named on the command line (``momsafe run --report FILE``)."""
+    target = root / given
+    if Path(given).is_absolute() or root.resolve() not in target.resolve().parents:
+        raise _err(spec_path, f"{where} {quote(given)} leads outside the project {root}: give "
+                              "a path inside it, or name a file elsewhere on the command line "
+                              "(momsafe run --report FILE)")
+    return target
+
+
+def _check_name(name, path) -> str:
+    """A pipeline's name, which names its output folder and report (``out/<name>/<name>.pdf``):
+    a non-empty string that is one plain file name, without a leading dot (``..`` would be the
+    folder above ``out/``, ``.x`` a hidden report), a separator or a control character."""
+    if (not isinstance(name, str) or not name.strip() or name.startswith(".")
+            or any(c in name for c in "/\\") or any(ord(c) < 32 or ord(c) == 127 for c in name)):
+        raise _err(path, "[pipeline] name must be a file name (not empty, no '/' or '\\', no "
+                         f"leading '.', no control character), got {quote(name)}")
+    return name
 
 
 def find_default_pipeline(start=None) -> Path:
@@ -394,9 +429,7 @@ def load_spec(path) -> PipelineSpec:
 
     pipe = _take(doc.get("pipeline", {}), {"name": "string", "description": "string"},
                  path, "pipeline")
-    name = pipe.get("name", path.stem)
-    if not isinstance(name, str) or not name.strip() or "/" in name:
-        raise _err(path, f"[pipeline] name must be a non-empty string without '/', got {name!r}")
+    name = _check_name(pipe.get("name", path.stem), path)
 
     data = _take(doc.get("data", {}), {"raw": "path", "subjects": "glob"}, path, "data")
     raw = data.get("raw", "data/raw")
@@ -440,7 +473,7 @@ def load_spec(path) -> PipelineSpec:
     else:
         region = crit.get("body_region", "upper_arm_elbow")
         if not isinstance(region, str):
-            raise _err(path, f"[criteria] body_region must be a string, got {region!r}")
+            raise _err(path, f"[criteria] body_region must be a string, got {quote(region)}")
         criteria["body_region"] = region
 
     _check_criteria(criteria, path)
@@ -452,7 +485,8 @@ def load_spec(path) -> PipelineSpec:
                 path, "simulate")
     scenario = _choice(sim.get("scenario", "paper-clamp"), tuple(SCENARIOS), path,
                        "[simulate] scenario")
-    tissue_scale = _number(sim.get("tissue_scale", 1.0), path, "[simulate] tissue_scale")
+    tissue_scale = _in_range("tissue_scale", sim.get("tissue_scale", 1.0), path,
+                             "[simulate] tissue_scale")
     cases = sim.get("cases", list(CASES))
     if not isinstance(cases, list) or not cases:
         raise _err(path, f"[simulate] cases must be a non-empty list from {', '.join(CASES)}")
@@ -461,7 +495,7 @@ def load_spec(path) -> PipelineSpec:
     tissue = _choice(sim.get("tissue", "fit"), _TISSUES, path, "[simulate] tissue")
     dt_s = _number(sim["dt_s"], path, "[simulate] dt_s") if "dt_s" in sim else None
     if model != "ode" and tissue == "fit":
-        raise _err(path, f"[fit] model = {model!r} cannot feed the simulation, which needs "
+        raise _err(path, f"[fit] model = {quote(model)} cannot feed the simulation, which needs "
                          "rate-form (ode) tissue parameters: use model = 'ode' or "
                          "[simulate] tissue = 'table1'")
 
@@ -479,6 +513,11 @@ def load_spec(path) -> PipelineSpec:
         if "velocity" in sweep else ()
     scale_axis = _sweep_axis(sweep["tissue_scale"], path, "[sweep] tissue_scale") \
         if "tissue_scale" in sweep else ()
+    for option, axis, key in (("l_index", l_axis, said.get("l_index")),
+                              ("velocity", v_axis, said.get("velocity")),
+                              ("tissue_scale", scale_axis, "tissue_scale")):
+        for v in axis:
+            _in_range(option, v, path, f"[sweep] {key}")
     gains = {}
     if "gains" in sweep:
         gain_names = {"Kp": "list or range", "Kd": "list or range", "K1": "list or range",
@@ -514,11 +553,12 @@ def load_spec(path) -> PipelineSpec:
     report_output = None
     if output is not None:
         if not isinstance(output, str):
-            raise _err(path, f"[report] output must be a path ending in .pdf, got {output!r}")
-        report_output = _report_file(root / output, output, "[report] output", path)
+            raise _err(path, f"[report] output must be a path ending in .pdf, got {quote(output)}")
+        report_output = _report_file(_inside_project(root, output, "[report] output", path),
+                                     output, "[report] output", path)
     enabled = rep.get("enabled", True)
     if not isinstance(enabled, bool):
-        raise _err(path, f"[report] enabled must be true or false, got {enabled!r}")
+        raise _err(path, f"[report] enabled must be true or false, got {quote(enabled)}")
 
     map_spec, map_chunk = _map_table(doc.get("map"), path, criteria, scenario, tissue_scale, dt_s)
 
