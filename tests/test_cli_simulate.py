@@ -173,8 +173,11 @@ def test_check_step_reports_convergence():
     assert res.exit_code == 0, res.output
     doc = json.loads(res.output)
     sh = doc["step_halving"]
-    assert sh["dt_s"] == 1e-4 and sh["tolerance"] == 0.01
+    assert sh["dt_s"] == 1e-4 and sh["tolerance"] == 0.02
     assert 0 <= sh["relative_change"] < 0.01
+    assert sh["converged"] is True and set(sh["figures"]) == {
+        "peak_contact_momentum_Ns", "peak_force_N", "final_force_N"}
+    assert all(f["converged"] for f in sh["figures"].values())
     again = abs(sh["peak_contact_momentum_half_dt_Ns"] - doc["peak_contact_momentum_Ns"])
     assert again / doc["peak_contact_momentum_Ns"] == pytest.approx(sh["relative_change"])
 
@@ -209,3 +212,25 @@ def test_unwritable_plot_leaves_no_run_file(tmp_path):
                "--plot", str(blocker / "p.png"))
     assert res.exit_code == 2 and "cannot write output" in res.output
     assert not run_file.exists()
+
+
+def test_a_given_step_that_cannot_resolve_the_contact_warns(tmp_path):
+    """`--dt` is kept but warned about; without it the rule's step resolves the contact."""
+    res = _run("simulate", "--scenario", "rigid-clamp", "--strategy", "safe-stop", "--dt",
+               "1e-4", "--duration", "11", "--json")
+    assert res.exit_code == 0
+    assert "cannot resolve the rigid contact" in res.output
+    doc = json.loads(res.output[res.output.index("{"):])
+    assert doc["dt_s"] == 1e-4
+    auto = _run("simulate", "--scenario", "rigid-clamp", "--strategy", "safe-stop",
+                "--duration", "11", "--json")
+    assert "cannot resolve" not in auto.output
+    assert json.loads(auto.output)["dt_s"] == 1.25e-5
+
+
+def test_check_step_text_names_every_figure():
+    res = _run("simulate", "--scenario", "rigid-clamp", "--strategy", "safe-stop",
+               "--duration", "12", "--check-step")
+    assert res.exit_code == 0, res.output
+    assert "step halving (dt = 1.25e-05 s vs dt/2): peak |L_c|" in res.output
+    assert "final force" in res.output and "contact settled" in res.output

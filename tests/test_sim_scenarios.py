@@ -88,9 +88,11 @@ def test_spring_and_rigid_stiffness():
                      tissue_scale=2.0).linear_law()[0] == pytest.approx(150e3)
 
 
-def test_rigid_contact_refuses_a_step_that_cannot_resolve_it():
+def test_rigid_contact_refuses_a_given_step_that_cannot_resolve_it():
     with pytest.raises(ParameterError, match=r"needs dt <= .* s"):
-        SimConfig(scenario=get_scenario("rigid-clamp"), tissue_scale=10.0)
+        SimConfig(scenario=get_scenario("rigid-clamp"), tissue_scale=10.0, auto_step=False)
+    # the default step is refined until it does (docs/model.md §5.2)
+    assert SimConfig(scenario=get_scenario("rigid-clamp"), tissue_scale=10.0).dt == 1e-4 / 32
 
 
 @pytest.mark.parametrize("name", ["rigid-clamp", "iso-clamp"])

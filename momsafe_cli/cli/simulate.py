@@ -43,6 +43,8 @@ def _outcome_line(s) -> str:
 
 
 def _text(summary, diag):
+    from momsafe_cli.sim.closed_loop import contact_end_text
+
     s = summary
     def f(v, fmt="{:.4g}"):
         return "n/a" if v is None else fmt.format(v)
@@ -58,7 +60,9 @@ def _text(summary, diag):
         f"({f(diag['free_motion_false_alarm_fraction'], '{:.0%}')} of L_index)",
         f"  contact: peak |L_c| {f(s['peak_contact_momentum_Ns'])} N*s (estimated "
         f"{f(s['peak_estimated_momentum_Ns'])} N*s)" + _engaged(s),
-        f"  force: peak {f(s['peak_force_N'])} N, final {f(s['final_force_N'])} N; final "
+        f"  force: peak {f(s['peak_force_N'])} N, final (last second) "
+        f"{f(s['final_force_N'])} N, range {f(s['final_force_range_N'][0])}–"
+        f"{f(s['final_force_range_N'][1])} N; contact {contact_end_text(s)}; final "
         f"position ({f(s['final_position_mm'][0], '{:.2f}')}, "
         f"{f(s['final_position_mm'][1], '{:.2f}')}) mm; steady "
         f"contact error "
@@ -70,9 +74,19 @@ def _text(summary, diag):
         lines.append(f"  safe stop at {diag['safe_stop_s']:.4f} s")
     sh = diag.get("step_halving")
     if sh is not None:
-        lines.append(f"  step halving (dt/2): peak |L_c| changes by "
-                     f"{f(sh['relative_change'], '{:.3%}')} (bound {sh['tolerance']:.0%})")
+        changes = ", ".join(
+            f"{_HALVING_LABELS[k]} {f(v['relative_change'], '{:.2%}')}"
+            + ("" if v["converged"] else " (NOT converged)") for k, v in sh["figures"].items())
+        lines.append(f"  step halving (dt = {sh['dt_s']:g} s vs dt/2): {changes}; "
+                     f"{'converged' if sh['converged'] else 'NOT converged'} "
+                     f"(< {sh['tolerance']:.0%}"
+                     + ("" if sh["same_outcome"] else
+                        f"; at dt/2 the outcome is {sh['half_dt_outcome']}") + ")")
     return "\n".join(lines)
+
+
+_HALVING_LABELS = {"peak_contact_momentum_Ns": "peak |L_c|", "peak_force_N": "peak force",
+                   "final_force_N": "final force"}
 
 
 def _engaged(summary) -> str:
@@ -130,8 +144,10 @@ def _list_scenarios(as_json: bool) -> None:
                    "L_index = 2E/v_c.")
 @click.option("--duration", type=float, default=20.0, show_default=True,
               help="Simulated time [s].")
-@click.option("--dt", type=float, default=1e-4, show_default=True,
-              help="Control and integration step [s].")
+@click.option("--dt", type=float, default=None,
+              help="Control and integration step [s] [default: 0.1 ms, halved until it "
+                   "resolves a stiff contact (docs/model.md §5.2); a given step is kept, "
+                   "with a warning if it cannot].")
 @click.option("--record-dt", type=float, default=1e-3, show_default=True,
               help="Spacing of the recorded signals [s].")
 @click.option("-o", "--out", "out", type=click.Path(dir_okay=False), default=None,
@@ -140,8 +156,8 @@ def _list_scenarios(as_json: bool) -> None:
               help="Also draw the run (tracking, momentum against L_index, force) to a "
                    ".png, .pdf or .svg file.")
 @click.option("--check-step", is_flag=True,
-              help="Also run at dt/2 and report the change of the peak contact momentum "
-                   "(numerical convergence, MODEL.md §6; bound 1 %).")
+              help="Also run at dt/2 and report the change of the peak momentum, the peak "
+                   "force and the final force (converged: < 2 %, docs/model.md §6).")
 @click.option("--encoder-resolution", type=float, default=0.0, metavar="RAD",
               help="Quantise the joint angles the controller reads [rad].")
 @click.option("--encoder-noise", type=float, default=0.0, metavar="RAD",

@@ -21,7 +21,8 @@ from momsafe_cli.wording import counted
 
 #: Every outcome of a run (``sim.closed_loop.OUTCOMES``) and a failed cell, in legend order.
 OUTCOME_COLOURS = {"escaped": "#1a9850", "moving": "#a6d96a", "pinned": "#fee08b",
-                   "clamped": "#fdae61", "diverged": "#d73027", "failed": "#404040"}
+                   "clamped": "#fdae61", "chattering": "#f46d43", "diverged": "#d73027",
+                   "failed": "#404040"}
 #: metric -> (title, colour-bar label, centre of the diverging map)
 METRICS = {"delivered_over_L_index": ("Delivered momentum / L_index",
                                       "peak |∫F dt| / L_index [-]", 1.0),

@@ -143,7 +143,7 @@ def _row(summary: dict) -> dict:
     f_peak, f_lim = summary["peak_force_N"], summary["force_limit_N"]
     px, py = summary["peak_contact_momentum_per_axis_Ns"]
     safe = bool(summary["criterion_met"] and summary["force_criterion_met"]
-                and summary["outcome"] not in ("diverged", "clamped", "pinned"))
+                and summary["outcome"] not in ("diverged", "clamped", "chattering", "pinned"))
     return {"outcome": summary["outcome"], "safe": safe,
             "delivered_over_L_index": None if peak is None else peak / li,
             "peak_contact_momentum_Ns": peak, "peak_contact_momentum_x_Ns": px,

@@ -19,7 +19,8 @@ import numpy as np
 from momsafe_cli.criteria import get_region
 from momsafe_cli.errors import ParameterError, SimulationError
 from momsafe_cli.jsonsafe import finite_or_none
-from momsafe_cli.sim.config import CASES, SimConfig
+from momsafe_cli.sim.config import CASES, MAX_RECORDED_SAMPLES, SimConfig
+from momsafe_cli.sim.contact_end import MAX_CLASSIFY_RECORD_DT, contact_end
 from momsafe_cli.sim.kernel import (
     DIVERGE_REASONS,
     N_S,
@@ -28,6 +29,8 @@ from momsafe_cli.sim.kernel import (
     S_INDEX,
     SIGNAL_COLS,
     SIGNALS,
+    X_INDEX,
+    X_STEP,
     run_closed_loop,
     run_steps,
 )
@@ -62,10 +65,22 @@ def announce_compile() -> None:
         print(COMPILE_NOTICE, file=sys.stderr, flush=True)
 
 
-def _run_arrays(config: SimConfig, record: bool = True, state: np.ndarray | None = None):
+def classify_stride(config: SimConfig) -> int:
+    """The recording stride the contact's end is classified from (docs/model.md §5.6): the
+    run's own, or its largest divisor that records at most every
+    :data:`~momsafe_cli.sim.contact_end.MAX_CLASSIFY_RECORD_DT` (the signals a run returns are
+    every ``config.stride``-th of these); the run's own where the finer record would exceed
+    :data:`~momsafe_cli.sim.config.MAX_RECORDED_SAMPLES` (the end then comes out
+    ``unresolved`` if that is too sparse)."""
+    own = config.stride
+    limit = max(1, int(MAX_CLASSIFY_RECORD_DT / config.dt * (1.0 + 1e-9)))
+    fine = max(d for d in range(1, min(own, limit) + 1) if own % d == 0)
+    return fine if config.n_steps // fine + 1 <= MAX_RECORDED_SAMPLES else own
+
+
+def _run_arrays(config: SimConfig, stride: int, state: np.ndarray | None = None):
     announce_compile()
     n = config.n_steps
-    stride = config.stride if record else n + 1
     rec = np.zeros((N_SIG, n // stride + 1))
     summ = np.full(N_S, np.nan)
     encoder_noise, torque_noise = config.nonideal.noise(n)
@@ -75,11 +90,29 @@ def _run_arrays(config: SimConfig, record: bool = True, state: np.ndarray | None
                                        config.dt, stride, rec, summ, encoder_noise,
                                        torque_noise)
     else:  # resumed from a snapshot: the kernel reads it, never writes it (no pause)
+        # the record cursor of a snapshot taken without recording: the next multiple of the
+        # stride (the cursor changes what is recorded, never the run)
+        state = state.copy()
+        first = -(-int(state[X_STEP]) // stride) * stride
+        state[X_INDEX["next_rec"]] = first
+        state[X_INDEX["row"]] = first // stride - 1
         status, step = run_steps(config.packed(), config.scenario.segment_array(), n,
                                  config.dt, stride, rec, summ, encoder_noise, torque_noise,
                                  n + 1, state)
+        # the unrecorded samples before it: taken before the first environment force, so
+        # the force is 0 there (the contact's end over a short run reads them)
+        rec[SIGNAL_COLS["t"][0], :first // stride] = np.arange(first // stride) * stride * config.dt
     wall = time.perf_counter() - t0
+    if status != OK:
+        rec = rec[:, : (int(step) - 1) // stride + 1]   # the samples recorded before
     return int(status), int(step), rec, summ, wall
+
+
+def _contact_end(rec: np.ndarray) -> dict:
+    """:func:`~momsafe_cli.sim.contact_end.contact_end` of a record (a resumed run does not
+    record the samples before its snapshot, at the first contact: its last second it does)."""
+    c, _w = SIGNAL_COLS["F_contact"]
+    return contact_end(rec[SIGNAL_COLS["t"][0]], np.hypot(rec[c], rec[c + 1]))
 
 
 #: Final contact force below which the human is no longer clamped [N] (MODEL.md §7).
@@ -94,11 +127,12 @@ REST_JOINT_SPEED = 0.05
 #: Outcomes of a run (docs/model.md §5.6; ``pinned``: at rest under ESCAPE_FORCE but still in
 #: contact and not withdrawn, as in a tissue that relaxed under the arm; ``moving``: under
 #: ESCAPE_FORCE, but the arm has not come to rest within the run: lengthen it).
-OUTCOMES = ("escaped", "pinned", "clamped", "diverged", "moving")
+OUTCOMES = ("escaped", "pinned", "clamped", "chattering", "diverged", "moving")
 
 
 def outcome(status: int, final_force: float | None, final_speed: float | None,
-            final_joint_speed: float | None, depth_fraction: float | None = None) -> str:
+            final_joint_speed: float | None, depth_fraction: float | None = None,
+            contact_end: str | None = None) -> str:
     """The outcome of a run (docs/model.md §5.6).
 
     Parameters
@@ -116,6 +150,11 @@ def outcome(status: int, final_force: float | None, final_speed: float | None,
         Final penetration past the undeformed surface over the commanded compression [-]
         (:func:`depth_fraction`; None where it is not known, as for a limb contact: then any
         force left means the contact goes on).
+    contact_end : str or None
+        How the contact ended over the last second
+        (:func:`~momsafe_cli.sim.contact_end.contact_end`): ``chattering`` makes the outcome
+        ``chattering`` (the contact breaks and re-makes to the end: neither a clamp at a
+        force nor a release).
 
     Returns
     -------
@@ -124,6 +163,8 @@ def outcome(status: int, final_force: float | None, final_speed: float | None,
     """
     if status != OK:
         return "diverged"
+    if contact_end == "chattering":
+        return "chattering"
     if final_force is not None and final_force >= ESCAPE_FORCE:
         return "clamped"
     if not (final_speed is not None and final_speed < REST_SPEED
@@ -186,7 +227,7 @@ def force_limit(config: SimConfig) -> float:
     return 2.0 * f_max if config.scenario.human == "free" else f_max
 
 
-def _summaries(config: SimConfig, summ: np.ndarray, status: int = OK):
+def _summaries(config: SimConfig, summ: np.ndarray, status: int, end: dict):
     def g(name):
         return finite_or_none(summ[S_INDEX[name]])
 
@@ -198,7 +239,7 @@ def _summaries(config: SimConfig, summ: np.ndarray, status: int = OK):
     depth = final_depth_mm(config, final_position)
     commanded = commanded_depth_mm(config)
     result = outcome(status, g("final_F"), g("final_speed"), g("final_joint_speed"),
-                     depth_fraction(depth, commanded))
+                     depth_fraction(depth, commanded), end["contact_end"])
     engaged = {"adjust": g("adjust_t"), "safe-stop": g("safe_stop_t"),
                "bounded": g("bounded_t")}.get(config.strategy)
     summary = {
@@ -212,7 +253,14 @@ def _summaries(config: SimConfig, summ: np.ndarray, status: int = OK):
         "peak_estimated_momentum_Ns": g("peak_Lhat_contact"),
         "adjust_engaged_s": g("adjust_t"),
         "peak_force_N": g("peak_F"),
-        "final_force_N": g("final_F"),
+        # the mean over the last second (docs/model.md §6); the last step's force is
+        # diagnostics.end_force_N
+        "final_force_N": finite_or_none(end["final_force_N"]),
+        "final_force_range_N": [finite_or_none(v) for v in end["final_force_range_N"]],
+        "contact_end": end["contact_end"],
+        "contact_share": finite_or_none(end["contact_share"]),
+        "chatter_frequency_Hz": finite_or_none(end["chatter_frequency_Hz"]),
+        "oscillation_frequency_Hz": finite_or_none(end["oscillation_frequency_Hz"]),
         "final_position_mm": final_position,
         "observer_rms_error_Ns": g("obs_rms"),
         "free_motion_peak_estimated_momentum_Ns": g("free_peak_Lhat"),
@@ -232,6 +280,7 @@ def _summaries(config: SimConfig, summ: np.ndarray, status: int = OK):
         "environment": config.scenario.environment,
         "tissue_scale": config.tissue_scale,
         "body_region": config.region,
+        "dt_s": config.dt,
     }
     assert tuple(summary) == SUMMARY_KEYS
     free_peak = g("free_peak_Lhat")
@@ -258,38 +307,97 @@ def _summaries(config: SimConfig, summ: np.ndarray, status: int = OK):
         "peak_momentum_bound_Ns": g("peak_bound"),
         "dt_s": config.dt,
         "steps": config.n_steps,
+        "end_force_N": g("final_F"),
+        "contact_end_window_s": end["window_s"],
+        "contact_end_record_dt_s": end["record_dt_s"],
+        "step_rule": config.step_rule(),
     }
     return summary, diagnostics
 
 
-#: Step-halving tolerance on the peak contact momentum (MODEL.md §6) [-].
-STEP_HALVING_TOLERANCE = 0.01
+#: A figure is converged when halving the step changes it by less than this [-]
+#: (docs/model.md §6).
+STEP_HALVING_TOLERANCE = 0.02
+#: The figures step halving compares, and the scale a change is relative to below which it is
+#: absolute [their unit]: a final force under the escape force is compared against it (a
+#: released contact's 0 against 1e-3 N is no 100 % change).
+HALVING_FIGURES = {"peak_contact_momentum_Ns": 0.0, "peak_force_N": 0.0,
+                   "final_force_N": ESCAPE_FORCE}
 
 
-def step_halving(config: SimConfig, peak_contact_momentum: float) -> dict:
-    """Numerical convergence (MODEL.md §6): rerun at dt/2 and compare the peak contact momentum.
+def relative_change(value, half, floor: float = 0.0) -> float | None:
+    """|half − value| / max(|value|, floor) [-]: 0 when both are 0, None when either is
+    unknown or the scale is 0 with a change."""
+    if value is None or half is None:
+        return None
+    scale = max(abs(value), floor)
+    if scale == 0.0:
+        return 0.0 if half == value else None
+    return abs(half - value) / scale
+
+
+def step_halving(config: SimConfig, summary: dict) -> dict:
+    """Numerical convergence (docs/model.md §6): rerun at dt/2 and compare the figures of
+    :data:`HALVING_FIGURES`.
 
     Parameters
     ----------
     config : SimConfig
-        The run that gave ``peak_contact_momentum``.
-    peak_contact_momentum : float
-        Its peak |L_c| [N*s].
+        The run that gave ``summary``.
+    summary : dict
+        Its summary (``peak_contact_momentum_Ns`` [N*s], ``peak_force_N``,
+        ``final_force_N`` [N], ``outcome``).
 
     Returns
     -------
     dict
-        ``dt_s`` [s], ``peak_contact_momentum_half_dt_Ns`` [N*s], ``relative_change`` [-]
-        (|peak(dt/2) − peak(dt)| / peak(dt); None without contact), ``tolerance`` [-].
+        ``dt_s`` [s]; ``figures``: per figure its value, the value at dt/2, the relative
+        change (:func:`relative_change`) and ``converged`` (a change < ``tolerance``);
+        ``converged`` overall (every figure converged and the same outcome at dt/2);
+        ``peak_contact_momentum_half_dt_Ns`` and ``relative_change`` (the peak momentum's,
+        as before), ``tolerance`` [-], ``half_dt_outcome``, ``half_dt_end_s``.
     """
     half = summary_of(config.replace(dt=config.dt / 2))
-    other = half["peak_contact_momentum_Ns"]
-    rel = None
-    if peak_contact_momentum and other is not None:
-        rel = abs(other - peak_contact_momentum) / peak_contact_momentum
-    return {"dt_s": config.dt, "peak_contact_momentum_half_dt_Ns": other,
-            "relative_change": rel, "tolerance": STEP_HALVING_TOLERANCE,
+    figures = {}
+    for name, floor in HALVING_FIGURES.items():
+        rel = relative_change(summary[name], half[name], floor)
+        figures[name] = {"value": summary[name], "half_dt": half[name], "relative_change": rel,
+                         "converged": rel is not None and rel < STEP_HALVING_TOLERANCE}
+    if summary["peak_contact_momentum_Ns"] is None and half["peak_contact_momentum_Ns"] is None:
+        for fig in figures.values():   # no contact at either step: nothing to converge
+            fig["converged"] = fig["value"] == fig["half_dt"]
+    same_outcome = half["outcome"] == summary["outcome"]
+    return {"dt_s": config.dt, "figures": figures,
+            "converged": same_outcome and all(f["converged"] for f in figures.values()),
+            "same_outcome": same_outcome,
+            "peak_contact_momentum_half_dt_Ns": half["peak_contact_momentum_Ns"],
+            "relative_change": figures["peak_contact_momentum_Ns"]["relative_change"],
+            "tolerance": STEP_HALVING_TOLERANCE,
             "half_dt_outcome": half["outcome"], "half_dt_end_s": half["end_s"]}
+
+
+def flagged(text: str, halving: dict | None, figure: str) -> str:
+    """``text`` (a figure as printed) as the docs' tables print it (docs/model.md §6): as is
+    when step halving left ``figure`` within the tolerance, else marked with the change, e.g.
+    ``"142.7 (unconverged: 22.5 % at dt/2)"``; as is without a check."""
+    if halving is None or halving["figures"][figure]["converged"]:
+        return text
+    rel = halving["figures"][figure]["relative_change"]
+    change = "no value" if rel is None else f"{100.0 * rel:.3g} %"
+    return f"{text} (unconverged: {change} at dt/2)"
+
+
+def contact_end_text(summary: dict) -> str:
+    """How the contact ended, in words: ``settled``, ``released``, ``chattering 44 Hz, 64 %
+    in contact``, ``unsettled, 57 Hz`` (docs/model.md §5.6)."""
+    end = summary["contact_end"]
+    if end == "chattering":
+        hz = summary["chatter_frequency_Hz"]
+        return (f"chattering {'' if hz is None else f'{hz:.0f} Hz, '}"
+                f"{100.0 * summary['contact_share']:.0f} % in contact")
+    if end == "unsettled" and summary["oscillation_frequency_Hz"] is not None:
+        return f"unsettled, {summary['oscillation_frequency_Hz']:.0f} Hz"
+    return end
 
 
 def _divergence_message(summary: dict, halving: dict | None) -> str:
@@ -330,18 +438,19 @@ def simulate(config: SimConfig | None = None, *, raise_on_failure: bool = False,
     config = config or SimConfig()
     if overrides:
         config = config.replace(**overrides)
-    status, step, rec, summ, wall = _run_arrays(config, record=True)
+    fine = classify_stride(config)
+    status, _step, rec, summ, wall = _run_arrays(config, fine)
     success = status == OK
-    summary, diagnostics = _summaries(config, summ, status)
+    summary, diagnostics = _summaries(config, summ, status, _contact_end(rec))
+    if config.stride != fine:   # the run's own spacing
+        rec = np.ascontiguousarray(rec[:, ::config.stride // fine])
     diagnostics["wall_time_s"] = wall
     if check_step:
-        diagnostics["step_halving"] = step_halving(config, summary["peak_contact_momentum_Ns"])
+        diagnostics["step_halving"] = step_halving(config, summary)
     message = "ok" if success else _divergence_message(summary,
                                                        diagnostics.get("step_halving"))
     if not success and raise_on_failure:
         raise SimulationError(message)
-    if not success:
-        rec = rec[:, : (step - 1) // config.stride + 1]   # the samples recorded before
     signals = {}
     units = {}
     for name, _w, unit, _d in SIGNALS:
@@ -355,12 +464,12 @@ def simulate(config: SimConfig | None = None, *, raise_on_failure: bool = False,
 
 
 def summary_of(config: SimConfig, state: np.ndarray | None = None) -> dict:
-    """One run's JSON summary plus ``"diagnostics"``, ``"success"`` and ``"message"`` (no
-    signals recorded), from the start or resumed from ``state``, a kernel snapshot of this
-    run taken with no signals recorded (:func:`~momsafe_cli.sim.kernel.run_steps`; the same
-    result bitwise)."""
-    status, _step, _rec, summ, _wall = _run_arrays(config, record=False, state=state)
-    summary, diagnostics = _summaries(config, summ, status)
+    """One run's JSON summary plus ``"diagnostics"``, ``"success"`` and ``"message"`` (the
+    signals are recorded only to classify the contact's end, and not returned), from the
+    start or resumed from ``state``, a kernel snapshot of this run taken with no signals
+    recorded (:func:`~momsafe_cli.sim.kernel.run_steps`; the same result bitwise)."""
+    status, _step, rec, summ, _wall = _run_arrays(config, classify_stride(config), state=state)
+    summary, diagnostics = _summaries(config, summ, status, _contact_end(rec))
     out = dict(summary)
     out["diagnostics"] = diagnostics
     out["success"] = status == OK

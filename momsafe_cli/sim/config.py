@@ -27,7 +27,12 @@ from momsafe_cli.sim.environment import (
     linear_damping,
 )
 from momsafe_cli.sim.kernel import OBSERVER_CODES, P_NAMES, STRATEGY_CODES
-from momsafe_cli.sim.scenario import ScenarioConfig, paper_clamp
+from momsafe_cli.sim.scenario import (
+    ScenarioConfig,
+    _elbow_up_links,
+    _segment_distance,
+    paper_clamp,
+)
 from momsafe_cli.tissue.model import (
     DEFAULT_EXPONENTS,
     PARAM_NAMES,
@@ -55,6 +60,10 @@ CASES = {
 
 #: Default integration / control step [s] (the paper's 0.1 ms).
 DEFAULT_DT = 1e-4
+#: Control steps per period 2π/ω of the contact oscillation the automatic step resolves [-]
+#: (docs/model.md §5.2: measured, ``rigid-clamp`` under ``safe-stop`` needs ≥ 600 for its
+#: peak momentum, peak force and final force to move < 2 % when the step is halved).
+CONTACT_STEPS_PER_PERIOD = 600
 #: Default spacing of the recorded signals [s].
 DEFAULT_RECORD_DT = 1e-3
 #: Stability bound on dt * max(g_c, K_d, K2, sqrt(K_p), sqrt(K1)) [-].
@@ -160,6 +169,93 @@ class NonIdeal:
                    seed=int(d.get("seed", 0)))
 
 
+def contact_step(stiffness: float, mass: float = REFERENCE_MASS, base: float = DEFAULT_DT,
+                 steps_per_period: float = CONTACT_STEPS_PER_PERIOD) -> float:
+    """The step that resolves a contact: the largest base / 2^j (j = 0, 1, ...) with
+    dt <= T / N, T = 2π / ω the period of the contact oscillation, ω = √(k / m)
+    (docs/model.md §5.2).
+
+    Halving ``base`` keeps the step a power-of-two refinement of the paper's 0.1 ms, so a
+    recording spacing that is a multiple of ``base`` stays a multiple of the step.  The step is
+    non-increasing in ``stiffness`` and non-decreasing in ``mass``.
+
+    Parameters
+    ----------
+    stiffness : float
+        Contact stiffness k [N/m], >= 0 (0: no contact to resolve, the step is ``base``).
+    mass : float
+        Effective mass m of the arm against the contact [kg], > 0.
+    base : float
+        The largest step [s], > 0.
+    steps_per_period : float
+        Steps N per period of the contact oscillation [-], > 0.
+
+    Returns
+    -------
+    float
+        The step [s].
+    """
+    if not (math.isfinite(stiffness) and stiffness >= 0 and mass > 0 and base > 0
+            and steps_per_period > 0):
+        raise ParameterError(f"contact_step needs a finite k >= 0, m > 0, base > 0, N > 0; "
+                             f"got k = {stiffness!r} N/m, m = {mass!r} kg, base = {base!r} s, "
+                             f"N = {steps_per_period!r}")
+    if stiffness == 0.0:
+        return base
+    bound = contact_step_bound(stiffness, mass, steps_per_period)
+    halvings = max(0, math.ceil(math.log2(base / bound) - 1e-9))
+    return base / 2.0 ** halvings
+
+
+def contact_step_bound(stiffness: float, mass: float = REFERENCE_MASS,
+                       steps_per_period: float = CONTACT_STEPS_PER_PERIOD) -> float:
+    """The largest step that resolves a contact, 2π / (N √(k / m)) [s] (:func:`contact_step`;
+    k [N/m] > 0, m [kg] > 0, N [-] > 0)."""
+    return 2.0 * math.pi / (steps_per_period * math.sqrt(stiffness / mass))
+
+
+def tissue_tangent_stiffness(tissue: TissueParams, exponents, depth_mm: float,
+                             scale: float = 1.0) -> float:
+    """Instantaneous stiffness of the rate-form tissue at a compression [N/m]: the elastic
+    branch's dF1/dδ = (n1 + 1) γ1 δ^n1 plus the Maxwell springs k2 = γ2 δ^n2, k3 = γ3 δ^n3
+    (a fast oscillation sees them as springs; docs/model.md §1).
+
+    Parameters
+    ----------
+    tissue : TissueParams
+        γ1, γ2, γ3 [N/mm^(n+1)] (c2, c3 unused).
+    exponents : (float, float, float)
+        n1, n2, n3 [-].
+    depth_mm : float
+        Compression δ [mm], >= 0.
+    scale : float
+        ``tissue_scale``: multiplies γ1, γ2, γ3 [-].
+    """
+    n1, n2, n3 = exponents
+    d = max(float(depth_mm), 0.0)
+    k_n_mm = ((n1 + 1.0) * tissue.gamma1 * d ** n1 + tissue.gamma2 * d ** n2
+              + tissue.gamma3 * d ** n3)
+    return 1000.0 * scale * k_n_mm
+
+
+def commanded_compression_mm(scenario: ScenarioConfig, l1: float = TABLE_II.l1,
+                              l2: float = TABLE_II.l2) -> float:
+    """How deep the path commands the arm into the environment [mm], >= 0: the penetration of
+    the path's last point past the plane along its normal; for a limb, of the deeper link of
+    the arm (link lengths l1, l2 [m], elbow up) with its end effector there (30 mm in
+    ``link-clamp``)."""
+    if not scenario.segments:
+        return 0.0
+    ex, ey = scenario.segments[-1].end
+    if scenario.geometry != "plane":
+        elbow, tip = _elbow_up_links(ex, ey, l1, l2)
+        gap = min(_segment_distance((0.0, 0.0), elbow, scenario.limb_center),
+                  _segment_distance(elbow, tip, scenario.limb_center))
+        return max(0.0, 1000.0 * (scenario.limb_radius - gap))
+    return max(0.0, 1000.0 * ((ex - scenario.surface_x) * scenario.normal[0]
+                              + (ey - scenario.surface_y) * scenario.normal[1]))
+
+
 #: Largest run: control steps (~5 s of compute) and recorded samples (~0.4 GB of signals).
 MAX_STEPS = 50_000_000
 MAX_RECORDED_SAMPLES = 2_000_000
@@ -190,7 +286,7 @@ class SimConfig:
     l_index : (float, float)
         Momentum limit per axis L_index [N*s], > 0.
     dt : float
-        Control and integration step [s].
+        Control and integration step [s]; with ``auto_step`` the largest one (see there).
     record_dt : float
         Spacing of recorded samples [s] (rounded to a multiple of dt).
     criteria : dict or None
@@ -211,6 +307,11 @@ class SimConfig:
         Residual observer and contact monitor parameters.
     bounded : BoundedParams
         Parameters of the ``bounded`` strategy.
+    auto_step : bool
+        Refine ``dt`` by halving until it resolves the contact (:func:`contact_step` of
+        :meth:`contact_stiffness`, docs/model.md §5.2): on by default; off for a step the
+        user chose, which is kept (:attr:`step_warning` says when it cannot resolve the
+        contact).
     """
 
     scenario: ScenarioConfig = field(default_factory=paper_clamp)
@@ -231,6 +332,7 @@ class SimConfig:
     observer: str | None = None
     residual: ResidualParams = RESIDUAL_DEFAULTS
     bounded: BoundedParams = BOUNDED_DEFAULTS
+    auto_step: bool = True
 
     def __post_init__(self):
         if not (isinstance(self.tissue_scale, (int, float)) and math.isfinite(self.tissue_scale)
@@ -238,15 +340,6 @@ class SimConfig:
             raise ParameterError(f"tissue_scale must be a finite number > 0, got "
                                  f"{self.tissue_scale!r}")
         get_region(self.region)  # an unknown region lists the valid ones
-        if self.scenario.environment != "tissue":
-            k, _c = self.linear_law()
-            rate = self.dt * math.sqrt(k / REFERENCE_MASS)
-            if rate > MAX_CONTACT_STEP_RATE:
-                raise ParameterError(
-                    f"the {self.scenario.environment} contact (k = {k:.4g} N/m) needs "
-                    f"dt <= {MAX_CONTACT_STEP_RATE / math.sqrt(k / REFERENCE_MASS):.3g} s to be "
-                    f"resolved (dt * sqrt(k / {REFERENCE_MASS:g} kg) <= "
-                    f"{MAX_CONTACT_STEP_RATE:g}); got dt = {self.dt:g} s")
         if self.strategy not in STRATEGIES:
             raise ParameterError(f"unknown strategy {self.strategy!r}; valid: "
                                  f"{', '.join(STRATEGIES)}")
@@ -269,6 +362,19 @@ class SimConfig:
             raise ParameterError(
                 f"step dt = {self.dt:g} s is too large for stability: the fastest loop rate is "
                 f"{rate:g} 1/s, use dt <= {MAX_STEP_RATE / rate:g} s")
+        object.__setattr__(self, "auto_step", bool(self.auto_step))
+        if self.auto_step:   # a stable step, refined until it resolves the contact
+            object.__setattr__(self, "dt", contact_step(self.contact_stiffness(),
+                                                        base=float(self.dt)))
+        if self.scenario.environment != "tissue":
+            k, _c = self.linear_law()
+            rate = self.dt * math.sqrt(k / REFERENCE_MASS)
+            if rate > MAX_CONTACT_STEP_RATE:
+                raise ParameterError(
+                    f"the {self.scenario.environment} contact (k = {k:.4g} N/m) needs "
+                    f"dt <= {MAX_CONTACT_STEP_RATE / math.sqrt(k / REFERENCE_MASS):.3g} s to be "
+                    f"resolved (dt * sqrt(k / {REFERENCE_MASS:g} kg) <= "
+                    f"{MAX_CONTACT_STEP_RATE:g}); got dt = {self.dt:g} s")
         if self.dt > self.scenario.duration:
             raise ParameterError("dt is longer than the run duration")
         if self.n_steps > MAX_STEPS:
@@ -305,6 +411,44 @@ class SimConfig:
         k = get_region(self.region).k * 1000.0 * self.tissue_scale
         return k, linear_damping(k, SPRING_DAMPING_RATIO)
 
+    def contact_stiffness(self) -> float:
+        """Stiffness of the run's contact [N/m] for the step rule (docs/model.md §5.2): k of a
+        spring or rigid environment, the tissue's tangent stiffness at the commanded
+        compression (:func:`tissue_tangent_stiffness`, :func:`commanded_compression_mm`)."""
+        if self.scenario.environment != "tissue":
+            return self.linear_law()[0]
+        return tissue_tangent_stiffness(self.tissue, self.exponents,
+                                        commanded_compression_mm(self.scenario, self.arm.l1,
+                                                                 self.arm.l2),
+                                        self.tissue_scale)
+
+    def step_rule(self) -> dict:
+        """The step rule of this run (JSON-ready): the contact's stiffness [N/m], mass [kg],
+        frequency [Hz], the largest step that resolves it [s], whether dt does, and whether dt
+        was chosen by the rule."""
+        k = self.contact_stiffness()
+        bound = contact_step_bound(k) if k > 0 else None
+        return {"auto_step": self.auto_step, "contact_stiffness_N_m": k,
+                "contact_mass_kg": REFERENCE_MASS,
+                "contact_frequency_Hz": math.sqrt(k / REFERENCE_MASS) / (2.0 * math.pi),
+                "steps_per_period": CONTACT_STEPS_PER_PERIOD, "largest_resolving_dt_s": bound,
+                "resolves_contact": bound is None or self.dt <= bound * (1.0 + 1e-9)}
+
+    @property
+    def step_warning(self) -> str | None:
+        """Why the step cannot resolve the contact (a step the user chose: ``auto_step``
+        off), else None."""
+        rule = self.step_rule()
+        if rule["resolves_contact"]:
+            return None
+        return (f"dt = {self.dt:g} s cannot resolve the {self.scenario.environment} contact "
+                f"(k = {rule['contact_stiffness_N_m']:.4g} N/m, "
+                f"{rule['contact_frequency_Hz']:.3g} Hz against {REFERENCE_MASS:g} kg): its "
+                f"figures may not converge; the rule's step is "
+                f"{contact_step(rule['contact_stiffness_N_m']):g} s "
+                f"(<= {rule['largest_resolving_dt_s']:.3g} s, "
+                f"{CONTACT_STEPS_PER_PERIOD} steps per period; docs/model.md §5.2)")
+
     @property
     def human_mass(self) -> float:
         """Effective mass m_H of the body region [kg] (a free human's inertia)."""
@@ -332,7 +476,8 @@ class SimConfig:
                 "record_dt_s": self.record_dt, "criteria": self.criteria,
                 "tissue_scale": self.tissue_scale, "body_region": self.region,
                 "nonideal": self.nonideal.to_dict(), "observer": self.observer_name,
-                "residual": self.residual.to_dict(), "bounded": self.bounded.to_dict()}
+                "residual": self.residual.to_dict(), "bounded": self.bounded.to_dict(),
+                "auto_step": self.auto_step, "step_rule": self.step_rule()}
 
     @classmethod
     def from_dict(cls, d: dict) -> SimConfig:
@@ -350,7 +495,9 @@ class SimConfig:
                    observer=(None if d.get("observer", DEFAULT_OBSERVER.get(d["strategy"]))
                              == DEFAULT_OBSERVER.get(d["strategy"]) else d["observer"]),
                    residual=ResidualParams.from_dict(d.get("residual")),
-                   bounded=BoundedParams.from_dict(d.get("bounded")))
+                   bounded=BoundedParams.from_dict(d.get("bounded")),
+                   # files before the rule recorded the step they ran at: keep it
+                   auto_step=d.get("auto_step", False))
 
     def packed(self) -> np.ndarray:
         """The packed parameter vector of the compiled core, in ``kernel.P_NAMES`` order."""

@@ -20,12 +20,15 @@ RUN_FORMAT = "momsafe-run/1"
 SUMMARY_KEYS = ("scenario", "strategy", "compensator", "L_index_Ns",
                 "free_motion_rms_error_mm", "free_motion_max_error_mm",
                 "peak_contact_momentum_Ns", "peak_estimated_momentum_Ns", "adjust_engaged_s",
-                "peak_force_N", "final_force_N", "final_position_mm", "observer_rms_error_Ns",
+                "peak_force_N", "final_force_N", "final_force_range_N", "contact_end",
+                "contact_share", "chatter_frequency_Hz", "oscillation_frequency_Hz",
+                "final_position_mm",
+                "observer_rms_error_Ns",
                 "free_motion_peak_estimated_momentum_Ns", "steady_contact_error_mm",
                 "outcome", "outcome_reason", "end_s", "first_contact_s", "engaged_s",
                 "peak_contact_momentum_per_axis_Ns", "criterion_met", "force_limit_N",
                 "force_criterion_met", "max_retreat_mm", "environment", "tissue_scale",
-                "body_region")
+                "body_region", "dt_s")
 
 
 @dataclass

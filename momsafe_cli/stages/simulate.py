@@ -128,7 +128,8 @@ def sim_config(*, criterion: dict, tissue=None, case: str | None = None,
         Contact velocity v_c [m/s] (the approach speed); default the criterion's.
     duration, dt, record_dt : float, optional
         Simulated time, control step and recording spacing [s] (defaults: the scenario's and
-        :class:`SimConfig`'s).
+        :class:`SimConfig`'s; without ``dt`` the step is the one that resolves the contact,
+        docs/model.md §5.2, a given ``dt`` is kept).
     point : dict, optional
         A sweep point: ``v_c_m_s`` [m/s], ``l_index_Ns`` [N*s], ``tissue_scale`` [-], tissue
         parameters by name, gains by pipeline name, ``mc``/``mc_seed`` (a Monte Carlo draw
@@ -160,6 +161,7 @@ def sim_config(*, criterion: dict, tissue=None, case: str | None = None,
         scenario_kw["duration"] = duration
     steps: dict[str, Any] = {k: v for k, v in (("dt", dt), ("record_dt", record_dt))
                              if v is not None}
+    steps["auto_step"] = dt is None
     base = SimConfig(scenario=get_scenario(scenario, **scenario_kw), tissue=params,
                      tissue_source=source, strategy=strategy, compensator=compensator,
                      l_index=tuple(float(x) for x in l_index), gains=gains_with(point),
@@ -185,6 +187,8 @@ def simulate(config: SimConfig, *, check_step: bool = False, out=None,
         Run file and summary JSON to write.
     """
     started = time.perf_counter()
+    if config.step_warning:
+        log.warning("%s", config.step_warning)
     res = run_closed_loop(config, check_step=check_step)
     s = res.summary
     log.info("ran %s, strategy %s, compensator %s, tissue %s, L_index %s N*s, %.4g s at "
