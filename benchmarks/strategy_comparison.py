@@ -26,6 +26,7 @@ from matplotlib.backends.backend_pdf import PdfPages
 from momsafe_cli.atomic import atomic_path
 from momsafe_cli.report.figures import LEFT, RIGHT, caption, footer, page, style, table
 from momsafe_cli.sim import SimConfig, case_config, get_scenario, simulate
+from momsafe_cli.sim.closed_loop import contact_end_text, flagged
 from momsafe_cli.sim.config import NonIdeal
 
 #: The brief's non-idealities (docs/strategies.md).
@@ -47,15 +48,16 @@ ENVIRONMENTS = (
                        "oblique-clamp", "free-bump"))
 CASES = ("adjust", "safe-stop", "none", "bounded")
 #: Table rows per PDF page.
-ROWS_PER_PAGE = 34
+ROWS_PER_PAGE = 26
 #: Final contact force below which a run counts as released [N] (the escape rule).
 RELEASED = 0.5
 
 
 def run_case(scenario: str, scale: float, nonideal, case: str, velocity: float):
+    """One run at the step rule's step, checked by step halving (docs/model.md §5.2, §6)."""
     cfg = SimConfig(scenario=get_scenario(scenario, approach_speed=velocity),
                     tissue_scale=scale, nonideal=nonideal or NonIdeal())
-    return simulate(case_config(case, cfg))
+    return simulate(case_config(case, cfg), check_step=True)
 
 
 def row(label: str, case: str, res) -> dict:
@@ -73,21 +75,27 @@ def row(label: str, case: str, res) -> dict:
             "outcome": s["outcome"] + (f" {s['end_s']:.2f} s" if s["outcome"] == "diverged"
                                        else ""),
             "retreat_mm": s["max_retreat_mm"], "escape_s": escape,
-            "engaged_s": s["engaged_s"], "criterion_met": s["criterion_met"]}
+            "engaged_s": s["engaged_s"], "criterion_met": s["criterion_met"],
+            "end": contact_end_text(s), "dt_s": res.diagnostics["dt_s"],
+            "halving": res.diagnostics["step_halving"]}
 
 
 def _fmt(v, spec):
     return "-" if v is None else format(v, spec)
 
 
-HEADER = ("environment", "strategy", "L/L_index", "F/F_max", "outcome", "retreat mm",
-          "escape s", "acted s")
+HEADER = ("environment", "strategy", "L/L_index", "F/F_max", "outcome", "contact end",
+          "retreat mm", "escape s", "acted s")
 
 
 def cells(r: dict) -> list:
-    return [r["environment"], r["strategy"], _fmt(r["momentum_ratio"], ".3f"),
-            _fmt(r["force_ratio"], ".2f"), r["outcome"], _fmt(r["retreat_mm"], ".1f"),
-            _fmt(r["escape_s"], ".2f"), _fmt(r["engaged_s"], ".3f")]
+    """A row's cells; a figure that moved by 2 % or more under step halving is marked."""
+    sh = r["halving"]
+    return [r["environment"], r["strategy"],
+            flagged(_fmt(r["momentum_ratio"], ".3f"), sh, "peak_contact_momentum_Ns"),
+            flagged(_fmt(r["force_ratio"], ".2f"), sh, "peak_force_N"), r["outcome"],
+            r["end"], _fmt(r["retreat_mm"], ".1f"), _fmt(r["escape_s"], ".2f"),
+            _fmt(r["engaged_s"], ".3f")]
 
 
 def text_table(rows) -> str:
@@ -165,12 +173,13 @@ def table_pages(rows, velocity):
         fig = page(f"Strategy comparison ({n + 1}/{len(chunks)})", "strategy comparison")
         colours = [["#ece2f0" if r["strategy"] == "bounded" else None] * len(HEADER)
                    for r in chunk]
-        height = 0.0205 * (len(chunk) + 1)
-        table(fig, [LEFT, 0.92 - height, RIGHT - LEFT, height], HEADER,
-              [cells(r) for r in chunk], col_widths=[2.6, 1.3, 1.1, 1.0, 1.9, 1.1, 1.0, 1.0],
-              fontsize=6.5, colours=colours)
+        height = table(fig, LEFT, 0.92, RIGHT - LEFT, HEADER, [cells(r) for r in chunk],
+                       col_widths=[2.4, 1.1, 1.9, 1.7, 1.3, 2.0, 0.9, 0.8, 0.8],
+                       fontsize=6.5, colours=colours)
         caption(fig, 0.90 - height,
-                f"Approach at {velocity:g} m/s, L_index = 10 N·s, dt = 0.1 ms.  L/L_index: the "
+                f"Approach at {velocity:g} m/s, L_index = 10 N·s, the step rule's dt (0.1 ms; "
+                "ISO spring 50 µs, rigid 12.5 µs).  A figure that changes by 2 % or more when "
+                "the step is halved is marked unconverged with the change.  L/L_index: the "
                 "peak delivered momentum |∫F_contact dt|; F/F_max: the peak contact force "
                 "over the region's limit (2 F_max for the free limb); retreat: the largest "
                 "displacement behind the position of first contact, against the contact "

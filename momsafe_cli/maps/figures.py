@@ -207,8 +207,8 @@ def metric_page(spec: MapSpec, frame: pd.DataFrame, strategy: str, metric: str,
 
 
 def outcome_page(spec: MapSpec, frame: pd.DataFrame, strategy: str, **page) -> Figure:
-    """The outcome of every cell as categories (escaped, moving, pinned, clamped, diverged,
-    failed)."""
+    """The outcome of every cell as categories (escaped, moving, pinned, clamped, chattering,
+    diverged, failed)."""
     part = frame[frame["strategy"] == strategy]
     names = list(OUTCOME_COLOURS)
     codes = part["outcome"].map({n: i for i, n in enumerate(names)}).to_numpy(float) \

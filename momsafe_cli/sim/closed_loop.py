@@ -572,8 +572,12 @@ def sweep(l_index, v_c, tissue_params, base: SimConfig | None = None,
                 continue
             if k == "final_position_mm":
                 d["final_x_mm"], d["final_y_mm"] = v
+            elif k == "final_force_range_N":
+                d["final_force_min_N"], d["final_force_max_N"] = v
             else:
                 d[k] = v
-        d.update({f"diag_{k}": v for k, v in r["diagnostics"].items()})
+        # one column per scalar (the step rule and the contact's window are in the run files)
+        d.update({f"diag_{k}": v for k, v in r["diagnostics"].items()
+                  if not isinstance(v, (dict, list))})
         flat.append(d)
     return pd.DataFrame(flat)
