@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from momsafe_cli.sim import case_config, get_scenario, simulate
-from momsafe_cli.sim.config import SimConfig
+from momsafe_cli.sim.config import NonIdeal, SimConfig
 from momsafe_cli.sim.contact_end import (
     SETTLED_BAND_FRACTION,
     contact_end,
@@ -147,3 +147,16 @@ def test_the_fine_record_behind_a_coarse_one_classifies_the_same():
     assert coarse.t[1] - coarse.t[0] == pytest.approx(1e-2)
     for k in ("contact_end", "contact_share", "chatter_frequency_Hz", "final_force_N"):
         assert coarse.summary[k] == fine.summary[k]
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_a_safe_stop_against_the_iso_spring_with_imperfections_chatters(seed):
+    """`iso-clamp --strategy safe-stop` with the comparison's non-idealities, at the rule's
+    step: the contact breaks and re-makes at ~41 Hz to the end (in contact ~63 % of the last
+    second): outcome chattering, not clamped."""
+    ni = NonIdeal(encoder_resolution=1e-5, torque_noise=0.05, model_error=0.1, delay=1,
+                  seed=seed)
+    s = simulate(case_config("safe-stop", SimConfig(scenario=get_scenario("iso-clamp"),
+                                                    nonideal=ni))).summary
+    assert s["outcome"] == "chattering" and s["contact_end"] == "chattering"
+    assert 35.0 < s["chatter_frequency_Hz"] < 47.0 and 0.5 < s["contact_share"] < 0.75
