@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from momsafe_cli import layout
-from momsafe_cli.errors import InputError, StageMissingError
+from momsafe_cli.errors import InputError, MomsafeError, StageMissingError
 from momsafe_cli.layout import (
     CRITERIA_NAME,
     FIT_NAME,
@@ -37,7 +37,13 @@ from momsafe_cli.layout import (
     sim_path,
     store_path,
 )
-from momsafe_cli.sim.config import CASES, DEFAULT_BODY_REGION, DEFAULT_OBSERVER, SimConfig
+from momsafe_cli.sim.config import (
+    CASES,
+    DEFAULT_BODY_REGION,
+    DEFAULT_DT,
+    DEFAULT_OBSERVER,
+    SimConfig,
+)
 from momsafe_cli.sim.scenario import get_scenario
 
 #: The case every subject must have: the controller under test.
@@ -355,6 +361,15 @@ def _default_config(scenario: str) -> dict:
     return SimConfig(scenario=get_scenario(scenario)).to_dict()
 
 
+def _rule_step(sim: dict) -> float | None:
+    """The step ``momsafe simulate`` chooses without ``--dt`` for configuration ``sim``
+    (docs/model.md §5.2); None where the configuration cannot be read back."""
+    try:
+        return SimConfig.from_dict({**sim, "dt_s": DEFAULT_DT, "auto_step": True}).dt
+    except (KeyError, TypeError, ValueError, MomsafeError):
+        return None
+
+
 def simulate_flags(sim: dict | None, crit: dict) -> str:
     """The ``momsafe simulate`` options, besides the tissue, strategy and output, that repeat a
     run of configuration ``sim`` (a run file's ``config``; None: only the criterion's).
@@ -393,8 +408,14 @@ def simulate_flags(sim: dict | None, crit: dict) -> str:
             out.append(f"--body-region {region}")     # the environment's, not the criterion's
     if sc.get("duration_s") not in (None, ds["duration_s"]):
         out.append(f"--duration {sc['duration_s']:g}")
-    for key, flag in (("dt_s", "--dt"), ("record_dt_s", "--record-dt"),
-                      ("tissue_scale", "--tissue-scale")):
+    # the step: said when the user chose it, else when the rule without --dt gives another
+    # (docs/model.md §5.2; a configuration too partial to rebuild: against the default's)
+    rule = _rule_step(sim) if sim.get("auto_step") else None
+    if sim.get("dt_s") is not None and (
+            sim.get("auto_step") is False
+            or sim["dt_s"] != (default["dt_s"] if rule is None else rule)):
+        out.append(f"--dt {sim['dt_s']:g}")
+    for key, flag in (("record_dt_s", "--record-dt"), ("tissue_scale", "--tissue-scale")):
         if sim.get(key) not in (None, default[key]):
             out.append(f"{flag} {sim[key]:g}")
     if sim.get("observer") not in (None, DEFAULT_OBSERVER[sim.get("strategy") or "adjust"]):
