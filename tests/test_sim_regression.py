@@ -38,14 +38,19 @@ def _nan(values):
 def test_the_2r_runs_as_before(key):
     scenario, case, setting = key.split("|")
     ref = REFERENCE["runs"][key]
-    cfg = case_config(case, SimConfig(scenario=get_scenario(scenario),
+    # at the step the values were recorded at (0.1 ms): the step rule for stiff contacts
+    # (docs/model.md §5.2) would choose a finer one for the rigid and ISO scenarios
+    cfg = case_config(case, SimConfig(scenario=get_scenario(scenario), auto_step=False,
                                       record_dt=REFERENCE["record_dt_s"]), **SETTINGS[setting])
-    status, step, rec, summ, _wall = _run_arrays(cfg)
+    status, step, rec, summ, _wall = _run_arrays(cfg, cfg.stride)
     assert [status, step] == ref["status"]
     want = _nan(ref["summary"])
     assert np.array_equal(np.isnan(summ), np.isnan(want))
     np.testing.assert_allclose(summ, want, rtol=1e-12, atol=0.0, equal_nan=True)
-    n = rec.shape[1]
+    n = cfg.n_steps // cfg.stride + 1
+    # a diverged run's record ends at its last sample; the recorded values had the unwritten
+    # samples after it as zeros
+    rec = np.pad(rec, ((0, 0), (0, n - rec.shape[1])))
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)     # an all-NaN row's peak is NaN
         peaks = np.nanmax(np.abs(rec), axis=1)
