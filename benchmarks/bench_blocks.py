@@ -81,7 +81,7 @@ def _step(model, ws, tw, body, local, q, qd, xd, vd, ie, xh, ix, z, oi, q0, kq, 
         for c in range(n):
             J[i, c] = J3[i, c]
     cholesky(M, L)
-    task.operational_inertia(L, J, mode, 0.0645, floor, Ar, Mbar, tw)
+    _, lifted = task.operational_inertia(L, J, mode, 0.0645, floor, Ar, Mbar, tw)
     vector.tracking_error(xd, zm, x, e)           # no adjustment: x_adj = x_adj' = 0
     vector.reference_velocity(vd, zm, e, ie, kd, kp, v)
     vector.observer_outputs(Mbar, x, xh, ix, k1, lh, fh)
@@ -90,7 +90,7 @@ def _step(model, ws, tw, body, local, q, qd, xd, vd, ie, xh, ix, z, oi, q0, kq, 
     vector.pseudo_derivative(u, z, GC, tref)
     vector.compensator_torque(tref, dk, g, tau)
     task.posture_torque(q, qd, q0, kq, dq, tau0)
-    task.null_space_torque(J, tau0, tn, tw)
+    task.null_space_torque(J, Mbar, lifted, tau0, tn, tw)
     for i in range(n):
         tau[i] += tn[i]
     vector.observer_rates(Ar, p, x, xh, ix, k1, k2, dxh, dix)

@@ -89,8 +89,8 @@ def test_eq27_path_is_the_2r_closed_form(two_r):
         pose = _Pose(two_r, q, m=2)
         Ar = np.empty((2, 2))
         Mbar = np.empty((2, 2))
-        ok = task.operational_inertia(pose.L, pose.J, task.REG_EQ27, ALPHA, 0.0, Ar, Mbar,
-                                      pose.tw)
+        ok, up = task.operational_inertia(pose.L, pose.J, task.REG_EQ27, ALPHA, 0.0, Ar,
+                                          Mbar, pose.tw)
         a11, a12, a22 = arm.inverse_operational_inertia(q[0], q[1], P, ALPHA)
         ref = np.array([[a11, a12], [a12, a22]])
         assert np.abs(Ar - ref).max() <= 1e-12 * np.abs(ref).max(), q
@@ -106,7 +106,8 @@ def test_eq27_path_is_the_2r_closed_form(two_r):
         j = arm.jacobian(q[0], q[1], P)
         b = arm.project_inverse_inertia(n11, n12, n22, *j)
         assert np.allclose(A, [[b[0], b[1]], [b[1], b[2]]], rtol=0, atol=1e-12 * max(b))
-        lifted += det < ALPHA + 1e-9 or ref[1, 1] != A[1, 1]
+        assert up == (b[0] * b[2] - b[1] * b[1] < ALPHA)
+        lifted += up
     assert lifted > 5                     # the regularisation did act on some of them
 
 
@@ -116,20 +117,25 @@ def test_floor_bounds_the_operational_inertia(spatial):
     rng = np.random.default_rng(3)
     mu = task.TASK_FLOOR
     qs = [q for q, _ in _states(spatial, rng, 100)] + [np.zeros(spatial.n)]
+    lifted = 0
     for q in qs:
         pose = _Pose(spatial, q)
         Ar = np.empty((3, 3))
         Mbar = np.empty((3, 3))
-        assert task.operational_inertia(pose.L, pose.J, task.REG_FLOOR, ALPHA, mu, Ar, Mbar,
-                                        pose.tw)
+        ok, up = task.operational_inertia(pose.L, pose.J, task.REG_FLOOR, ALPHA, mu, Ar, Mbar,
+                                          pose.tw)
+        assert ok
         A = pose.J @ np.linalg.solve(pose.M, pose.J.T)
         lam, U = np.linalg.eigh(A)
+        assert up == (lam.min() < mu) or abs(lam.min() - mu) < 1e-12
+        lifted += up
         ref = U @ np.diag(np.maximum(lam, mu)) @ U.T
         assert np.allclose(Ar, ref, atol=1e-12 * np.abs(A).max())
         assert np.allclose(Mbar @ Ar, np.eye(3), atol=1e-9)
         assert np.linalg.eigvalsh(Mbar).max() <= 1.0 / mu * (1 + 1e-9)
         if lam.min() >= mu:
             assert np.array_equal(Ar, pose.tw[2])
+    assert 0 < lifted < len(qs)               # both branches taken
 
 
 #: Near-singular poses of the tool point's position Jacobian: the UR5 upright, stretched
@@ -153,8 +159,9 @@ def test_singular_poses(name, q):
     assert lam[0] < 1e-9 * lam[-1]
     Ar = np.empty((3, 3))
     Mbar = np.empty((3, 3))
-    assert task.operational_inertia(pose.L, pose.J, task.REG_FLOOR, ALPHA, task.TASK_FLOOR,
-                                    Ar, Mbar, pose.tw)
+    ok, up = task.operational_inertia(pose.L, pose.J, task.REG_FLOOR, ALPHA, task.TASK_FLOOR,
+                                      Ar, Mbar, pose.tw)
+    assert ok and up
     assert np.all(np.isfinite(Mbar))
     assert np.linalg.eigvalsh(Mbar).max() <= 1.0 / task.TASK_FLOOR * (1 + 1e-9)
     assert np.allclose(Mbar @ Ar, np.eye(3), atol=1e-9)
@@ -163,12 +170,17 @@ def test_singular_poses(name, q):
         assert not task.sym_inverse(np.ascontiguousarray(pose.tw[2]), out, np.empty((3, 3)))
     tau0 = np.linspace(-3.0, 3.0, chain.n)
     nt = np.empty(chain.n)
-    task.null_space_torque(pose.J, tau0, nt, pose.tw)
+    task.null_space_torque(pose.J, Mbar, up, tau0, nt, pose.tw)
     leak = pose.J @ np.linalg.solve(pose.M, nt)
     ref = pose.J @ np.linalg.solve(pose.M, tau0)
     assert np.linalg.norm(leak) <= 1e-10 * np.linalg.norm(ref)
     cond = np.linalg.cond(pose.M)
     assert np.linalg.norm(nt) <= (1.0 + math.sqrt(cond)) * np.linalg.norm(tau0)
+
+
+def test_default_regularisation():
+    assert task.default_regularisation(2) == task.REG_EQ27
+    assert task.default_regularisation(3) == task.REG_FLOOR == task.REG_MODES["floor"]
 
 
 def test_sym_inverse_refuses_indefinite():
@@ -187,14 +199,18 @@ def test_null_space_posture_is_invisible_to_the_task(spatial):
     for q, qd in qs:
         pose = _Pose(spatial, q)
         Ar, Mbar = np.empty((3, 3)), np.empty((3, 3))
-        task.operational_inertia(pose.L, pose.J, task.REG_FLOOR, ALPHA, task.TASK_FLOOR, Ar,
-                                 Mbar, pose.tw)
+        _, up = task.operational_inertia(pose.L, pose.J, task.REG_FLOOR, ALPHA,
+                                         task.TASK_FLOOR, Ar, Mbar, pose.tw)
         q0 = rng.uniform(-1, 1, spatial.n)
         tau0 = np.empty(spatial.n)
         task.posture_torque(q, qd, q0, kq, dq, tau0)
         assert np.allclose(tau0, kq * (q0 - q) - dq * qd)
         out = np.empty(spatial.n)
-        task.null_space_torque(pose.J, tau0, out, pose.tw)
+        task.null_space_torque(pose.J, Mbar, up, tau0, out, pose.tw)
+        if not up:                            # the pseudo-inverse branch: the same torque
+            other = np.empty(spatial.n)
+            task.null_space_torque(pose.J, Mbar, True, tau0, other, pose.tw)
+            assert np.allclose(other, out, atol=1e-10 * np.linalg.norm(tau0))
         leak = pose.J @ np.linalg.solve(pose.M, out)
         ref = pose.J @ np.linalg.solve(pose.M, tau0)
         assert np.linalg.norm(leak) <= 1e-10 * np.linalg.norm(ref), (q, leak)
@@ -213,10 +229,11 @@ def test_null_space_vanishes_for_the_2r(two_r):
     for q, _ in _states(two_r, rng, 100):
         pose = _Pose(two_r, q, m=2)
         Ar, Mbar = np.empty((2, 2)), np.empty((2, 2))
-        task.operational_inertia(pose.L, pose.J, task.REG_EQ27, ALPHA, 0.0, Ar, Mbar, pose.tw)
+        _, up = task.operational_inertia(pose.L, pose.J, task.REG_EQ27, ALPHA, 0.0, Ar, Mbar,
+                                         pose.tw)
         tau0 = rng.normal(size=2) * 5
         out = np.empty(2)
-        task.null_space_torque(pose.J, tau0, out, pose.tw)
+        task.null_space_torque(pose.J, Mbar, up, tau0, out, pose.tw)
         assert np.linalg.norm(out) <= 1e-9 * np.linalg.norm(tau0), q
 
 

@@ -31,6 +31,15 @@ REG_EQ27 = 0
 REG_FLOOR = 1
 REG_MODES = {"eq27": REG_EQ27, "floor": REG_FLOOR}
 
+
+
+def default_regularisation(m: int) -> int:
+    """The regularisation a task of m axes uses by default (docs/model.md §11.1): the paper's
+    eq. 27 for the planar 2-axis task (its results are the paper's), the eigenvalue floor for
+    any other size (eq. 27 is not invariant under rotations of the task frame)."""
+    return REG_EQ27 if m == 2 else REG_FLOOR
+
+
 #: Default eigenvalue floor μ of A = J M⁻¹ Jᵀ [1/kg]: M̄ never exceeds 1/μ = 50 kg along any
 #: direction (docs/model.md §11.1).
 TASK_FLOOR = 0.02
@@ -278,6 +287,14 @@ def regularise_task(A, mode, alpha, floor, Ar, tw):
             Ar[m - 1, m - 1] = A[m - 1, m - 1] + (alpha - det)
             return True
         return False
+    for r in range(m):                                # λ_min(A) > μ iff A − μ I has a
+        for c in range(m):                            # Cholesky factor: then A_r = A and
+            B[r, c] = A[r, c] - (floor if r == c else 0.0)    # no eigen-decomposition
+    if cholesky(B, Lm):
+        for r in range(m):
+            for c in range(m):
+                Ar[r, c] = A[r, c]
+        return False
     sym_eigen(A, w, V, B)
     lifted = False
     for i in range(m):
@@ -344,11 +361,13 @@ def operational_inertia(L, J, mode, alpha, floor, Ar, Mbar, tw):
     -------
     ok : bool
         False where A_r is numerically singular (:func:`sym_inverse`): the loop stops there.
+    lifted : bool
+        Whether the regularisation changed A (if not, M̄ is the exact (J M⁻¹ Jᵀ)⁻¹).
     """
     Y, X, A, Lm = tw[0], tw[1], tw[2], tw[6]
     inverse_task_inertia(L, J, Y, X, A)
-    regularise_task(A, mode, alpha, floor, Ar, tw)
-    return sym_inverse(Ar, Mbar, Lm)
+    lifted = regularise_task(A, mode, alpha, floor, Ar, tw)
+    return sym_inverse(Ar, Mbar, Lm), lifted
 
 
 # Null-space posture (docs/model.md §11.2) --------------------------------------------------
@@ -376,26 +395,31 @@ def posture_torque(q, qd, q0, kq, dq, out):
 
 
 @njit(cache=True, nogil=True)
-def null_space_torque(J, tau0, out, tw):
+def null_space_torque(J, Mbar, lifted, tau0, out, tw):
     """N τ0 = (I − Jᵀ J̄ᵀ) τ0, J̄ = M⁻¹ Jᵀ M̄: the part of τ0 that accelerates no task axis.
 
-    J̄ᵀ τ0 = A⁺ J M⁻¹ τ0 with A⁺ the pseudo-inverse of the *unregularised* A = J M⁻¹ Jᵀ
-    (eigenvalues below :data:`PINV_RTOL` of the largest count as zero), so J M⁻¹ N τ0 = 0 to
-    rounding at every pose; the regularised M̄ would leak (I − A M̄_r) J M⁻¹ τ0 into the task
-    near a singularity.  Jᵀ A⁺ J M⁻¹ = M^½ P M^-½ with P an orthogonal projection, so the
-    projected torque stays bounded by √cond(M) |τ0| at singular poses too (§11.2).
+    J̄ᵀ τ0 = M̄ J M⁻¹ τ0 with the *exact* M̄ = (J M⁻¹ Jᵀ)⁻¹: the ``Mbar`` of
+    :func:`operational_inertia` where it did not regularise (``lifted`` False), else A⁺, the
+    pseudo-inverse of the unregularised A (eigenvalues below :data:`PINV_RTOL` of the largest
+    count as zero).  So J M⁻¹ N τ0 = 0 to rounding at every pose; the regularised M̄ would
+    leak (I − A M̄_r) J M⁻¹ τ0 into the task near a singularity.  Jᵀ A⁺ J M⁻¹ = M^½ P M^-½
+    with P an orthogonal projection, so the projected torque stays bounded by
+    (1 + √cond(M)) |τ0| at singular poses too (§11.2).
 
     Parameters
     ----------
     J : numpy.ndarray
         Task Jacobian (m, n) [m/rad].
+    Mbar : numpy.ndarray
+        M̄ (m, m) [kg] from :func:`operational_inertia` at this pose.
+    lifted : bool
+        Its second return value.
     tau0 : numpy.ndarray
         Joint torque to project (n,) [N*m] (:func:`posture_torque`).
     out : numpy.ndarray
         Output N τ0 (n,) [N*m] (may not be ``tau0``).
     tw : tuple
-        Workspace after :func:`operational_inertia` (or :func:`inverse_task_inertia`) at this
-        pose: X = M⁻¹ Jᵀ and A.
+        Workspace after :func:`operational_inertia` at this pose (X = M⁻¹ Jᵀ and A).
     """
     X, A, B, V, w, um, vm = tw[1], tw[2], tw[3], tw[4], tw[5], tw[7], tw[8]
     n = J.shape[1]
@@ -405,20 +429,23 @@ def null_space_torque(J, tau0, out, tw):
         for i in range(n):
             s += X[i, r] * tau0[i]
         um[r] = s
-    sym_eigen(A, w, V, B)
-    top = 0.0
-    for i in range(m):
-        top = max(top, w[i])
-    for r in range(m):
-        vm[r] = 0.0
-    for i in range(m):                                # vm = A⁺ um
-        if w[i] > PINV_RTOL * top:
-            s = 0.0
-            for r in range(m):
-                s += V[r, i] * um[r]
-            s /= w[i]
-            for r in range(m):
-                vm[r] += s * V[r, i]
+    if not lifted:
+        sym_apply(Mbar, um, vm)
+    else:
+        sym_eigen(A, w, V, B)
+        top = 0.0
+        for i in range(m):
+            top = max(top, w[i])
+        for r in range(m):
+            vm[r] = 0.0
+        for i in range(m):                            # vm = A⁺ um
+            if w[i] > PINV_RTOL * top:
+                s = 0.0
+                for r in range(m):
+                    s += V[r, i] * um[r]
+                s /= w[i]
+                for r in range(m):
+                    vm[r] += s * V[r, i]
     for c in range(n):
         s = tau0[c]
         for r in range(m):
