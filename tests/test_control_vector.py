@@ -180,3 +180,99 @@ def test_n_joint_forms_against_numpy(rng):
         assert vector.contact_monitor(False, r, 0.3, 0.15) == (np.linalg.norm(r) > 0.3)
         bnd, hor = vector.momentum_bound(2.0, pj, r, 0.01, 0.01, 0.25)
         assert np.isclose(bnd, 2.0 * (np.linalg.norm(pj) + hor * np.linalg.norm(r)), rtol=TOL)
+
+
+def test_2r_control_step_through_the_chain_is_the_scalar_step():
+    """One whole control step of the paper's 2R (M̄ by eq. 27, the observer, e, v_ref, p_ref
+    with the compensator, τ_ref, C_ff, the observer's rates, eq. 18, the residual), once with
+    the closed-form arm and the scalar blocks, once through the 2R's URDF, the chain and the
+    vector blocks (m = 2): the same numbers to 1e-12 over random states (measured 3.6e-13)."""
+    from momsafe_cli.control import task
+    from momsafe_cli.robot import arm
+    from momsafe_cli.robot.arm import TABLE_II
+    from momsafe_cli.robot.chain import (
+        cholesky,
+        coriolis_transpose,
+        gravity_torque,
+        mass_matrix,
+        point_jacobian,
+        point_position,
+        update_pose,
+    )
+    from momsafe_cli.robot.registry import load_robot
+
+    chain = load_robot("paper-2r")
+    P = TABLE_II.as_array()
+    rng = np.random.default_rng(21)
+    model, ws, tw = chain.arrays, chain.workspace(), task.make_task_workspace(2, 2)
+    M, L, J3, J = np.empty((2, 2)), np.empty((2, 2)), np.empty((3, 2)), np.empty((2, 2))
+    Ar, Mb = np.empty((2, 2)), np.empty((2, 2))
+    p3 = np.empty(3)
+    dk, g, u, tr, tau, pg, r, ri = (np.empty(2) for _ in range(8))
+    e, v, p, lh, fh, dxh, dix, rate = (np.empty(2) for _ in range(8))
+    kp, kd, k1, k2 = np.full(2, 1600.0), np.full(2, 80.0), np.full(2, 400.0), np.full(2, 40.0)
+    ko, li, gc = np.full(2, 100.0), np.full(2, 10.0), 100.0
+    for _ in range(200):
+        q = rng.uniform(-np.pi, np.pi, 2)
+        if rng.random() < 0.2:
+            q[1] = rng.choice([0.0, 1e-6])            # at or near the stretched arm
+        qd = rng.uniform(-3, 3, 2)
+        xd, vd, xa, va = (_vec(rng, 0.1) for _ in range(4))
+        ie, xh, ix, z, oi = _vec(rng, 1e-3), _vec(rng, 0.1), _vec(rng, 1e-2), _vec(rng), _vec(rng)
+        comp = bool(rng.random() < 0.5)
+        # the closed-form arm and the scalar blocks
+        a11, a12, a22 = arm.inverse_operational_inertia(q[0], q[1], P, 0.0645)
+        det = a11 * a22 - a12 * a12
+        if not det > 1e-12 * (a11 * a11 + a22 * a22):
+            continue
+        l11, l12, l22 = arm.inverse_sym2(a11, a12, a22)
+        x, y = arm.forward_kinematics(q[0], q[1], P)
+        j11, j12, j21, j22 = arm.jacobian(q[0], q[1], P)
+        slh = observer.observer_outputs(l11, l12, l22, x, y, xh[0], xh[1], ix[0], ix[1], 400.0,
+                                        400.0)
+        se = controller.tracking_error(xd[0], xd[1], xa[0], xa[1], x, y)
+        sv = controller.reference_velocity(vd[0], vd[1], va[0], va[1], *se, ie[0], ie[1], 80.0,
+                                           80.0, 1600.0, 1600.0)
+        sp = controller.momentum_reference(l11, l12, l22, *sv, slh[0], slh[1], comp)
+        su = arm.jacobian_transpose_apply(j11, j12, j21, j22, *sp)
+        st = controller.pseudo_derivative(*su, z[0], z[1], gc)
+        sdk = arm.dkinetic_dtheta(q[1], qd[0], qd[1], P)
+        sg = arm.gravity_torque(q[0], q[1], P)
+        stau = controller.compensator_torque(*st, *sdk, *sg)
+        srates = observer.observer_rates(a11, a12, a22, *sp, x, y, xh[0], xh[1], ix[0], ix[1],
+                                         400.0, 400.0, 40.0, 40.0)
+        sadj = adjustment.adjustment_rate(a11, a12, a22, slh[0], slh[1], 10.0, 10.0)
+        m11, m12, m22 = arm.mass_matrix(q[1], P)
+        spg = residual.generalized_momentum(m11, m12, m22, qd[0], qd[1])
+        sr = residual.residual_output(*spg, 0.0, 0.0, oi[0], oi[1], 100.0, 100.0)
+        sri = residual.residual_rate(*stau, *sdk, *sg, *sr)
+        # the chain and the vector blocks
+        update_pose(model, q, ws)
+        mass_matrix(model, ws, M)
+        coriolis_transpose(model, ws, qd, dk)
+        gravity_torque(model, ws, g)
+        point_position(ws, chain.tool_body, chain.tool_point, p3)
+        point_jacobian(model, ws, chain.tool_body, p3, J3)
+        J[:] = J3[:2]
+        assert cholesky(M, L)
+        ok, _ = task.operational_inertia(L, J, task.default_regularisation(2), 0.0645, 0.0, Ar,
+                                         Mb, tw)
+        assert ok
+        vector.observer_outputs(Mb, p3[:2], xh, ix, k1, lh, fh)
+        vector.tracking_error(xd, xa, p3[:2], e)
+        vector.reference_velocity(vd, va, e, ie, kd, kp, v)
+        vector.momentum_reference(Mb, v, lh, comp, p)
+        task.jacobian_transpose_apply(J, p, u)
+        vector.pseudo_derivative(u, z, gc, tr)
+        vector.compensator_torque(tr, dk, g, tau)
+        vector.observer_rates(Ar, p, p3[:2], xh, ix, k1, k2, dxh, dix)
+        eng = vector.adjustment_rate(Ar, lh, li, rate)
+        vector.generalized_momentum(M, qd, pg)
+        vector.residual_output(pg, np.zeros(2), oi, ko, r)
+        vector.residual_rate(tau, dk, g, r, ri)
+        for got, ref in ((np.r_[lh, fh], slh), (e, se), (v, sv), (p, sp), (tr, st), (tau, stau),
+                         (np.r_[dxh, dix], srates), (rate, sadj[:2]), (r, sr), (ri, sri)):
+            ref = np.asarray(ref, dtype=float)
+            assert np.abs(got - ref).max() <= TOL * max(1.0, np.abs(ref).max()), (
+                q, got, ref)
+        assert eng == sadj[2]
