@@ -178,6 +178,28 @@ def test_singular_poses(name, q):
     assert np.linalg.norm(nt) <= (1.0 + math.sqrt(cond)) * np.linalg.norm(tau0)
 
 
+def test_eq27_for_three_axes_lifts_the_last_entry():
+    """REG_EQ27 with m = 3: det A (by elimination) below α lifts A_33 by α − det A, else A
+    is kept; against NumPy's determinant, rank-deficient matrices included."""
+    rng = np.random.default_rng(13)
+    tw = task.make_task_workspace(3, 3)
+    Ar = np.empty((3, 3))
+    seen = set()
+    for _ in range(200):
+        G = rng.normal(size=(3, int(rng.integers(1, 4)))) * rng.uniform(0.1, 1.5)
+        A = np.ascontiguousarray(G @ G.T)
+        alpha = rng.uniform(0.0, 0.5)
+        up = task.regularise_task(A, task.REG_EQ27, alpha, 0.0, Ar, tw)
+        det = np.linalg.det(A)
+        ref = A.copy()
+        if det < alpha:
+            ref[2, 2] += alpha - det
+        assert up == (det < alpha) or abs(det - alpha) < 1e-12
+        assert np.allclose(Ar, ref, atol=1e-12)
+        seen.add(up)
+    assert seen == {True, False}
+
+
 def test_default_regularisation():
     assert task.default_regularisation(2) == task.REG_EQ27
     assert task.default_regularisation(3) == task.REG_FLOOR == task.REG_MODES["floor"]

@@ -59,8 +59,8 @@ def make_task_workspace(n: int, m: int) -> tuple:
     Returns
     -------
     tw : tuple of numpy.ndarray
-        ``(Y, X, A, B, V, w, Lm, um, vm, un, vn)``: Y = L⁻¹Jᵀ (n, m) [m/(kg^½·rad)];
-        X = M⁻¹Jᵀ (n, m) [m/(kg*m^2·rad)]; A = J M⁻¹ Jᵀ (m, m) [1/kg]; B, V (m, m) and w (m,)
+        ``(Y, X, A, B, V, w, Lm, um, vm, un, vn)``: Y = L⁻¹Jᵀ (n, m) [kg^-½];
+        X = M⁻¹Jᵀ (n, m) [rad/(kg*m)]; A = J M⁻¹ Jᵀ (m, m) [1/kg]; B, V (m, m) and w (m,)
         the eigen solver's scratch, eigenvectors and eigenvalues; Lm (m, m) a Cholesky
         factor; um, vm (m,) and un, vn (n,) vectors.
     """
@@ -213,13 +213,14 @@ def inverse_task_inertia(L, J, Y, X, A):
     Parameters
     ----------
     L : numpy.ndarray
-        Lower Cholesky factor of M(q) (n, n) [kg^½*m] (:func:`~momsafe_cli.robot.chain.cholesky`).
+        Lower Cholesky factor of M(q) (n, n) [kg^½*m/rad]
+        (:func:`~momsafe_cli.robot.chain.cholesky`).
     J : numpy.ndarray
         Task Jacobian (m, n) [m/rad].
     Y : numpy.ndarray
-        Output L⁻¹ Jᵀ (n, m).
+        Output L⁻¹ Jᵀ (n, m) [kg^-½].
     X : numpy.ndarray
-        Output M⁻¹ Jᵀ (n, m) [m/(kg*m^2·rad)] (Xᵀ = J M⁻¹: the joint acceleration's task map).
+        Output M⁻¹ Jᵀ (n, m) [rad/(kg*m)] (Xᵀ = J M⁻¹: the joint acceleration's task map).
     A : numpy.ndarray
         Output Yᵀ Y = J M⁻¹ Jᵀ (m, m) [1/kg], symmetric positive semi-definite by construction.
     """
@@ -344,7 +345,7 @@ def operational_inertia(L, J, mode, alpha, floor, Ar, Mbar, tw):
     Parameters
     ----------
     L : numpy.ndarray
-        Cholesky factor of M(q) (n, n) [kg^½*m].
+        Cholesky factor of M(q) (n, n) [kg^½*m/rad].
     J : numpy.ndarray
         Task Jacobian (m, n) [m/rad].
     mode, alpha, floor
@@ -569,7 +570,7 @@ def effective_mass(L, Jc, nrm, un, vn):
     Parameters
     ----------
     L : numpy.ndarray
-        Cholesky factor of M(q) (n, n) [kg^½*m].
+        Cholesky factor of M(q) (n, n) [kg^½*m/rad].
     Jc : numpy.ndarray
         Translational Jacobian of the contact point (3, n) [m/rad]
         (:func:`momsafe_cli.robot.chain.point_jacobian`).
