@@ -228,7 +228,11 @@ def test_null_space_posture_is_invisible_to_the_task(spatial):
         task.posture_torque(q, qd, q0, kq, dq, tau0)
         assert np.allclose(tau0, kq * (q0 - q) - dq * qd)
         out = np.empty(spatial.n)
+        f = np.empty(3)                       # the end-effector maps in between keep A
+        task.floored_transpose_solve(pose.J, 0.02, tau0, f, pose.tw)
+        task.inverse_transpose_bound(pose.J, 0.02, pose.tw)
         task.null_space_torque(pose.J, Mbar, up, tau0, out, pose.tw)
+        task.floored_transpose_solve(pose.J, 0.02, tau0, f, pose.tw)
         if not up:                            # the pseudo-inverse branch: the same torque
             other = np.empty(spatial.n)
             task.null_space_torque(pose.J, Mbar, True, tau0, other, pose.tw)

@@ -59,14 +59,17 @@ def make_task_workspace(n: int, m: int) -> tuple:
     Returns
     -------
     tw : tuple of numpy.ndarray
-        ``(Y, X, A, B, V, w, Lm, um, vm, un, vn)``: Y = L⁻¹Jᵀ (n, m) [kg^-½];
+        ``(Y, X, A, B, V, w, Lm, um, vm, un, vn, G)``: Y = L⁻¹Jᵀ (n, m) [kg^-½];
         X = M⁻¹Jᵀ (n, m) [rad/(kg*m)]; A = J M⁻¹ Jᵀ (m, m) [1/kg]; B, V (m, m) and w (m,)
         the eigen solver's scratch, eigenvectors and eigenvalues; Lm (m, m) a Cholesky
-        factor; um, vm (m,) and un, vn (n,) vectors.
+        factor; um, vm (m,) and un, vn (n,) vectors; G = J Jᵀ (m, m) [m^2] of the
+        end-effector maps.  Y, X and A hold the pose's values from
+        :func:`operational_inertia` until the next call of it (the end-effector maps and
+        :func:`null_space_torque` leave them alone); the rest is scratch of each call.
     """
     return (np.zeros((n, m)), np.zeros((n, m)), np.zeros((m, m)), np.zeros((m, m)),
             np.zeros((m, m)), np.zeros(m), np.zeros((m, m)), np.zeros(m), np.zeros(m),
-            np.zeros(n), np.zeros(n))
+            np.zeros(n), np.zeros(n), np.zeros((m, m)))
 
 
 # Small dense algebra ------------------------------------------------------------------------
@@ -507,9 +510,9 @@ def floored_transpose_solve(J, lam, v, out, tw):
     out : numpy.ndarray
         Output f (m,).
     tw : tuple
-        :func:`make_task_workspace` buffers (overwrites A, B, V, w, um).
+        :func:`make_task_workspace` buffers (its scratch G, B, V, w, um).
     """
-    A, B, V, w, um = tw[2], tw[3], tw[4], tw[5], tw[7]
+    A, B, V, w, um = tw[11], tw[3], tw[4], tw[5], tw[7]
     m = J.shape[0]
     n = J.shape[1]
     for r in range(m):
@@ -542,7 +545,7 @@ def inverse_transpose_bound(J, lam, tw):
     (impulse) can stand for in any direction (the n-joint form of
     :func:`momsafe_cli.control.residual.inverse_transpose_bound`); σ_min(J)² is the smallest
     eigenvalue of J Jᵀ, floored at λ [m]."""
-    A, B, V, w = tw[2], tw[3], tw[4], tw[5]
+    A, B, V, w = tw[11], tw[3], tw[4], tw[5]
     m = J.shape[0]
     n = J.shape[1]
     for r in range(m):
