@@ -177,7 +177,7 @@ def test_one_subject_folder_among_others_makes_a_raw_tree(tmp_path):
     result = CliRunner().invoke(cli, ["ingest", str(raw), "--check"])
     assert result.exit_code == 2                      # notes/ rejected, S01 checked
     assert "notes: no subject.toml in subject folder" in result.stderr, result.stderr
-    assert "1 subject valid, 1 invalid" in result.output
+    assert "1 subject valid, 1 subject invalid" in result.output
 
 
 # ----------------------------------------------------------------------------- resources
