@@ -2,9 +2,9 @@
 
 The pipeline runner knows its files by its stamps and claims
 (:meth:`momsafe_cli.pipeline.cache.Cache.owned`).  A command that writes files of its own
-(``simulate -o``, ``fit --out-dir``, ``map --out-dir``, ``report``) knows them by the mark each
-carries (:func:`has_mark`); a file without it is refused in one line naming it, unless
-``--force`` takes it over.
+(``simulate -o`` and ``--plot``, ``fit --out-dir``, ``map --out-dir``, ``report``) knows them
+by the mark each carries (:func:`has_mark`); a file without it is refused in one line naming
+it, unless ``--force`` takes it over.
 """
 
 from __future__ import annotations
@@ -27,7 +27,8 @@ def has_mark(path) -> bool:
     """True if the file at ``path`` is one momsafe writes: an HDF5 file or a JSON object whose
     ``format`` is momsafe's (``momsafe-run/1``, ``momsafe-store``, ``momsafe-tissue-fit``,
     ``momsafe-map/1``, ``momsafe-report/1``), a PDF made by momsafe (``/Creator (momsafe``),
-    or a CSV with the header of a report's summary or a map's table."""
+    a CSV with the header of a report's summary or a map's table, or a figure of ``simulate
+    --plot`` (a PNG whose ``Software`` text is momsafe's, an SVG whose creator is)."""
     p = Path(path)
     try:
         with open(p, "rb") as fh:
@@ -40,7 +41,11 @@ def has_mark(path) -> bool:
     suffix = p.suffix.lower()
     if suffix == ".pdf":
         return data.startswith(b"%PDF") and b"/Creator (momsafe" in data
+    if suffix == ".png":
+        return data.startswith(b"\x89PNG") and b"tEXtSoftware\x00momsafe" in data[:4096]
     text = data.decode("utf-8", errors="replace")
+    if suffix == ".svg":
+        return "<dc:title>momsafe " in text[:4096]
     if suffix == ".json":
         try:
             doc = json.loads(text)

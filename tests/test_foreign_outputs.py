@@ -204,6 +204,29 @@ def test_simulate_refuses_to_replace_a_foreign_run_file(tmp_path, kind):
     assert _invoke("simulate", "-o", target).exit_code == 0     # its own file: replaced
 
 
+@pytest.mark.parametrize("suffix", ["png", "svg", "pdf"])
+def test_simulate_refuses_to_replace_a_foreign_figure(tmp_path, suffix):
+    """``--plot`` over a figure another program made (a plain image of that format) is refused
+    before the run; its own figure (marked in the image's metadata) is replaced."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    target = tmp_path / f"fig.{suffix}"
+    fig = plt.figure()
+    fig.savefig(target, format=suffix)          # matplotlib's own metadata, not momsafe's
+    plt.close(fig)
+    kept = target.read_bytes()
+    args = ("simulate", "--duration", "11", "--plot", target)
+    _refusal(_invoke(*args), target)
+    assert target.read_bytes() == kept
+    done = _invoke(*args, "--force")
+    assert done.exit_code == 0, done.output
+    assert has_mark(target)
+    assert _invoke(*args).exit_code == 0          # its own figure: replaced
+
+
 @pytest.mark.parametrize("kind", ["text", "json", "symlink"])
 def test_fit_refuses_to_replace_a_foreign_fit(tmp_path, kind):
     raw = tmp_path / "raw"

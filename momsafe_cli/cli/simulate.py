@@ -212,10 +212,11 @@ def simulate(scenario, list_scenarios, tissue_spec, strategy, observer, no_compe
         from momsafe_cli.report.figures import figure_format
 
         figure_format(plot)  # refuse a bad plot path before running
-    if out:
+    if out or plot:
         from momsafe_cli.owned import refuse_foreign
 
-        refuse_foreign([out], force)   # before running: a file momsafe did not write
+        # before running: a file momsafe did not write
+        refuse_foreign([p for p in (out, plot) if p], force)
     from momsafe_cli.criteria import criterion_inputs, criterion_record
     from momsafe_cli.errors import ConfigError
     from momsafe_cli.sim.config import NonIdeal

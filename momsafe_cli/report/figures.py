@@ -1280,8 +1280,12 @@ def figure_format(path) -> str:
 
 def save_figure(fig, path) -> None:
     """Write a figure atomically in the format its suffix names (png, pdf, svg)."""
+    from momsafe_cli import __version__
     from momsafe_cli.atomic import atomic_path
 
     fmt_name = figure_format(path)
+    # the mark by which a later command knows the file as its own (momsafe_cli/owned.py)
+    mark = {"png": {"Software": f"momsafe {__version__}"}}.get(
+        fmt_name, {"Creator": f"momsafe {__version__}"})
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, format=fmt_name, dpi=150)
+        fig.savefig(tmp, format=fmt_name, dpi=150, metadata=mark)
