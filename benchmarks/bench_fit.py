@@ -1,7 +1,7 @@
 """Time to fit one subject (3 trials, 6 s hold at 1 kHz): compiled model vs a plain Python loop.
 
 The reference is a straightforward per-sample Python implementation of the same rate form
-(MODEL.md §1: exact exponential update of each Maxwell branch with the mid-point stiffness,
+(docs/model.md §1: exact exponential update of each Maxwell branch with the mid-point stiffness,
 unilateral contact, branch reset out of contact).  Both are first checked to give the same force
 to 1e-9 N; then the library's global fit is timed with each model plugged in.
 

@@ -1,4 +1,4 @@
-"""Injury criterion: energy → momentum (MODEL.md §2; paper §I).
+"""Injury criterion: energy → momentum (docs/model.md §2; paper §I).
 
 ::
 
@@ -56,7 +56,7 @@ class BodyRegion:
     transient_permissible: bool = True
 
 
-#: ISO/TS 15066:2016 Tables A.2/A.3 as widely reproduced (MODEL.md §2).
+#: ISO/TS 15066:2016 Tables A.2/A.3 as widely reproduced (docs/model.md §2).
 ISO_TS_15066_BODY_MODEL = {r.name: r for r in (
     BodyRegion("skull_forehead", 130.0, 150.0, 4.4, transient_permissible=False),
     BodyRegion("face", 65.0, 75.0, 4.4, transient_permissible=False),
@@ -215,7 +215,7 @@ def criterion_record(inputs: dict) -> dict:
 def l_index_at(record: dict, velocity: float) -> tuple[float, float]:
     """L_index per axis [N*s] of a criterion record at contact velocity ``velocity`` [m/s].
 
-    An energy criterion gives 2 E_index / v_c at that velocity (MODEL.md §2); a momentum given
+    An energy criterion gives 2 E_index / v_c at that velocity (docs/model.md §2); a momentum given
     directly does not depend on it.
     """
     if record.get("E_index_J") is not None:

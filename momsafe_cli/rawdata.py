@@ -1,6 +1,6 @@
 """Raw compression/force logs: lab exports in, validated trials out (docs/data.md).
 
-Layout of a raw subject (MODEL.md §0 units: mm, N, s once read)::
+Layout of a raw subject (the units of docs/model.md: mm, N, s once read)::
 
     <raw>/<subject>/subject.toml    subject_id, body_region, [protocol], optional [columns],
                                     [trials.<name>], [sensor], [truth]

@@ -1,9 +1,9 @@
 """Validated subjects and trials, and the HDF5 store of ``momsafe ingest`` (docs/model.md §1.1).
 
 :class:`Trial` and :class:`Subject` are the records every stage after ingest works on (t [s],
-compression δ [mm], bias-free force [N], MODEL.md §0); :mod:`momsafe_cli.rawdata` builds them from
-lab files, :func:`read_store` from a store.  They live here, below both, so that neither module
-imports the other's internals.
+compression δ [mm], bias-free force [N]: the units of docs/model.md); :mod:`momsafe_cli.rawdata`
+builds them from lab files, :func:`read_store` from a store.  They live here, below both, so that
+neither module imports the other's internals.
 
 Layout::
 
@@ -42,7 +42,7 @@ from momsafe_cli.errors import IngestError, quote
 
 STORE_FORMAT = "momsafe-store"
 STORE_FORMAT_VERSION = 1
-#: The ``units`` attribute of each trial dataset (MODEL.md §0).
+#: The ``units`` attribute of each trial dataset (the units of docs/model.md).
 _UNITS = {"t": "s", "delta": "mm", "force": "N"}
 _HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
 

@@ -1,4 +1,4 @@
-"""Energy -> momentum criterion (MODEL.md §2)."""
+"""Energy -> momentum criterion (docs/model.md §2)."""
 
 import pytest
 

@@ -98,3 +98,40 @@ def test_the_report_guide_has_no_stale_path_count_or_history():
     assert "median of" not in text  # measurements live in docs/performance.md
     perf = (REPO / "docs" / "performance.md").read_text(encoding="utf-8")
     assert "[performance.md](performance.md)" in text and "bench_report.py" in perf
+
+
+#: Where the code, the tests, the benchmarks and the guides cite the model reference.
+CITING = sorted([REPO / "README.md", *(REPO / "docs").glob("*.md"),
+                 *(p for d in ("momsafe_cli", "tests", "benchmarks") for p in (REPO / d).rglob("*")
+                   if p.suffix in (".py", ".urdf", ".toml", ".md"))])
+
+#: A section reference: § and a number, or a range of two (the paper's sections are roman).
+SECTION_REF = re.compile(r"§\s*(\d+(?:\.\d+)*)(?:\s*[–-]\s*(\d+(?:\.\d+)*))?")
+
+
+def _model_sections() -> set[str]:
+    text = (REPO / "docs" / "model.md").read_text(encoding="utf-8")
+    return set(re.findall(r"^#{2,4} (\d+(?:\.\d+)*)\.? ", text, re.M))
+
+
+def _bad_citations(text: str, sections: set[str]) -> list[str]:
+    bad = [m.group(0) for m in re.finditer(r"\bMODEL\.md\b", text)]  # the spec, not shipped
+    for m in SECTION_REF.finditer(text):
+        bad += [m.group(0) for n in m.groups() if n is not None and n not in sections]
+    return bad
+
+
+def test_every_citation_names_a_section_of_the_model_reference():
+    sections = _model_sections()
+    assert {"1", "1.4", "5.6", "9.1", "10.5"} <= sections
+    hits = [f"{p.relative_to(REPO)}: {b!r}" for p in CITING if p.name != "test_docs.py"
+            for b in _bad_citations(p.read_text(encoding="utf-8"), sections)]
+    assert hits == []
+
+
+def test_the_citation_check_finds_a_missing_section_or_the_spec():
+    sections = _model_sections()
+    assert _bad_citations("(docs/model.md §5.2–5.6; paper §III-A, eq. 18)", sections) == []
+    assert _bad_citations("(docs/model.md §5.7)", sections) == ["§5.7"]
+    assert _bad_citations("(docs/model.md §4–11)", sections) == ["§4–11"]
+    assert _bad_citations("non-idealities (MODEL.md §5)", sections) == ["MODEL.md"]

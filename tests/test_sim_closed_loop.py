@@ -1,5 +1,5 @@
 """Closed loop: compiled core vs the reference implementation, the paper's claims as numbers,
-step halving, check values, divergence and bad input (MODEL.md §4–6)."""
+step halving, check values, divergence and bad input (docs/model.md §4–6)."""
 
 import math
 
@@ -42,7 +42,7 @@ def test_compiled_core_matches_reference(strategy, comp, li):
     ref = reference_simulate(cfg)
     if res.summary["outcome"] == "diverged":
         # adjust at L_index = 0.3 N*s backs the setpoint out of the workspace (0.86 s): the
-        # kernel stops there (MODEL.md §7), the reference goes on; compare what both ran
+        # kernel stops there (docs/model.md §5.6), the reference goes on; compare what both ran
         assert "workspace" in res.summary["outcome_reason"] and res.t.size > 0.9 * ref["t"].size
         ref = {k: v[:res.t.size] for k, v in ref.items()}
     assert res.t.shape == ref["t"].shape

@@ -1,4 +1,4 @@
-"""The external-momentum observer block alone against eqs. 16 and 17 (MODEL.md §4)."""
+"""The external-momentum observer block alone against eqs. 16 and 17 (docs/model.md §4)."""
 
 import numpy as np
 

@@ -1,4 +1,4 @@
-"""Tissue model against MODEL.md §1 check values and the analytic constant-k solution."""
+"""Tissue model against docs/model.md §1's check values and the analytic constant-k solution."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""``momsafe simulate``: the closed-loop clamping simulation (MODEL.md §4–6)."""
+"""``momsafe simulate``: the closed-loop clamping simulation (docs/model.md §4–6)."""
 
 from __future__ import annotations
 
@@ -141,7 +141,7 @@ def _list_scenarios(as_json: bool) -> None:
                    ".png, .pdf or .svg file.")
 @click.option("--check-step", is_flag=True,
               help="Also run at dt/2 and report the change of the peak contact momentum "
-                   "(numerical convergence, MODEL.md §6; bound 1 %).")
+                   "(numerical convergence, docs/model.md §6; bound 1 %).")
 @click.option("--encoder-resolution", type=float, default=0.0, metavar="RAD",
               help="Quantise the joint angles the controller reads [rad].")
 @click.option("--encoder-noise", type=float, default=0.0, metavar="RAD",

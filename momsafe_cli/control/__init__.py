@@ -1,4 +1,4 @@
-"""Control blocks of the momentum-based safety controller (MODEL.md §4; paper §II).
+"""Control blocks of the momentum-based safety controller (docs/model.md §4; paper §II).
 
 Each block is a small numba-compiled function with the paper's equation numbers:
 :mod:`.controller` (momentum reference, pseudo-derivative, compensator C_ff),

@@ -1,9 +1,9 @@
-"""Adjustment loop (paper eq. 18; MODEL.md §4).
+"""Adjustment loop (paper eq. 18; docs/model.md §4).
 
 Per axis i, with the estimated momentum delivered to the human L̂_c = −L̂_ext::
 
     x_adj,i' = (M̄⁻¹ L̂_c)_i    if |L̂_c,i| > L_index,i
-             = 0               otherwise  (x_adj holds: MODEL.md decision)
+             = 0               otherwise  (x_adj holds: a decision of docs/model.md §4)
 
 x_adj moves towards the delivered momentum, so the setpoint x_d − x_adj backs away from the
 human.

@@ -6,7 +6,7 @@ momentum by K2 K1⁻¹ F (eq. 17), and commands a retreat velocity M̄⁻¹ L̂ 
 against a stiff contact.  ``bounded``, on the residual observer of :mod:`.residual`:
 
 1. switches the external-momentum compensator off from the first detected contact on
-   (latched: it destabilises stiff contacts, MODEL.md §7);
+   (latched: it destabilises stiff contacts, docs/model.md §5.6, §9.3);
 2. bounds the momentum the human will have received once the contact is unloaded, for an
    unknown contact point (:func:`momentum_bound`, §9.2)::
 

@@ -1,6 +1,6 @@
 """Momentum controller with pseudo-derivative and compensator C_ff (paper eqs. 2–10, 19, 20, 26).
 
-Per control step (MODEL.md §4)::
+Per control step (docs/model.md §4)::
 
     e      = x_d − x_adj − x                                     (eq. 20)
     v_ref  = x_d' − x_adj' + K_d e + K_p ∫e dt                   (eqs. 4, 19: v_ref = ∫ẍ_ref dt)
@@ -78,7 +78,7 @@ class Gains:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
 
 
-#: The paper's gains (MODEL.md §4).
+#: The paper's gains (docs/model.md §4).
 PAPER_GAINS = Gains()
 
 

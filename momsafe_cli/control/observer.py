@@ -1,4 +1,4 @@
-"""External-momentum observer (paper eqs. 13–17; MODEL.md §4).
+"""External-momentum observer (paper eqs. 13–17; docs/model.md §4).
 
 ::
 
@@ -7,7 +7,7 @@
     L̂_ext = M̄ K1 ∫x̃ dt                                              (eq. 15)
     F̂    = M̄ K1 x̃                       (estimated external force, used by safe-stop)
 
-**Decision (MODEL.md):** the input is the velocity actually commanded, v_cmd = M̄⁻¹ p_ref
+**Decision (docs/model.md §4):** the input is the velocity actually commanded, v_cmd = M̄⁻¹ p_ref
 (it includes the compensator term).  With constant J and M̄ this gives eq. 16,
 L̂ = K1 (s² + K2 s + K1)⁻¹ L_ext, and for a constant force the steady error
 L_ext − L̂ = K2 K1⁻¹ F_ext (eq. 17).  States x̂(0) = x(0), ∫x̃(0) = 0, advanced by forward Euler.

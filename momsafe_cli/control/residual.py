@@ -2,7 +2,7 @@
 
 The collision-detection observer of De Luca and Mattone and of Haddadin, De Luca and
 Albu-Schäffer ("Robot Collisions", 2017), in joint space.  With the generalized momentum
-p = M(θ) θ' the arm obeys (Lagrange, MODEL.md §3)::
+p = M(θ) θ' the arm obeys (Lagrange, docs/model.md §3)::
 
     p' = τ + τ_ext + Cᵀ(θ, θ') θ' − G(θ),        Cᵀ θ' = ∂K/∂θ         (Ṁ = C + Cᵀ)
 
@@ -13,7 +13,7 @@ so the residual::
 obeys r' = K_O (τ_ext − r): r = K_O/(s + K_O) τ_ext per joint, a first-order lag of time
 constant 1/K_O, with no Jacobian, no operational-space inertia and hence no phantom at the
 singular start (the paper's observer, eqs. 13–15, maps through M̄ and the constant-Jacobian
-step of eq. 12).  M, ∂K/∂θ and G are the controller's own model of the arm (MODEL.md §4:
+step of eq. 12).  M, ∂K/∂θ and G are the controller's own model of the arm (docs/model.md §4:
 the measured angles, the true joint velocities), τ the torque the controller commands.
 
 The momentum residual itself, q = p − p(0) − ∫(τ + ∂K/∂θ − G) dt = ∫τ_ext dt, is the joint

@@ -14,7 +14,7 @@ A group is everything of the run but those parameters: the packed vector with th
 number and size of the steps and the non-idealities (the noise is a function of them).  The
 prefix is run with L_index = ∞ (no adjustment, no bounded trigger), so it does not depend on
 which cell of the group asked first; a cell whose L_index the prefix's decisions would have
-crossed (a small L_index against the phantom momentum of the start pose, MODEL.md §4)
+crossed (a small L_index against the phantom momentum of the start pose, docs/model.md §4)
 resumes from the prefix run with its own L_index instead, shared with the cells of that
 L_index.  A cell runs from the start when there is no prefix: its start pose penetrates the
 environment, or its motion diverges before any contact.

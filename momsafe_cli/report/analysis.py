@@ -239,7 +239,7 @@ def fit_model_force(trial, params, model: str = "ode", protocol=None,
 
 def peak_estimated_force(run) -> float | None:
     """Largest estimated contact force |F̂| = |M̄ K1 x̃| [N] once the safe stop is armed
-    (``scenario.safe_stop_armed_from_s``, MODEL.md §4): what the safe stop compares with its
+    (``scenario.safe_stop_armed_from_s``, docs/model.md §4): what the safe stop compares with its
     threshold, at the record spacing.  None without the ``F_hat`` signal or samples."""
     f_hat = run.signals.get("F_hat")
     if f_hat is None:

@@ -44,7 +44,7 @@ FIT_R2_MIN = 0.95
 FIT_CI_EXTENT_MAX = 0.5
 
 #: Allowed relative change of the peak contact momentum when the step is halved [-]
-#: (MODEL.md §6).
+#: (docs/model.md §6).
 STEP_HALVING_MAX = 0.01
 
 #: Check id -> (title, unit), in table order.
@@ -79,13 +79,13 @@ RATIONALE = {
     "escape": "final contact force below 0.5 N: the subject is no longer clamped",
     "free_motion": "RMS tracking error before contact below 1 mm: the controller follows the "
                    "path in free motion",
-    "false_alarm": "peak phantom |L̂| before contact (leaving the singular start, MODEL.md §4) "
+    "false_alarm": "peak phantom |L̂| before contact (leaving the singular start, docs/model.md §4) "
                    "below L_index: it must not trigger the adjustment",
     "fit_r2": "the tissue model explains at least 95 % of the force variance",
     "fit_ci": "both ends of every fitted parameter's 95 % CI within ±50 % of its value "
               "(the rule by which the fit flags a parameter poorly identified)",
     "convergence": "halving the control step changes the peak true contact momentum by less "
-                   "than 1 % (MODEL.md §6): the numbers are not an artefact of the step",
+                   "than 1 % (docs/model.md §6): the numbers are not an artefact of the step",
     "outcome": "the run ends escaped (the arm at rest, and the contact ended or the arm "
                "withdrawn at least half-way out of the commanded compression), not pinned "
                "(at rest under 0.5 N but still held), clamped, moving or diverged "
@@ -191,7 +191,7 @@ def subject_checks(subject: str, fit_doc: dict, runs: dict) -> list:
     out.append(_check("false_alarm", subject, d.get("free_motion_false_alarm_fraction"),
                       FALSE_ALARM_FRACTION, "<",
                       note=f"phantom {fmt(s['free_motion_peak_estimated_momentum_Ns'])} N·s "
-                           "while leaving the singular start (MODEL.md §4)"))
+                           "while leaving the singular start (docs/model.md §4)"))
     out.append(_check("fit_r2", subject, fit_doc["r2"], FIT_R2_MIN, ">=",
                       note=f"RMSE {fmt(fit_doc['rmse_N'])} N", case="fit"))
     from momsafe_cli.tissue.fit import ci_extent

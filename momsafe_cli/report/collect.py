@@ -363,7 +363,7 @@ def simulate_flags(sim: dict | None, crit: dict) -> str:
     The criterion's options (:func:`criterion_flags`) when the approach speed is its v_c, else
     the exact L_index with the body region and the approach speed; then every setting that
     differs from ``momsafe simulate``'s default: scenario, duration, step, record spacing,
-    tissue scale, observer and the non-idealities (MODEL.md §7).
+    tissue scale, observer and the non-idealities (docs/model.md §5.5).
     """
     flags = criterion_flags(crit)
     if not sim:

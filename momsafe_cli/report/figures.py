@@ -422,7 +422,7 @@ def verdict_page(checks: list, subjects: list, counts: dict, part: str = "",
 
 # --------------------------------------------------------------------------------- tissue
 
-#: The paper's closed-form tissue model (``tissue.fit.MODELS``; MODEL.md §1).
+#: The paper's closed-form tissue model (``tissue.fit.MODELS``; docs/model.md §1).
 CLOSED_FORM = "closed-form"
 
 
@@ -460,7 +460,7 @@ def tissue_page(subject: str, fit: dict, series: list) -> Figure:
     if closed and synth:
         y = caption(fig, y - 0.008,
                     "Closed-form fit against a rate-form truth: this subject is synthetic, "
-                    "generated with the rate form of the tissue model (MODEL.md §1, the "
+                    "generated with the rate form of the tissue model (docs/model.md §1, the "
                     "default 'ode' model). The closed form (eqs. 22–25) is exact only for the "
                     "ideal ramp-hold of eq. 21 and is not expected to match the rate form, so "
                     "the errors against the truth measure the difference between the two "
@@ -574,7 +574,7 @@ def criteria_page(crit: dict, derivation: list, l_index_used: list) -> Figure:
         rows.append((k, v))
     y = table(fig, LEFT, 0.91, RIGHT - LEFT, ["Quantity", "Value"], rows,
               col_widths=[0.35, 0.65], fontsize=8, align=["left", "left"], spacing=1.6)
-    y = caption(fig, y - 0.01, "How the momentum limit was obtained (MODEL.md §2): L_index = "
+    y = caption(fig, y - 0.01, "How the momentum limit was obtained (docs/model.md §2): L_index = "
                 "2 E_index / v_c, with E_index = (f_t F_max)² / (2k) from the ISO/TS 15066 body "
                 "model when a body region is given. The simulations used L_index = "
                 f"{fmt(l_index_used)} N·s per axis.")
@@ -947,7 +947,7 @@ def observer_page(subject: str, runs: dict, eq16: dict, metrics: dict | None = N
             "the first second of contact, where the estimate trails the truth by the lag "
             "(arrow; measured by least squares over the contact phase). Bottom: the error "
             "before contact is the phantom momentum of the singular start (M̄ is regularised "
-            "there, MODEL.md §4), not a contact; during contact it is the lag. Once the "
+            "there, docs/model.md §4), not a contact; during contact it is the lag. Once the "
             f"adjustment moves the arm (adjust, from {num(engaged)} s) the observer departs "
             "from eq. 16, which assumes a constant Jacobian: it estimates the joint-space "
             "impulse mapped through the new pose, so it settles below the true ∫F dt "

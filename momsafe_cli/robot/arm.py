@@ -1,10 +1,10 @@
-"""Planar two-link (2R) arm in the vertical plane (MODEL.md §3; paper §III-B, Table II).
+"""Planar two-link (2R) arm in the vertical plane (docs/model.md §3; paper §III-B, Table II).
 
-Conventions (MODEL.md §0, §3): x horizontal, y vertical up, base at the origin, gravity −y;
+Conventions (docs/model.md §3): x horizontal, y vertical up, base at the origin, gravity −y;
 θ1 measured from +x, θ2 relative to link 1.  Link i has length l_i [m], mass m_i [kg], centre
 of mass at distance r_i [m] from its joint along the link and rotational inertia I_i about its
 centre of mass [kg*m^2].  The paper's arm (Table II) is the default preset with point masses at
-the distal end of each link (r_i = l_i, I_i = 0; a MODEL.md decision).
+the distal end of each link (r_i = l_i, I_i = 0; a decision of docs/model.md §3).
 
 Equations of motion (Lagrange, K = ½ θ'ᵀ M(θ) θ')::
 
@@ -139,7 +139,7 @@ class ArmParams:
                                   float(dtheta[1]), self.as_array()))
 
 
-#: Paper Table II: point masses at the link ends (MODEL.md §3 decision).
+#: Paper Table II: point masses at the link ends (a decision of docs/model.md §3).
 TABLE_II = ArmParams()
 
 #: Named arm presets.
@@ -168,7 +168,7 @@ _G = ARM_INDEX["g"]
 
 @njit(cache=True, inline="always")
 def arm_constants(P):
-    """The constants the equations of motion use (module docstring; MODEL.md §3).
+    """The constants the equations of motion use (module docstring; docs/model.md §3).
 
     Parameters
     ----------
@@ -212,7 +212,7 @@ def elbow_sc(s1, c1, C):
 def point_jacobian_sc(link, s, s1, c1, s12, c12, C):
     """Jacobian J_c (j11, j12, j21, j22) [m/rad] of the point at distance s [m] along link
     ``link`` (1 or 2) from its joint, from sin/cos of θ1 and θ1+θ2 [-]: the map of a contact
-    force on a link to joint torques, τ_ext = J_cᵀ F (MODEL.md §7).  ``link = 2, s = l2`` is
+    force on a link to joint torques, τ_ext = J_cᵀ F (docs/model.md §5.3).  ``link = 2, s = l2`` is
     the end effector's :func:`jacobian_sc`."""
     if link == 1:
         return -s * s1, 0.0, s * c1, 0.0

@@ -1,4 +1,4 @@
-"""Closed-loop clamping simulation (MODEL.md §4–6).
+"""Closed-loop clamping simulation (docs/model.md §4–6).
 
 Public API::
 

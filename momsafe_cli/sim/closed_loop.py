@@ -82,7 +82,7 @@ def _run_arrays(config: SimConfig, record: bool = True, state: np.ndarray | None
     return int(status), int(step), rec, summ, wall
 
 
-#: Final contact force below which the human is no longer clamped [N] (MODEL.md §7).
+#: Final contact force below which the human is no longer clamped [N] (docs/model.md §5.6).
 ESCAPE_FORCE = 0.5
 #: Largest final penetration, as a fraction of the clamp's commanded compression, of an arm at
 #: rest under ESCAPE_FORCE that has withdrawn: backed at least half-way out, it releases the
@@ -262,12 +262,12 @@ def _summaries(config: SimConfig, summ: np.ndarray, status: int = OK):
     return summary, diagnostics
 
 
-#: Step-halving tolerance on the peak contact momentum (MODEL.md §6) [-].
+#: Step-halving tolerance on the peak contact momentum (docs/model.md §6) [-].
 STEP_HALVING_TOLERANCE = 0.01
 
 
 def step_halving(config: SimConfig, peak_contact_momentum: float) -> dict:
-    """Numerical convergence (MODEL.md §6): rerun at dt/2 and compare the peak contact momentum.
+    """Numerical convergence (docs/model.md §6): rerun at dt/2, compare the peak contact momentum.
 
     Parameters
     ----------

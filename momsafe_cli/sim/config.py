@@ -48,7 +48,7 @@ DEFAULT_OBSERVER = {"adjust": "paper", "none": "paper", "safe-stop": "paper",
 CASES = {
     "adjust": ("adjust", True),
     "none": ("none", True),
-    "no-compensator": ("none", False),  # MODEL.md §4: `none` without the compensator
+    "no-compensator": ("none", False),  # docs/model.md §4: `none` without the compensator
     "safe-stop": ("safe-stop", True),
     # docs/model.md §9: the compensator acts until the first detected contact, then is off
     "bounded": ("bounded", True),
@@ -69,7 +69,7 @@ MAX_JOINT_SPEED = 50.0
 
 @dataclass(frozen=True)
 class NonIdeal:
-    """Sensor, actuator and model non-idealities of a run (all off by default; MODEL.md §7).
+    """Sensor, actuator and model non-idealities of a run (all off by default; docs/model.md §5.5).
 
     Parameters
     ----------

@@ -1,10 +1,10 @@
-"""Contact geometry: where the arm touches the human, and in which direction (MODEL.md §5, §7).
+"""Contact geometry: where the arm touches the human, and in which direction (docs/model.md §5.3).
 
 Two geometries, both in the arm's plane:
 
 * ``plane`` (the paper's): the end-effector point against a plane surface through the point s
   with inward unit normal u (the direction into the human).  Penetration δ = (x − s)·u; in
-  ``paper-clamp`` s = (x_s, 0), u = (1, 0), so δ = x − x_s (MODEL.md §5).
+  ``paper-clamp`` s = (x_s, 0), u = (1, 0), so δ = x − x_s (docs/model.md §5).
 * ``circle``: a limb cross-section, a circle of centre c and radius R, that any point of either
   link can strike.  For each link segment the closest point q to c gives δ = R − |c − q| and the
   normal n = (c − q)/|c − q|; the deeper of the two links is the contact (**Decision:** one

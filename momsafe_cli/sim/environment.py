@@ -1,4 +1,4 @@
-"""What the arm touches: the environment's force law (MODEL.md §1, §7; docs/model.md §5.2).
+"""What the arm touches: the environment's force law (docs/model.md §1, §5.2).
 
 * ``tissue``: the 5-element viscoelastic model of the upper arm (Table I or a fit), advanced by
   :func:`momsafe_cli.tissue.model.tissue_step` in its own unit system (δ in mm).
@@ -36,7 +36,7 @@ REFERENCE_MASS = 1.5
 #: Damping ratio of the ISO/TS 15066 spring against :data:`REFERENCE_MASS` [-] (small: human
 #: soft tissue is lightly damped at this scale; the spring alone is the body model's).
 SPRING_DAMPING_RATIO = 0.1
-#: Penalty stiffness of the rigid obstacle [N/m] (≥ 10⁶, MODEL.md §7).
+#: Penalty stiffness of the rigid obstacle [N/m] (≥ 10⁶, docs/model.md §5.2).
 RIGID_STIFFNESS = 1.0e6
 #: Damping ratio of the rigid obstacle's penalty contact [-].
 RIGID_DAMPING_RATIO = 0.2

@@ -253,7 +253,7 @@ DIVERGED = 1
 #: J M⁻¹ Jᵀ singular even after eq. 27 (which only lifts its (2,2) entry): a pose singular
 #: along x, e.g. the arm stretched horizontally.
 SINGULAR = 2
-#: Why a run diverged (summary slot ``diverge_reason``; MODEL.md §7).
+#: Why a run diverged (summary slot ``diverge_reason``; docs/model.md §5.6).
 REASON_NON_FINITE = 1
 REASON_JOINT_SPEED = 2
 REASON_WORKSPACE = 3
@@ -296,7 +296,7 @@ def prefix_holds(state, P) -> bool:
     the prefix of the run of ``P`` with its own L_index: no decision that depends on L_index
     was reached in it.
 
-    The adjustment loop (eq. 18; MODEL.md §4) engages when |L̂_i| > L_index,i: the phantom
+    The adjustment loop (eq. 18; docs/model.md §4) engages when |L̂_i| > L_index,i: the phantom
     momentum of the start pose (several N·s) does so for a small L_index; the bounded strategy
     (docs/model.md §9.2) triggers when its bound Λ >= min L_index while a contact is detected.
     The other strategies read L_index only in contact.
@@ -478,7 +478,7 @@ def run_steps(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_noise, k_s
         Output, shape (:data:`N_SIG`, n // stride + 1): the signals of :data:`SIGNALS`, one
         row per signal component (so each signal is a contiguous block).
     summ : numpy.ndarray
-        Output, shape (:data:`N_S`,): the figures of :data:`S_NAMES` (MODEL.md §6).
+        Output, shape (:data:`N_S`,): the figures of :data:`S_NAMES` (docs/model.md §6).
     encoder_noise, torque_noise : numpy.ndarray
         Shape (n + 1, 2): white noise added per step to the joint angles the controller reads
         [rad] and to the applied torque [N*m]; shape (0, 2) for none.
@@ -719,7 +719,7 @@ def run_steps(P, seg, n, dt, stride, rec, summ, encoder_noise, torque_noise, k_s
                     te1, te2, tau_hat1, tau_hat2)
         if k == n:
             break
-        # safe-stop baseline: freeze the setpoint where the robot is (MODEL.md §4)
+        # safe-stop baseline: freeze the setpoint where the robot is (docs/model.md §4)
         if (strategy == _SAFE_STOP and not st.frozen and t >= stop_from
                 and fhx * fhx + fhy * fhy > stop_force2):
             st.frozen = True

@@ -1,4 +1,4 @@
-"""Straightforward per-step Python/NumPy implementation of the closed loop (MODEL.md §4–5).
+"""Straightforward per-step Python/NumPy implementation of the closed loop (docs/model.md §4–5).
 
 Same model and the same discrete scheme as the compiled core
 (:func:`momsafe_cli.sim.kernel.run_closed_loop`), written the obvious way: 2x2 NumPy arrays,
@@ -21,7 +21,7 @@ from momsafe_cli.tissue.model import tissue_step
 
 
 def _acceleration(arm: ArmParams, q, w, tau, F) -> np.ndarray:
-    """θ'' = M⁻¹ (τ + Jᵀ F_ext − C θ' − G) [rad/s^2] (MODEL.md §3)."""
+    """θ'' = M⁻¹ (τ + Jᵀ F_ext − C θ' − G) [rad/s^2] (docs/model.md §3)."""
     rhs = tau + arm.jacobian(q).T @ F - arm.coriolis(q, w) - arm.gravity(q)
     return np.linalg.solve(arm.mass_matrix(q), rhs)
 

@@ -1,4 +1,4 @@
-"""Scenarios: the desired end-effector path and the environment (MODEL.md §5; Table III, Fig. 6).
+"""Scenarios: desired end-effector path and the environment (docs/model.md §5; Table III, Fig. 6).
 
 A scenario is a sequence of straight-line motion segments (quintic rest-to-rest or constant
 velocity) separated by holds, a tissue surface (normal +x) at x_s with its base fixed
@@ -7,9 +7,9 @@ velocity) separated by holds, a tissue surface (normal +x) at x_s with its base 
 
 ``paper-clamp`` (Table III)::
 
-    M-I    (0, −370) → (30, −298) mm     0–1 s   quintic  (MODEL.md decision)
+    M-I    (0, −370) → (30, −298) mm     0–1 s   quintic  (decision, docs/model.md §5)
     stop                                 1–3 s
-    M-II   (30, −298) → (150, 0) mm      3–7 s   quintic  (MODEL.md decision)
+    M-II   (30, −298) → (150, 0) mm      3–7 s   quintic  (decision, docs/model.md §5)
     stop                                 7–10 s
     M-III  (150, 0) → (282.4, 0) mm      from 10 s at 250 mm/s (contact at 10.4 s)
     hold                                 to 20 s
@@ -398,7 +398,7 @@ def get_scenario(name: str, **kw) -> ScenarioConfig:
 @njit(cache=True, inline="always")
 def compression_mm(x, surface_x):
     """Tissue compression δ = max(0, x − x_s) [mm] for the end-effector x [m] and the surface
-    x_s [m] (MODEL.md §5); the tissue pushes back with F_ext = (−F, 0)."""
+    x_s [m] (docs/model.md §5); the tissue pushes back with F_ext = (−F, 0)."""
     return max(0.0, x - surface_x) * 1000.0
 
 

@@ -1,5 +1,5 @@
 """The simulate stage: one closed-loop run of a scenario, a strategy and a tissue
-(``momsafe simulate``; MODEL.md §4–6).
+(``momsafe simulate``; docs/model.md §4–6).
 
 :func:`sim_config` is the one place where the stage's plain inputs (a tissue name or fit file,
 a criterion record, a case or strategy, a velocity, a sweep point) become a
@@ -180,7 +180,7 @@ def simulate(config: SimConfig, *, check_step: bool = False, out=None,
     config : SimConfig
         The run (:func:`sim_config`).
     check_step : bool
-        Also run at dt/2 and record the change of the peak contact momentum (MODEL.md §6).
+        Also run at dt/2 and record the change of the peak contact momentum (docs/model.md §6).
     out, summary_out : path-like, optional
         Run file and summary JSON to write.
     """

@@ -1,4 +1,4 @@
-"""Human soft-tissue model: the nonlinear 5-element viscoelastic model (MODEL.md §1)."""
+"""Human soft-tissue model: the nonlinear 5-element viscoelastic model (docs/model.md §1)."""
 
 from momsafe_cli.tissue.model import (  # noqa: F401
     PARAM_NAMES,

@@ -1,4 +1,4 @@
-"""Identification of the 5-element tissue model from compression trials (MODEL.md §1).
+"""Identification of the 5-element tissue model from compression trials (docs/model.md §1).
 
 One **global fit** per subject: all its trials share one parameter set (γ1, γ2, γ3, c2, c3), the
 residual vector is the concatenation of every trial's force residual over its fit window

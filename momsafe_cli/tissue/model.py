@@ -1,4 +1,4 @@
-"""Nonlinear 5-element viscoelastic tissue model (MODEL.md §1; paper §III-A, eqs. 21–25, Fig. 3).
+"""Nonlinear 5-element viscoelastic tissue (docs/model.md §1; paper §III-A, eqs. 21–25, Fig. 3).
 
 A spring k1 in parallel with two Maxwell branches (k2–c2 and k3–c3) whose stiffnesses grow with
 compression δ:  k1 = γ1 δ²,  k2 = γ2 δ³,  k3 = γ3 δ³.  Units are the paper's Table I system:
@@ -15,7 +15,7 @@ Two forms are offered:
   integrated by an exact exponential update with δ' and k_i (at the interval's mid-point
   compression) held over each sample interval — second order in the sample interval and
   unconditionally stable.  The branch states reset to 0 whenever δ returns to 0
-  (MODEL.md §1 decision: the tissue has recovered).
+  (docs/model.md §1 decision: the tissue has recovered).
 
 * **closed form** (``"closed-form"``): the paper's eq. 22 for the ideal ramp-hold of eq. 21,
   with k_i evaluated at the current compression x_c(t) (eqs. 23–25).  Valid only for that input.
@@ -131,7 +131,7 @@ def tissue_step(f2, f3, d0, d1, dt, g1, g2, g3, c2, c3, n1, n2, n3):
         Contact force max(0, F1 + F2 + F3) at d1 [N] and the new branch forces [N].
     """
     if d1 <= 0.0:
-        # Out of contact: the tissue has recovered (MODEL.md §1 decision).
+        # Out of contact: the tissue has recovered (docs/model.md §1 decision).
         return 0.0, 0.0, 0.0
     d0 = max(d0, 0.0)
     dm = 0.5 * (d0 + d1)
@@ -164,7 +164,7 @@ def _as_params(params) -> np.ndarray:
 
 
 def rate_form_force(t, delta, params=TABLE_I, exponents=DEFAULT_EXPONENTS) -> np.ndarray:
-    """Contact force of the rate form for a sampled compression history (MODEL.md §1).
+    """Contact force of the rate form for a sampled compression history (docs/model.md §1).
 
     Parameters
     ----------

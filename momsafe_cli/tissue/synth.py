@@ -3,7 +3,7 @@
 Each subject gets parameters spread log-normally around Table I; each trial is a ramp-hold
 indentation: rest, approach at the test velocity, ramp to the target compression, a hold of at
 least 6 s, a retraction at the same velocity and a rest.  The force is the rate-form model
-(MODEL.md §1) integrated on a grid ``oversample`` times finer than the logged rate and sampled
+(docs/model.md §1) integrated on a grid ``oversample`` times finer than the logged rate and sampled
 at the logged rate with a random sub-sample contact instant (so the fit never sees its own
 discretisation), plus a constant sensor bias and AR(1) load-cell noise (anti-alias filtered).
 The true parameters are written to ``[truth]``.  Deterministic from the seed: subject ``i`` of
