@@ -242,7 +242,7 @@ chunk = 3
 def test_monte_carlo_draws_follow_the_fit_uncertainty(study):
     import numpy as np
 
-    from momsafe_cli.stages.simulate import draw_tissue
+    from momsafe_cli.sim.inputs import draw_tissue
 
     # The shared study's fit of S01 (fit_subject's document, as the sweep reads it).
     fit = json.loads((study.out / "fits" / "S01" / "fit.json").read_text())

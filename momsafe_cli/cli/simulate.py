@@ -203,7 +203,7 @@ def simulate(scenario, list_scenarios, tissue_spec, strategy, observer, no_compe
     from momsafe_cli.criteria import criterion_inputs, criterion_record
     from momsafe_cli.errors import ConfigError
     from momsafe_cli.sim.config import NonIdeal
-    from momsafe_cli.stages.simulate import sim_config
+    from momsafe_cli.sim.inputs import sim_config
     from momsafe_cli.stages.simulate import simulate as simulate_stage
 
     if l_index is not None and energy is not None:

@@ -1,5 +1,5 @@
 """A map's specification, its cells, and one cell's run (the same closed loop as
-``momsafe simulate``, built by :func:`momsafe_cli.stages.simulate.sim_config`)."""
+``momsafe simulate``, built by :func:`momsafe_cli.sim.inputs.sim_config`)."""
 
 from __future__ import annotations
 
@@ -15,8 +15,8 @@ from momsafe_cli.maps.axes import MAX_AXES, axis_from_values, max_cells, too_man
 from momsafe_cli.maps.snapshot import cell_summary
 from momsafe_cli.ranges import check_range
 from momsafe_cli.sim.config import CASES, DEFAULT_BODY_REGION, NonIdeal
+from momsafe_cli.sim.inputs import sim_config
 from momsafe_cli.sim.scenario import SCENARIOS
-from momsafe_cli.stages.simulate import sim_config
 
 log = logging.getLogger(__name__)
 

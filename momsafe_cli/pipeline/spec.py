@@ -58,8 +58,8 @@ from momsafe_cli.maps.axes import AXES, MAX_AXES, axis_from_values
 from momsafe_cli.maps.grid import MapSpec
 from momsafe_cli.ranges import check_range
 from momsafe_cli.sim.config import CASES, DEFAULT_BODY_REGION, DEFAULT_DT, MAX_STEP_RATE
+from momsafe_cli.sim.inputs import gains_with
 from momsafe_cli.sim.scenario import SCENARIOS
-from momsafe_cli.stages.simulate import gains_with
 from momsafe_cli.tissue.model import PARAM_NAMES, PARAM_UNITS
 
 _FIT_MODELS = ("ode", "closed-form")

@@ -12,9 +12,9 @@ import pandas as pd
 
 from momsafe_cli.atomic import atomic_path, write_text_atomic
 from momsafe_cli.sim.closed_loop import simulate_batch
+from momsafe_cli.sim.inputs import sim_config
 from momsafe_cli.sim.result import json_ready
 from momsafe_cli.stages.criteria import read_criteria
-from momsafe_cli.stages.simulate import sim_config
 from momsafe_cli.wording import counted
 
 log = logging.getLogger(__name__)
@@ -22,7 +22,7 @@ log = logging.getLogger(__name__)
 
 def sweep_chunk(tissue, criteria_file: str, case: str, scenario: str, dt, points: list,
                 out_json: str, tissue_scale: float = 1.0) -> dict:
-    """Run a chunk of sweep points (:func:`~momsafe_cli.stages.simulate.sim_config`'s
+    """Run a chunk of sweep points (:func:`~momsafe_cli.sim.inputs.sim_config`'s
     ``point``) and write their summaries to one JSON file atomically."""
     started = time.perf_counter()
     criterion, inputs = read_criteria(criteria_file)
