@@ -551,6 +551,26 @@ def test_page_keys_and_workers():
     assert 1 <= worker_count(None, 10) <= 4 and worker_count(3, 2) == 2
 
 
+
+@pytest.mark.parametrize("module, redraws", [
+    ("maps/figures.py", True), ("maps/grid.py", True), ("maps/output.py", True),
+    ("units.py", True), ("report/figures.py", True), ("report/render.py", True),
+    ("stages/ingest.py", False), ("tissue/synth.py", False), ("cli/report.py", False)])
+def test_the_page_salt_covers_the_code_the_pages_reach(monkeypatch, module, redraws):
+    """An edit to a module the page code reaches (the map pages' maps/*, units.py) changes the
+    salt of every page; an edit to one it does not reach leaves the cached pages valid."""
+    import momsafe_cli
+    from momsafe_cli.report.render import code_salt
+
+    before = code_salt()
+    edited = (Path(momsafe_cli.__file__).parent / module).resolve()
+    assert edited.is_file()
+    read = Path.read_bytes
+    monkeypatch.setattr(Path, "read_bytes", lambda p: read(p) + (
+        b"\n# edited\n" if p.resolve() == edited else b""))
+    assert (code_salt() != before) is redraws
+
+
 # ------------------------------------------------------------------------------- bad input
 
 def _copy(run_dir, tmp_path, name="rd"):

@@ -45,25 +45,6 @@ def canonical_hash(obj) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-_PACKAGE = Path(__file__).resolve().parents[1]
-
-
-def code_fingerprint(*parts: str) -> str:
-    """sha256 of the package source a stage runs (files or folders relative to the package).
-
-    Part of a stage's inputs, so that a change of the code that computes an output reruns it
-    even within one momsafe version (a development checkout), and says so.
-    """
-    h = hashlib.sha256()
-    for part in parts:
-        path = _PACKAGE / part
-        files = sorted(path.rglob("*.py")) if path.is_dir() else [path]
-        for f in files:
-            h.update(str(f.relative_to(_PACKAGE)).encode())
-            h.update(f.read_bytes())
-    return h.hexdigest()
-
-
 def make_key(inputs: dict, options: dict, version: str = __version__) -> str:
     """The cache key of a stage item: inputs' hashes + options + momsafe version."""
     return canonical_hash({"inputs": inputs, "options": options, "version": version})

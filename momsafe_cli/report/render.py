@@ -6,9 +6,10 @@ one path the PDF and the tests take — and :func:`render_pages` turns every pag
 one-page PDF:
 
 * **cache**: a page's key is a sha256 over its function, its data (arrays by content), its
-  footer and page number, the report's source code, the house style and the matplotlib
-  version; a page whose key is in the cache folder (``RUN_DIR/.momsafe/report-pages/``) is
-  reused as it is, so a report rebuilt after one subject changed redraws only that subject's
+  footer and page number, the source of every module the page code reaches (the import graph
+  of :mod:`momsafe_cli.pipeline.sources`), the house style and the matplotlib version; a
+  page whose key is in the cache folder (``RUN_DIR/.momsafe/report-pages/``) is reused as it
+  is, so a report rebuilt after one subject changed redraws only that subject's
   pages and the pages that summarise every subject.  The cache is best effort: a folder that
   cannot be written only costs the speed-up; entries the build did not use are removed.
 * **parallel**: the other pages are drawn by the worker processes of a :class:`PagePool`
@@ -124,18 +125,21 @@ def _feed(h, obj) -> None:
         raise TypeError(f"a page's data must be plain values and arrays, not {type(obj)}")
 
 
-def code_salt() -> str:
-    """What every page's look depends on besides its data: the report's source code, the
-    house style and the matplotlib version (read without importing matplotlib)."""
+def code_salt(read=None) -> str:
+    """What every page's look depends on besides its data: the source of every momsafe module
+    the page code reaches (this module's :func:`page_figure` and :func:`render_pdf`, the page
+    functions of :mod:`~momsafe_cli.report.figures`, the map pages' :mod:`momsafe_cli.maps`,
+    :mod:`momsafe_cli.units`, ...: the import graph that stage keys use,
+    :mod:`momsafe_cli.pipeline.sources`), the house style and the matplotlib version (read
+    without importing matplotlib).  ``read(path) -> bytes`` replaces reading a source file."""
     import importlib.metadata as md
 
     from momsafe_cli import __version__
+    from momsafe_cli.pipeline.sources import fingerprint, reached_modules
     from momsafe_cli.report import figures as F
 
     h = hashlib.sha256(f"momsafe {__version__} matplotlib {md.version('matplotlib')}".encode())
-    for p in sorted(Path(__file__).parent.glob("*.py")):
-        h.update(p.name.encode())
-        h.update(p.read_bytes())
+    h.update(fingerprint(reached_modules(__name__), read=read).encode())
     _feed(h, F.STYLE)
     return h.hexdigest()
 
