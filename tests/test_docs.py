@@ -125,6 +125,7 @@ def test_every_citation_names_a_section_of_the_model_reference():
     sections = _model_sections()
     assert {"1", "1.4", "5.6", "9.1", "10.5"} <= sections
     hits = [f"{p.relative_to(REPO)}: {b!r}" for p in CITING
+            if p.name != "test_docs.py"  # its examples below are wrong on purpose
             for b in _bad_citations(p.read_text(encoding="utf-8"), sections)]
     assert hits == []
 
