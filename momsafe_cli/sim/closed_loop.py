@@ -115,7 +115,7 @@ def _contact_end(rec: np.ndarray) -> dict:
     return contact_end(rec[SIGNAL_COLS["t"][0]], np.hypot(rec[c], rec[c + 1]))
 
 
-#: Final contact force below which the human is no longer clamped [N] (MODEL.md §7).
+#: Final contact force below which the human is no longer clamped [N] (docs/model.md §5.6).
 ESCAPE_FORCE = 0.5
 #: Largest final penetration, as a fraction of the clamp's commanded compression, of an arm at
 #: rest under ESCAPE_FORCE that has withdrawn: backed at least half-way out, it releases the
