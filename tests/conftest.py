@@ -45,6 +45,18 @@ def _report_pages_in_process():
         yield
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _compile_notice_said():
+    """In-process commands do not print the first-compile notice (on a fresh machine the
+    compiled core's cache is cold for whichever test of a worker runs first, and click's test
+    runner mixes stderr into the output a test parses as JSON): the notice is tested on its
+    own, in fresh processes, by test_cli_ux.py."""
+    from momsafe_cli.sim import closed_loop
+
+    closed_loop._compile_checked.set()
+    yield
+
+
 def _build_study(root: Path):
     # Named as the report tests title their own build of it: the two summaries must match.
     # Its report is drawn by the page pool, as `momsafe run` does (see above).

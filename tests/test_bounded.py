@@ -308,7 +308,7 @@ def test_cli_bounded_on_a_rigid_clamp():
     res = _cli("simulate", "--scenario", "rigid-clamp", "--strategy", "bounded", "--json",
                "--strict")
     assert res.exit_code == 0, res.output
-    s = json.loads(res.output)
+    s = json.loads(res.stdout)
     assert s["strategy"] == "bounded" and s["outcome"] == "escaped" and s["criterion_met"]
 
 
@@ -316,6 +316,6 @@ def test_cli_observer_option():
     res = _cli("simulate", "--observer", "residual", "--strategy", "none", "--duration", "11",
                "--json")
     assert res.exit_code == 0, res.output
-    assert json.loads(res.output)["free_motion_peak_estimated_momentum_Ns"] == 0.0
+    assert json.loads(res.stdout)["free_motion_peak_estimated_momentum_Ns"] == 0.0
     bad = _cli("simulate", "--observer", "kalman")
     assert bad.exit_code == 2 and "Traceback" not in bad.output

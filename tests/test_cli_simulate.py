@@ -25,7 +25,7 @@ def test_criteria_check_value_json():
     res = _run("criteria", "--body-region", "upper_arm_elbow", "--contact", "transient",
                "--velocity", "0.25", "--json")
     assert res.exit_code == 0
-    rec = json.loads(res.output)
+    rec = json.loads(res.stdout)
     assert rec["L_index_Ns"] == pytest.approx(12.0)
     assert rec["E_index_J"] == pytest.approx(1.5)
 
@@ -53,7 +53,7 @@ def test_simulate_default_json(tmp_path):
     out = tmp_path / "run.h5"
     res = _run("simulate", "--json", "-o", str(out))
     assert res.exit_code == 0, res.output
-    s = json.loads(res.output)
+    s = json.loads(res.stdout)
     assert s["scenario"] == "paper-clamp" and s["strategy"] == "adjust" and s["compensator"]
     assert s["L_index_Ns"] == [10.0, 10.0]
     assert s["peak_estimated_momentum_Ns"] <= 10.2
@@ -171,7 +171,7 @@ def test_scenario_options(args):
 def test_check_step_reports_convergence():
     res = _run("simulate", "--check-step", "--json")
     assert res.exit_code == 0, res.output
-    doc = json.loads(res.output)
+    doc = json.loads(res.stdout)
     sh = doc["step_halving"]
     assert sh["dt_s"] == 1e-4 and sh["tolerance"] == 0.02
     assert 0 <= sh["relative_change"] < 0.01

@@ -134,6 +134,6 @@ def test_the_citation_check_finds_a_missing_section_or_the_spec():
     sections = _model_sections()
     assert _bad_citations("(docs/model.md §5.2–5.6; paper §III-A, eq. 18)", sections) == []
     assert _bad_citations("(docs/model.md §5.7)", sections) == ["§5.7"]
-    assert _bad_citations("(docs/model.md §4–11)", sections) == ["§4–11"]
+    assert _bad_citations("(docs/model.md §4–99)", sections) == ["§4–99"]
     spec = "MODEL" + ".md"  # spelled apart so that a grep of the tree finds no citation
     assert _bad_citations(f"non-idealities ({spec} §5)", sections) == [spec]

@@ -436,7 +436,7 @@ def sweep_report(failing_run, tmp_path_factory):
 def test_sweep_page_when_present(sweep_report):
     pdf, r, rd = sweep_report
     assert r.exit_code == 0, r.output
-    s = json.loads(r.output)
+    s = json.loads(r.stdout)
     assert "Parameter sweep" in s["pages"]
     sweep = dict(_report_pages(rd))["Parameter sweep"]
     assert layout_problems(sweep) == []        # legends beside the titles, not on the data
@@ -699,7 +699,7 @@ def test_cli_report(failing_run, failing_report, sweep_report, tmp_path):
             in r.output)
     pdf, r, _rd = sweep_report  # momsafe report SWEEP_RUN -o .../b/r.pdf --json --title Tiny
     assert r.exit_code == 0
-    doc = json.loads(r.output)
+    doc = json.loads(r.stdout)
     assert doc == json.loads((pdf.parent / "r.summary.json").read_text())
     assert doc["title"] == "Tiny"
     # the title reaches the cover (the study's report tests cannot tell: its pipeline, shown

@@ -233,7 +233,7 @@ def test_robots_describes_a_users_file(tmp_path):
     path = _write(tmp_path, _arm())
     result = _invoke(path, "--tool-link", "l2", "--json")
     assert result.exit_code == 0, result.output
-    record = json.loads(result.output)
+    record = json.loads(result.stdout)
     assert record["joint_names"] == ["j1", "j2"] and record["tool_link"] == "l2"
     assert record["lower"] == [-1.0, None]        # no <limit> on j2: none (JSON null)
     text = _invoke(path).output
