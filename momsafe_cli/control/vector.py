@@ -119,6 +119,14 @@ def observer_rates(Ar, p, x, xh, ix, k1, k2, dxh, dix):
         dix[r] = e
 
 
+@njit(cache=True, nogil=True)
+def lag_corrected_momentum(lh, fh, k1, k2, out):
+    """L̂_ext + K2 K1⁻¹ F̂ [N*s] into ``out`` (m,): eq. 17's steady lag put back (``lh``
+    L̂_ext [N*s], ``fh`` F̂ [N], diagonals ``k1`` [1/s^2], ``k2`` [1/s])."""
+    for i in range(out.shape[0]):
+        out[i] = lh[i] + k2[i] / k1[i] * fh[i]
+
+
 # Adjustment loop (eq. 18; docs/model.md §4) -----------------------------------------------
 
 

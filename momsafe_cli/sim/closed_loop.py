@@ -79,6 +79,12 @@ def classify_stride(config: SimConfig) -> int:
 
 
 def _run_arrays(config: SimConfig, stride: int, state: np.ndarray | None = None):
+    if config.robot is not None:   # the loop over the robot's URDF chain
+        if state is not None:
+            raise ParameterError("a run over a URDF chain cannot resume from a snapshot")
+        from momsafe_cli.sim.chain_run import run_chain_arrays
+
+        return run_chain_arrays(config, stride)
     announce_compile()
     n = config.n_steps
     rec = np.zeros((N_SIG, n // stride + 1))

@@ -310,6 +310,10 @@ class SimConfig:
         :meth:`contact_stiffness`, docs/model.md §5.2): on by default; off for a step the
         user chose, which is kept (:attr:`step_warning` says when it cannot resolve the
         contact).
+    robot : str or None
+        A shipped robot's name or a URDF path: the run goes through the loop over that
+        chain (:mod:`momsafe_cli.sim.chain_kernel`, docs/model.md §12); None: the
+        closed-form 2R kernel (the fast path).
     """
 
     scenario: ScenarioConfig = field(default_factory=paper_clamp)
@@ -331,6 +335,7 @@ class SimConfig:
     residual: ResidualParams = RESIDUAL_DEFAULTS
     bounded: BoundedParams = BOUNDED_DEFAULTS
     auto_step: bool = True
+    robot: str | None = None
 
     def __post_init__(self):
         check_range("tissue_scale", self.tissue_scale)
@@ -359,6 +364,11 @@ class SimConfig:
                 f"step dt = {self.dt:g} s is too large for stability: the fastest loop rate is "
                 f"{rate:g} 1/s, use dt <= {MAX_STEP_RATE / rate:g} s")
         object.__setattr__(self, "auto_step", bool(self.auto_step))
+        if self.robot is not None:
+            from momsafe_cli.sim.chain_run import check_supported, robot_chain
+
+            robot_chain(str(self.robot))   # an unknown robot or a bad URDF: one line
+            check_supported(self)
         if self.auto_step:   # a stable step, refined until it resolves the contact
             object.__setattr__(self, "dt", contact_step(self.contact_stiffness(),
                                                         base=float(self.dt)))
@@ -481,7 +491,8 @@ class SimConfig:
                 "tissue_scale": self.tissue_scale, "body_region": self.region,
                 "nonideal": self.nonideal.to_dict(), "observer": self.observer_name,
                 "residual": self.residual.to_dict(), "bounded": self.bounded.to_dict(),
-                "auto_step": self.auto_step, "step_rule": self.step_rule()}
+                "auto_step": self.auto_step, "step_rule": self.step_rule(),
+                **({"robot": self.robot} if self.robot is not None else {})}
 
     @classmethod
     def from_dict(cls, d: dict) -> SimConfig:
@@ -501,7 +512,7 @@ class SimConfig:
                    residual=ResidualParams.from_dict(d.get("residual")),
                    bounded=BoundedParams.from_dict(d.get("bounded")),
                    # files before the rule recorded the step they ran at: keep it
-                   auto_step=d.get("auto_step", False))
+                   auto_step=d.get("auto_step", False), robot=d.get("robot"))
 
     def packed(self) -> np.ndarray:
         """The packed parameter vector of the compiled core, in ``slots.P_NAMES`` order."""

@@ -289,7 +289,7 @@ STATE_FLOAT_SLOTS = (
     Slot("rr{}", JOINTS, "N*m", "joint-space estimate of τ_ext (model-error part removed)"),
     Slot("hx{}", JOINTS, "N*m*s", "lag-free joint impulse ĥ of the contact"),
     Slot("tf{}", JOINTS, "N*m", "commanded torque through the observer's lag τ_f"),
-    Slot("fs{}", JOINTS, "N^2*m^2", "weighted sums of the free-motion fit r ≈ ε̂ τ_f"),
+    Slot("fs{}", 2, "N^2*m^2", "the two weighted sums S1, S2 of the free-motion fit r ≈ ε̂ τ_f"),
     Slot("{}q", TASK, "m", "end effector where the monitor last saw no contact"),
     Slot("{}qd", TASK, "m", "... frozen at the latest detection"),
     Slot("vd{}", TASK, "m/s", "end-effector velocity at the latest detection"),
@@ -361,6 +361,9 @@ STATE_BOOL_SLOTS = (
 )
 #: Header slot of a state snapshot: the step k it was taken at (resuming runs steps k..n).
 STATE_HEADER_SLOTS = (Slot("step", 1, "-", "the step the snapshot was taken at (its top)"),)
+#: The whole loop state in snapshot order: the 2R kernel's record and the chain loop's flat
+#: state (:mod:`momsafe_cli.sim.chain_kernel`, widths from the robot) are both this table.
+STATE_SLOTS = STATE_HEADER_SLOTS + STATE_FLOAT_SLOTS + STATE_INT_SLOTS + STATE_BOOL_SLOTS
 
 
 def names(table, dims: Dims = PLANAR_2R) -> tuple[str, ...]:
@@ -376,6 +379,32 @@ def columns(table, dims: Dims = PLANAR_2R) -> dict[str, tuple[int, int]]:
         out[s.name] = (i, s.size(dims))
         i += s.size(dims)
     return out
+
+
+def offsets(table, dims: Dims = PLANAR_2R) -> np.ndarray:
+    """Start of each slot of ``table`` in its layout at ``dims``, in table order [-] (what a
+    loop whose widths follow the robot reads its slots through: slot i is
+    ``array[offsets[i]:offsets[i] + width]``)."""
+    out = np.zeros(len(table), dtype=np.int64)
+    i = 0
+    for k, s in enumerate(table):
+        out[k] = i
+        i += s.size(dims)
+    return out
+
+
+def slot_index(table, name: str, width: int | str = 1) -> int:
+    """Position in ``table`` of the slot ``name`` of ``width`` (names repeat across widths:
+    ``w{}`` is the joint velocities and the task's retreat direction)."""
+    for k, s in enumerate(table):
+        if s.name == name and s.width == width:
+            return k
+    raise KeyError(f"no slot {name!r} of width {width!r}")
+
+
+def size(table, dims: Dims = PLANAR_2R) -> int:
+    """Components of ``table`` at ``dims`` [-]."""
+    return sum(s.size(dims) for s in table)
 
 
 def _constant(prefix: str, name: str) -> str:
