@@ -2,6 +2,7 @@
 closed-form 2R kernel: the paper's 2R read from its URDF runs the same ``paper-clamp`` as the
 fast path, for every strategy (the two differ by rounding only)."""
 
+import json
 import math
 
 import numpy as np
@@ -65,3 +66,42 @@ def test_robot_round_trips_through_the_stored_config():
     c = SimConfig(robot="paper-2r")
     assert SimConfig.from_dict(c.to_dict()).robot == "paper-2r"
     assert "robot" not in SimConfig().to_dict()          # the 2R's stored runs unchanged
+
+
+def _cli(*args):
+    from click.testing import CliRunner
+
+    from momsafe_cli.cli import cli
+
+    return CliRunner().invoke(cli, list(args), catch_exceptions=False)
+
+
+def test_cli_robot_path_json_and_run_file(tmp_path):
+    """``--robot paper-2r`` runs the chain's loop: the same summary as the fast path, a run
+    file that stores the robot."""
+    import h5py
+
+    out = tmp_path / "run.h5"
+    res = _cli("simulate", "--robot", "paper-2r", "--duration", "11", "--json", "-o", str(out))
+    assert res.exit_code == 0, res.output
+    fast = _cli("simulate", "--duration", "11", "--json")
+    a, b = json.loads(fast.output), json.loads(res.output)
+    assert b["peak_force_N"] > 1.0
+    _close("peak_force_N", a["peak_force_N"], b["peak_force_N"])
+    _close("final_position_mm", a["final_position_mm"], b["final_position_mm"])
+    with h5py.File(out) as f:
+        assert f["signals/theta"].shape[1] == 2
+        assert json.loads(f.attrs["config"])["robot"] == "paper-2r"
+
+
+@pytest.mark.parametrize("args,needle", [
+    (("--robot", "panda"), "panda has 7 joints"),
+    (("--robot", "no-such.urdf"), "no-such.urdf"),
+    (("--robot", "paper-2r", "--delay", "1"), "does not model non-idealities"),
+])
+def test_cli_robot_refusals_are_one_line(args, needle, tmp_path):
+    res = _cli("simulate", *args, "-o", str(tmp_path / "x.h5"))
+    assert res.exit_code == 2, res.output
+    lines = [ln for ln in res.output.strip().splitlines() if ln]
+    assert len(lines) == 1 and needle in lines[0] and "Traceback" not in res.output
+    assert not (tmp_path / "x.h5").exists()

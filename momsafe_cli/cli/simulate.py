@@ -8,6 +8,7 @@ from momsafe_cli.cli.options import (
     STRATEGY_CASES,
     body_region_option,
     common_options,
+    complete_robots,
     contact_option,
     l_index_option,
     say,
@@ -172,6 +173,10 @@ def _list_scenarios(as_json: bool) -> None:
               help="Apply the torque N control steps late.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="Seed of the noise.")
+@click.option("--robot", default=None, metavar="NAME|PATH.urdf",
+              shell_complete=complete_robots,
+              help="Run the loop over this robot's URDF chain (see `momsafe robots`; "
+                   "docs/model.md §12) [default: the closed-form 2R of the paper].")
 @click.option("--force", is_flag=True,
               help="Replace -o FILE even if momsafe did not write it (refused otherwise).")
 @click.option("--strict", is_flag=True, help="Exit 1 if the run diverges.")
@@ -179,7 +184,7 @@ def _list_scenarios(as_json: bool) -> None:
 def simulate(scenario, list_scenarios, tissue_spec, strategy, observer, no_compensator, l_index,
              energy, region, tissue_scale, contact, velocity, duration, dt, record_dt, out, plot,
              check_step, encoder_resolution, encoder_noise, torque_noise, friction,
-             model_error, delay, seed, force, strict, as_json):
+             model_error, delay, seed, robot, force, strict, as_json):
     """Simulate the 2-DOF arm clamping a human upper arm under the momentum controller.
 
     The defaults reproduce the paper: paper-clamp, Table I tissue, adjust, compensator on,
@@ -198,6 +203,7 @@ def simulate(scenario, list_scenarios, tissue_spec, strategy, observer, no_compe
       momsafe simulate --tissue-scale 3 --strict      # exit 1: the paper's law diverges
       momsafe simulate --scenario link-clamp --encoder-noise 1e-5 --delay 1 --seed 7
       momsafe simulate --scenario rigid-clamp --strategy bounded --json
+      momsafe simulate --robot paper-2r --json    # the same run through the URDF chain
 
     A run that diverges is reported (outcome "diverged", its time and reason) and exits 0;
     --strict makes it exit 1.
@@ -246,6 +252,8 @@ def simulate(scenario, list_scenarios, tissue_spec, strategy, observer, no_compe
                      body_region=region, nonideal=nonideal)
     if observer is not None:
         cfg = cfg.replace(observer=observer)
+    if robot is not None:
+        cfg = cfg.replace(robot=robot)
     res = simulate_stage(cfg, check_step=check_step)
     if plot:  # before the run file: a plot that cannot be written leaves no run file behind
         from momsafe_cli.report.figures import run_figure, save_figure, style

@@ -27,10 +27,15 @@ def robot_chain(name: str) -> ChainParams:
     return load_robot(name)
 
 
-def check_supported(config) -> None:
+def check_supported(config, chain: ChainParams) -> None:
     """Raise :class:`ParameterError` (one line) for what the generic loop does not model yet:
-    the non-idealities, a free human, the 2R's limb (circle) geometry."""
+    the non-idealities, a free human, the 2R's limb (circle) geometry, a scenario whose task
+    the robot does not have."""
     sc = config.scenario
+    dims = dims_of(chain, config)
+    if dims != slots.PLANAR_2R:
+        raise ParameterError(f"--robot {config.robot}: scenario {sc.name} is the planar 2R's "
+                             f"(2 joints, a 2-axis task); {chain.name} has {chain.n} joints")
     what = []
     if config.nonideal.active:
         what.append("non-idealities (encoder, delay, noise, friction, model error)")
@@ -53,9 +58,6 @@ def dims_of(chain: ChainParams, config) -> slots.Dims:
 def packed(config, chain: ChainParams, dims: slots.Dims) -> np.ndarray:
     """``P`` at ``dims``: the 2R's packed parameters (the same layout at two joints and a
     planar task), the reach the chain's."""
-    if dims != slots.PLANAR_2R:
-        raise ParameterError(f"--robot {config.robot}: {dims.n_joints} joints and a "
-                             f"{dims.task_dim}-axis task have no scenario yet")
     P = config.packed()
     P[slots.P_INDEX["reach"]] = chain.reach
     return P
@@ -78,8 +80,8 @@ def run_chain_arrays(config, stride: int):
     """
     from momsafe_cli.sim.chain_kernel import run_chain_steps, state_initial
 
-    check_supported(config)
     chain = robot_chain(str(config.robot))
+    check_supported(config, chain)
     dims = dims_of(chain, config)
     P = packed(config, chain, dims)
     n = config.n_steps

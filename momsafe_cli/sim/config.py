@@ -367,8 +367,8 @@ class SimConfig:
         if self.robot is not None:
             from momsafe_cli.sim.chain_run import check_supported, robot_chain
 
-            robot_chain(str(self.robot))   # an unknown robot or a bad URDF: one line
-            check_supported(self)
+            # an unknown robot, a bad URDF or what the chain's loop cannot run: one line
+            check_supported(self, robot_chain(str(self.robot)))
         if self.auto_step:   # a stable step, refined until it resolves the contact
             object.__setattr__(self, "dt", contact_step(self.contact_stiffness(),
                                                         base=float(self.dt)))
