@@ -42,7 +42,7 @@ def runs():
 def test_paper_2r_urdf_reproduces_the_closed_form_kernel(runs, case):
     fast, chain = runs[case]
     assert fast.success and chain.success
-    assert fast.summary.keys() == chain.summary.keys()
+    assert set(chain.summary) - set(fast.summary) == {"robot", "effective_mass_kg"}
     assert fast.summary["peak_force_N"] > 1.0                # the run reaches the contact
     for key, a in fast.summary.items():
         _close(key, a, chain.summary[key])

@@ -611,7 +611,7 @@ def test_one_strategy_one_cell(tmp_path):
 def test_completion_offers_regions_scenarios_strategies_and_axes():
     from momsafe_cli.criteria import ISO_TS_15066_BODY_MODEL
     from momsafe_cli.maps.axes import AXES
-    from momsafe_cli.sim.scenario import SCENARIOS
+    from momsafe_cli.sim.scenario import ARM_SCENARIOS, SCENARIOS
 
     regions = _complete("momsafe simulate --body-region ", 3)
     assert regions == [f"plain,{r}" for r in ISO_TS_15066_BODY_MODEL]
@@ -619,7 +619,7 @@ def test_completion_offers_regions_scenarios_strategies_and_axes():
     assert _complete("momsafe map --body-region lower_", 3) == ["plain,lower_arm_wrist",
                                                                 "plain,lower_leg"]
     scenarios = _complete("momsafe simulate --scenario ", 3)
-    assert [s.split(",")[1] for s in scenarios] == list(SCENARIOS)
+    assert [s.split(",")[1] for s in scenarios] == [*SCENARIOS, *ARM_SCENARIOS]
     assert _complete("momsafe map --scenario link", 3) == ["plain,link-clamp"]
     for command in ("simulate", "map"):
         assert _complete(f"momsafe {command} --strategy no", 3) == ["plain,none",

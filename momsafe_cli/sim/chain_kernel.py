@@ -47,16 +47,18 @@ from momsafe_cli.robot.chain import (
     update_pose,
 )
 from momsafe_cli.sim import slots
+from momsafe_cli.sim.contact import CAPSULE
+from momsafe_cli.sim.contact3d import capsule_contact
 from momsafe_cli.sim.environment import environment_force
-from momsafe_cli.sim.scenario import desired_from
+from momsafe_cli.sim.scenario import desired_from, desired_from3
 from momsafe_cli.sim.slots import (
+    CHAIN_PARAM_SLOTS,
+    CHAIN_SUMMARY_SLOTS,
     JOINTS,
     OBSERVER_CODES,
-    PARAM_SLOTS,
     SIGNAL_SLOTS,
     STATE_SLOTS,
     STRATEGY_CODES,
-    SUMMARY_SLOTS,
     TASK,
     slot_index,
 )
@@ -76,7 +78,7 @@ _RESIDUAL = OBSERVER_CODES["residual"]
 
 
 def _pi(name, width=1):
-    return slot_index(PARAM_SLOTS, name, width)
+    return slot_index(CHAIN_PARAM_SLOTS, name, width)
 
 
 def _xi(name, width=1):
@@ -88,7 +90,7 @@ def _ri(name):
 
 
 def _si(name):
-    return next(k for k, s in enumerate(SUMMARY_SLOTS) if s.name == name)
+    return next(k for k, s in enumerate(CHAIN_SUMMARY_SLOTS) if s.name == name)
 
 
 # positions of the slots in their tables (numba compiles module-level integers in)
@@ -111,6 +113,10 @@ PI_MODEL_UNCERTAINTY, PI_FIT_WINDOW = _pi("model_uncertainty"), _pi("fit_window"
 PI_SINGULAR_FLOOR, PI_REACTION_TIME = _pi("singular_floor"), _pi("reaction_time")
 PI_RETREAT_SPEED, PI_RETREAT_CLEARANCE = _pi("retreat_speed"), _pi("retreat_clearance")
 PI_RETREAT_BRAKE_TIME, PI_MAX_RETREAT = _pi("retreat_brake_time"), _pi("max_retreat")
+PI_GEOMETRY, PI_LIMB_R = _pi("geometry"), _pi("limb_r")
+PI_LIMB_A, PI_LIMB_B = _pi("limb_a{}", TASK), _pi("limb_b{}", TASK)
+PI_CONTROL = _pi("control")
+PI_POSTURE, PI_KQ, PI_DQ = _pi("posture"), _pi("kq_{}", JOINTS), _pi("dq_{}", JOINTS)
 
 XI_TH, XI_W = _xi("th{}", JOINTS), _xi("w{}", JOINTS)
 XI_X, XI_XH, XI_IX, XI_IE, XI_XADJ = (_xi(n, TASK) for n in ("{}", "{}h", "i{}", "ie{}",
@@ -157,8 +163,9 @@ SI_NAMES = ("free_rms_mm", "free_max_mm", "peak_L", "peak_Lhat_contact", "adjust
             "first_contact_t", "safe_stop_t", "obs_peak", "peak_ratio", "final_speed",
             "peak_Lhat", "free_peak_Fhat", "peak_L_ext", "peak_Lc_{}", "max_retreat_mm",
             "final_joint_speed", "diverge_reason", "end_t", "human_velocity", "bounded_t",
-            "detect_t", "peak_bound")
-assert SI_NAMES == tuple(s.name for s in SUMMARY_SLOTS), "summary slots changed: update here"
+            "detect_t", "peak_bound", "effective_mass_kg")
+assert SI_NAMES == tuple(s.name for s in CHAIN_SUMMARY_SLOTS), "summary slots changed: update here"
+SI_EFFECTIVE_MASS = _si("effective_mass_kg")
 
 
 @njit(cache=True, nogil=True)
@@ -196,8 +203,13 @@ def _sq(v):
 
 @njit(cache=True, nogil=True)
 def _desired(t, seg, iseg, xd, vd):
-    """x_d [m] and x_d' [m/s] into ``xd``, ``vd`` at t [s] (the planar path of
-    :func:`~momsafe_cli.sim.scenario.desired_from`); returns the next segment index."""
+    """x_d [m] and x_d' [m/s] into ``xd``, ``vd`` at t [s] (the planar or spatial path of
+    :func:`~momsafe_cli.sim.scenario.desired_from`, ``desired_from3``); returns the next
+    segment index."""
+    if xd.shape[0] == 3:
+        x, y, z, vx, vy, vz, iseg = desired_from3(t, seg, iseg)
+        xd[0], xd[1], xd[2], vd[0], vd[1], vd[2] = x, y, z, vx, vy, vz
+        return iseg
     x, y, vx, vy, iseg = desired_from(t, seg, iseg)
     xd[0], xd[1], vd[0], vd[1] = x, y, vx, vy
     return iseg
@@ -277,6 +289,13 @@ def run_chain_steps(model, ws, tw, tool_body, tool_point, m, P, po, seg, n, dt, 
     r_cap = P[po[PI_MAX_RETREAT]]
     monitor = residual or bounded
     l_lim = li.min()
+    capsule = int(P[po[PI_GEOMETRY]]) == CAPSULE
+    la, lb = P[po[PI_LIMB_A]:po[PI_LIMB_A] + m], P[po[PI_LIMB_B]:po[PI_LIMB_B] + m]
+    lr = P[po[PI_LIMB_R]]
+    posture = P[po[PI_POSTURE]] != 0.0
+    control = P[po[PI_CONTROL]] != 0.0
+    kq, dq = P[po[PI_KQ]:po[PI_KQ] + nj], P[po[PI_DQ]:po[PI_DQ] + nj]
+    q0 = P[po[PI_THETA0]:po[PI_THETA0] + nj]
     reg_mode = task.REG_EQ27 if m == 2 else task.REG_FLOOR
     # the state: views of the declared slots
     th, w = st[xo[XI_TH]:xo[XI_TH] + nj], st[xo[XI_W]:xo[XI_W] + nj]
@@ -312,7 +331,8 @@ def run_chain_steps(model, ws, tw, tool_body, tool_point, m, P, po, seg, n, dt, 
     hb, g, dk, acc, accp, qp, wp, pg = jb[0], jb[1], jb[2], jb[3], jb[4], jb[5], jb[6], jb[7]
     rres, u_, tref, tau, te, jv, oq, gp = jb[8], jb[9], jb[10], jb[11], jb[12], jb[13], \
         jb[14], jb[15]
-    dkp = np.zeros(nj)
+    dkp, tau0, tn, un, vn = np.zeros(nj), np.zeros(nj), np.zeros(nj), np.zeros(nj), np.zeros(nj)
+    n3, ca, cb, cpt = np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)
     Ar, Mbar = np.zeros((m, m)), np.zeros((m, m))
     tb = np.zeros((15, m))                 # task vectors
     lh, fh, lf, ra, xd, vd, vr, pref = tb[0], tb[1], tb[2], tb[3], tb[4], tb[5], tb[6], tb[7]
@@ -324,9 +344,9 @@ def run_chain_steps(model, ws, tw, tool_body, tool_point, m, P, po, seg, n, dt, 
     _dynamics(model, ws, th, w, J3, tool_body, tool_point, p3, M, Lf, hb, g, dk)
     x[:] = p3[:m]
     xh[:] = x
-    st[open_] = _sq_dot(x, surf, u) - st[xo[XI_SHIFT]]
-    qc[:] = x
     nc[:] = u
+    st[open_] = _penetration(capsule, x, surf, u, la, lb, lr, st[xo[XI_SHIFT]], qc, nc, ca,
+                             cb, cpt)
     if st[open_] > 0.0:
         st[oF] = environment_force(env, 0.0, 0.0, st[open_], st[open_], dt, E)[0]
     fn[:] = u
@@ -340,8 +360,8 @@ def run_chain_steps(model, ws, tw, tool_body, tool_point, m, P, po, seg, n, dt, 
             break
         x[:] = p3[:m]
         if k > 0:
-            pen1 = _sq_dot(x, surf, u) - st[xo[XI_SHIFT]]
-            qc[:] = x
+            pen1 = _penetration(capsule, x, surf, u, la, lb, lr, st[xo[XI_SHIFT]], qc, nc,
+                                ca, cb, cpt)
             if pen1 > 0.0 or st[open_] > 0.0:
                 F, f2, f3 = environment_force(env, st[of2], st[of3], st[open_], pen1, dt, E)
                 st[oF], st[of2], st[of3] = F, f2, f3
@@ -429,11 +449,22 @@ def run_chain_steps(model, ws, tw, tool_body, tool_point, m, P, po, seg, n, dt, 
             z[:] = u_                                      # τ_ref(0) = 0
         vector.pseudo_derivative(u_, z, gc, tref)
         vector.compensator_torque(tref, dk, g, tau)
+        if posture:                     # the redundant joints held at θ_0 (§11.2)
+            task.posture_torque(th, w, q0, kq, dq, tau0)
+            task.null_space_torque(J, Mbar, lifted, tau0, tn, tw)
+            for i in range(nj):
+                tau[i] += tn[i]
+        if not control:
+            tau[:] = 0.0
         # the environment's load: a plane at the tool point, F = −F u
         for i in range(m):
             fcon[i] = -st[oF] * nc[i]
         fext[:] = fcon
         task.jacobian_transpose_apply(J, fcon, te)
+        if st[oF] > 0.0 and st[xo[XI_IN_CONTACT_SEEN]] == 0.0:   # the first contact
+            n3[:] = 0.0
+            n3[:m] = nc
+            summ[so[SI_EFFECTIVE_MASS]] = task.effective_mass(Lf, J3, n3, un, vn)
         _figures_of_merit(st, xo, t, free_end, lh, fh, li, engaged, bounded, x, e, Lx, Lc,
                           peak_lc, fc, fn, nc)
         if k == int(st[xo[XI_NEXT_REC]]):
@@ -518,6 +549,20 @@ def run_chain_steps(model, ws, tw, tool_body, tool_point, m, P, po, seg, n, dt, 
             break
     _summarise(st, xo, summ, so, dt, bounded, x, v, w, e, peak_lc)
     return int(st[ostatus]), int(st[olast])
+
+
+@njit(cache=True, nogil=True)
+def _penetration(capsule, x, s, u, la, lb, lr, shift, qc, nc, ca, cb, cpt):
+    """Penetration [m] of the tool point x [m] into the environment, its contact point into
+    ``qc`` [m] and inward normal into ``nc`` [-]: past the plane through s of inward normal u
+    (less a free human's shift [m]), or into the limb capsule of axis la–lb and radius lr [m]
+    (:func:`~momsafe_cli.sim.contact3d.capsule_contact`, the tool a point)."""
+    if capsule:
+        pen = capsule_contact(x, x, 0.0, la, lb, lr, cpt, nc, ca, cb)
+        qc[:] = x
+        return pen
+    qc[:] = x
+    return _sq_dot(x, s, u) - shift
 
 
 @njit(cache=True, nogil=True)
@@ -655,3 +700,9 @@ def _summarise(st, xo, summ, so, dt, bounded, x, v, w, e, peak_lc):
 def state_initial(dims: slots.Dims) -> np.ndarray:
     """The declared start values of the loop state at ``dims`` (:attr:`Slot.initial`)."""
     return np.array([s.initial for s in STATE_SLOTS for _c in s.components(dims)], dtype=float)
+
+
+# the compiled loop embeds the blocks of other modules: an edit there recompiles it
+from momsafe_cli.sim.kernel import _dependencies, _stamp_with_dependencies  # noqa: E402
+
+_stamp_with_dependencies(run_chain_steps, _dependencies(run_chain_steps))

@@ -14,7 +14,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from momsafe_cli.control.task import make_task_workspace
+from momsafe_cli.control.task import make_task_workspace, posture_gains
 from momsafe_cli.errors import ParameterError
 from momsafe_cli.robot.chain import ChainParams
 from momsafe_cli.robot.registry import load_robot
@@ -30,18 +30,20 @@ def robot_chain(name: str) -> ChainParams:
 def check_supported(config, chain: ChainParams) -> None:
     """Raise :class:`ParameterError` (one line) for what the generic loop does not model yet:
     the non-idealities, a free human, the 2R's limb (circle) geometry, a scenario whose task
-    the robot does not have."""
+    or start pose the robot does not have."""
     sc = config.scenario
-    dims = dims_of(chain, config)
-    if dims != slots.PLANAR_2R:
-        raise ParameterError(f"--robot {config.robot}: scenario {sc.name} is the planar 2R's "
-                             f"(2 joints, a 2-axis task); {chain.name} has {chain.n} joints")
+    if len(sc.theta0) != chain.n:
+        raise ParameterError(f"--robot {config.robot}: scenario {sc.name} starts from "
+                             f"{len(sc.theta0)} joint angles; {chain.name} has {chain.n} "
+                             f"joints")
+    if sc.task_dim == 2 and chain.n != 2:
+        raise ParameterError(f"--robot {config.robot}: scenario {sc.name} is planar")
     what = []
     if config.nonideal.active:
         what.append("non-idealities (encoder, delay, noise, friction, model error)")
     if sc.human != "clamped":
         what.append("a free human")
-    if sc.geometry != "plane":
+    if sc.geometry == "circle":
         what.append(f"the {sc.geometry} contact geometry")
     if what:
         raise ParameterError(f"--robot {config.robot}: the loop over a URDF chain does not "
@@ -51,15 +53,55 @@ def check_supported(config, chain: ChainParams) -> None:
 
 def dims_of(chain: ChainParams, config) -> slots.Dims:
     """The slot dimensions of a run of ``config`` on ``chain``: its joints, and the task of
-    the scenario (its plane for the 2R scenarios)."""
-    return slots.Dims(n_joints=chain.n, task_dim=len(config.scenario.normal))
+    the scenario (the plane of the 2R scenarios, 3-D for the spatial ones)."""
+    return slots.Dims(n_joints=chain.n, task_dim=config.scenario.task_dim)
 
 
 def packed(config, chain: ChainParams, dims: slots.Dims) -> np.ndarray:
-    """``P`` at ``dims``: the 2R's packed parameters (the same layout at two joints and a
-    planar task), the reach the chain's."""
-    P = config.packed()
-    P[slots.P_INDEX["reach"]] = chain.reach
+    """``P`` of :data:`~momsafe_cli.sim.slots.CHAIN_PARAM_SLOTS` at ``dims``: the 2R's packed
+    parameters by name (the same layout at two joints and a planar task), a third task axis
+    with the x axis's gains and the smaller L_index, every joint with the first joint's K_O,
+    the chain's reach (from the base origin), the limb capsule and the posture."""
+    base = dict(zip(slots.P_NAMES, config.packed()))
+    sc = config.scenario
+    values = {}
+    for slot in slots.CHAIN_PARAM_SLOTS:
+        comps = slot.components(dims)
+        if slot.width == slots.TASK:
+            for i, c in enumerate(comps):
+                values[c] = base.get(c, np.nan) if i < 2 else np.nan
+            if dims.task_dim == 3:
+                z = comps[2]
+                values[z] = base.get(comps[0], 0.0)
+        else:
+            for c in comps:
+                values[c] = base.get(c, np.nan)
+    if dims.task_dim == 3:
+        values["L_index_z"] = min(config.l_index)
+    for i, c in enumerate(slots.Slot("normal_{}", slots.TASK, "", "").components(dims)):
+        values[c] = sc.normal[i]
+    for i, c in enumerate(slots.Slot("limb_c{}", slots.TASK, "", "").components(dims)):
+        values[c] = sc.limb_center[i] if i < len(sc.limb_center) else 0.0
+    ends = sc.limb_axis or ((0.0,) * dims.task_dim,) * 2
+    for end, name in zip(ends, ("limb_a{}", "limb_b{}")):
+        for i, c in enumerate(slots.Slot(name, slots.TASK, "", "").components(dims)):
+            values[c] = end[i]
+    ko = config.residual.gain[0]
+    q0 = np.asarray(sc.theta0, dtype=float)
+    for i in range(chain.n):
+        values[f"theta{i + 1}_0"] = q0[i]
+        values[f"ko_{i + 1}"] = config.residual.gain[i] if i < 2 else ko
+    kq, dq = posture_gains(chain.mass_matrix(q0))
+    redundant = chain.n > dims.task_dim
+    values["control"] = 1.0
+    values["posture"] = 1.0 if redundant else 0.0
+    for i in range(chain.n):
+        values[f"kq_{i + 1}"] = kq[i] if redundant else 0.0
+        values[f"dq_{i + 1}"] = dq[i] if redundant else 0.0
+    values["reach"] = chain.reach + float(np.linalg.norm(chain.translation[0]))
+    if dims == slots.PLANAR_2R:
+        values["reach"] = chain.reach          # the 2R's base is its first joint
+    P = np.array([values[n] for n in slots.names(slots.CHAIN_PARAM_SLOTS, dims)], dtype=float)
     return P
 
 
@@ -78,23 +120,32 @@ def run_chain_arrays(config, stride: int):
     wall : float
         Wall time of the compiled loop [s].
     """
-    from momsafe_cli.sim.chain_kernel import run_chain_steps, state_initial
-
     chain = robot_chain(str(config.robot))
     check_supported(config, chain)
     dims = dims_of(chain, config)
-    P = packed(config, chain, dims)
+    return run_packed(config, chain, dims, packed(config, chain, dims), stride)
+
+
+def run_packed(config, chain: ChainParams, dims: slots.Dims, P: np.ndarray, stride: int):
+    """:func:`run_chain_arrays` with the packed parameters ``P`` given (a test changes one:
+    ``control`` = 0 leaves the chain free)."""
+    from momsafe_cli.sim.chain_kernel import run_chain_steps, state_initial
+
+    if not np.isfinite(P).all():
+        bad = [n for n, v in zip(slots.names(slots.CHAIN_PARAM_SLOTS, dims), P)
+               if not np.isfinite(v)]
+        raise ParameterError(f"--robot {config.robot}: no value for {', '.join(bad)}")
     n = config.n_steps
     rec = np.zeros((slots.size(slots.SIGNAL_SLOTS, dims), n // stride + 1))
-    summ = np.full(slots.size(slots.SUMMARY_SLOTS, dims), np.nan)
+    summ = np.full(slots.size(slots.CHAIN_SUMMARY_SLOTS, dims), np.nan)
     st = state_initial(dims)
     t0 = time.perf_counter()
     status, step = run_chain_steps(
         chain.arrays, chain.workspace(), make_task_workspace(chain.n, dims.task_dim),
         chain.tool_body, chain.tool_point, dims.task_dim, P,
-        slots.offsets(slots.PARAM_SLOTS, dims), config.scenario.segment_array(), n, config.dt,
+        slots.offsets(slots.CHAIN_PARAM_SLOTS, dims), config.scenario.segment_array(), n, config.dt,
         stride, rec, slots.offsets(slots.SIGNAL_SLOTS, dims), summ,
-        slots.offsets(slots.SUMMARY_SLOTS, dims), st, slots.offsets(slots.STATE_SLOTS, dims))
+        slots.offsets(slots.CHAIN_SUMMARY_SLOTS, dims), st, slots.offsets(slots.STATE_SLOTS, dims))
     wall = time.perf_counter() - t0
     if status != 0:
         rec = rec[:, : (int(step) - 1) // stride + 1]

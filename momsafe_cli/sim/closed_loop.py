@@ -114,11 +114,25 @@ def _run_arrays(config: SimConfig, stride: int, state: np.ndarray | None = None)
     return int(status), int(step), rec, summ, wall
 
 
-def _contact_end(rec: np.ndarray) -> dict:
+def _layout(config: SimConfig) -> tuple[dict, dict, tuple]:
+    """The run's record rows (signal -> (first row, width)), summary indices (name -> index)
+    and task axis labels: the 2R kernel's, or the chain loop's at the robot's dimensions."""
+    if config.robot is None:
+        return SIGNAL_COLS, S_INDEX, ("x", "y")
+    from momsafe_cli.sim import slots
+    from momsafe_cli.sim.chain_run import dims_of, robot_chain
+
+    dims = dims_of(robot_chain(str(config.robot)), config)
+    names = slots.names(slots.CHAIN_SUMMARY_SLOTS, dims)
+    return (slots.columns(slots.SIGNAL_SLOTS, dims), {n: i for i, n in enumerate(names)},
+            dims.labels(slots.TASK))
+
+
+def _contact_end(rec: np.ndarray, cols: dict = SIGNAL_COLS) -> dict:
     """:func:`~momsafe_cli.sim.contact_end.contact_end` of a record (a resumed run does not
     record the samples before its snapshot, at the first contact: its last second it does)."""
-    c, _w = SIGNAL_COLS["F_contact"]
-    return contact_end(rec[SIGNAL_COLS["t"][0]], np.hypot(rec[c], rec[c + 1]))
+    c, w = cols["F_contact"]
+    return contact_end(rec[cols["t"][0]], np.sqrt((rec[c:c + w] ** 2).sum(axis=0)))
 
 
 #: Final contact force below which the human is no longer clamped [N] (MODEL.md §7).
@@ -214,10 +228,11 @@ def depth_fraction(depth_mm: float | None, commanded_mm: float | None) -> float 
     return depth_mm / commanded_mm
 
 
-def _outcome_reason(result: str, summ: np.ndarray, final_force, depth, commanded) -> str:
-    """Why a run diverged, or where a pinned arm rests; empty for the other outcomes."""
+def _outcome_reason(result: str, reason, final_force, depth, commanded) -> str:
+    """Why a run diverged (``reason``, the kernel's code), or where a pinned arm rests;
+    empty for the other outcomes."""
     if result == "diverged":
-        return DIVERGE_REASONS.get(int(summ[S_INDEX["diverge_reason"]]), "")
+        return DIVERGE_REASONS.get(int(reason or 0), "")
     if result == "pinned":
         where = ("in contact" if depth is None or commanded is None else
                  f"{depth:.3g} mm inside (of {commanded:.3g} mm commanded)")
@@ -233,15 +248,16 @@ def force_limit(config: SimConfig) -> float:
     return 2.0 * f_max if config.scenario.human == "free" else f_max
 
 
-def _summaries(config: SimConfig, summ: np.ndarray, status: int, end: dict):
+def _summaries(config: SimConfig, summ: np.ndarray, status: int, end: dict,
+               index: dict = S_INDEX, axes: tuple = ("x", "y")):
     def g(name):
-        return finite_or_none(summ[S_INDEX[name]])
+        return finite_or_none(summ[index[name]])
 
     li = config.l_index
-    peak_axes = [g("peak_Lc_x"), g("peak_Lc_y")]
+    peak_axes = [g(f"peak_Lc_{a}") for a in axes]
     peak = g("peak_L")
     f_lim = force_limit(config)
-    final_position = [g("final_x_mm"), g("final_y_mm")]
+    final_position = [g(f"final_{a}_mm") for a in axes]
     depth = final_depth_mm(config, final_position)
     commanded = commanded_depth_mm(config)
     result = outcome(status, g("final_F"), g("final_speed"), g("final_joint_speed"),
@@ -272,7 +288,8 @@ def _summaries(config: SimConfig, summ: np.ndarray, status: int, end: dict):
         "free_motion_peak_estimated_momentum_Ns": g("free_peak_Lhat"),
         "steady_contact_error_mm": g("steady_err_mm"),
         "outcome": result,
-        "outcome_reason": _outcome_reason(result, summ, g("final_F"), depth, commanded),
+        "outcome_reason": _outcome_reason(result, g("diverge_reason"), g("final_F"), depth,
+                                          commanded),
         "end_s": g("end_t"),
         "first_contact_s": g("first_contact_t"),
         "engaged_s": engaged,
@@ -318,6 +335,9 @@ def _summaries(config: SimConfig, summ: np.ndarray, status: int, end: dict):
         "contact_end_record_dt_s": end["record_dt_s"],
         "step_rule": config.step_rule(),
     }
+    if config.robot is not None:   # the figures only a chain gives
+        summary["robot"] = str(config.robot)
+        summary["effective_mass_kg"] = g("effective_mass_kg")
     return summary, diagnostics
 
 
@@ -447,7 +467,9 @@ def simulate(config: SimConfig | None = None, *, raise_on_failure: bool = False,
     fine = classify_stride(config)
     status, _step, rec, summ, wall = _run_arrays(config, fine)
     success = status == OK
-    summary, diagnostics = _summaries(config, summ, status, _contact_end(rec))
+    cols, index, axes = _layout(config)
+    summary, diagnostics = _summaries(config, summ, status, _contact_end(rec, cols), index,
+                                      axes)
     if config.stride != fine:   # the run's own spacing
         rec = np.ascontiguousarray(rec[:, ::config.stride // fine])
     diagnostics["wall_time_s"] = wall
@@ -460,7 +482,7 @@ def simulate(config: SimConfig | None = None, *, raise_on_failure: bool = False,
     signals = {}
     units = {}
     for name, _w, unit, _d in SIGNALS:
-        c, w = SIGNAL_COLS[name]
+        c, w = cols[name]
         # views, no copies: a 2-vector signal is the (n, 2) transpose of its two rows
         signals[name] = rec[c] if w == 1 else rec[c:c + w].T
         units[name] = unit
@@ -475,7 +497,9 @@ def summary_of(config: SimConfig, state: np.ndarray | None = None) -> dict:
     start or resumed from ``state``, a kernel snapshot of this run taken with no signals
     recorded (:func:`~momsafe_cli.sim.kernel.run_steps`; the same result bitwise)."""
     status, _step, rec, summ, _wall = _run_arrays(config, classify_stride(config), state=state)
-    summary, diagnostics = _summaries(config, summ, status, _contact_end(rec))
+    cols, index, axes = _layout(config)
+    summary, diagnostics = _summaries(config, summ, status, _contact_end(rec, cols), index,
+                                      axes)
     out = dict(summary)
     out["diagnostics"] = diagnostics
     out["success"] = status == OK

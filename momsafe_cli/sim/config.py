@@ -244,6 +244,9 @@ def commanded_compression_mm(scenario: ScenarioConfig, l1: float = TABLE_II.l1,
     ``link-clamp``)."""
     if not scenario.segments:
         return 0.0
+    if scenario.geometry == "capsule":   # the tool point into the limb capsule
+        return max(0.0, 1000.0 * (scenario.limb_radius - scenario.limb_gap(
+            scenario.segments[-1].end)))
     ex, ey = scenario.segments[-1].end
     if scenario.geometry != "plane":
         elbow, tip = _elbow_up_links(ex, ey, l1, l2)
@@ -338,6 +341,11 @@ class SimConfig:
     robot: str | None = None
 
     def __post_init__(self):
+        if self.robot is None and self.scenario.robot is not None:
+            object.__setattr__(self, "robot", self.scenario.robot)   # a spatial scenario
+        if self.robot is None and self.scenario.geometry == "capsule":
+            raise ParameterError(f"scenario {self.scenario.name}: a limb capsule needs a "
+                                 f"robot (--robot)")
         check_range("tissue_scale", self.tissue_scale)
         check_range("velocity", self.scenario.approach_speed)
         get_region(self.region)  # an unknown region lists the valid ones
@@ -398,7 +406,7 @@ class SimConfig:
             raise ParameterError(f"{self.n_steps // self.stride + 1:,} recorded samples is more "
                                  f"than {MAX_RECORDED_SAMPLES:,}: enlarge record_dt")
         reach = self.arm.l1 + self.arm.l2
-        for s in self.scenario.segments:
+        for s in self.scenario.segments if self.robot is None else ():   # the 2R's workspace
             for p in (s.start, s.end):
                 r = math.hypot(*p)
                 if r > reach + 1e-12 or r < abs(self.arm.l1 - self.arm.l2):

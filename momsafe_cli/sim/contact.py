@@ -32,7 +32,10 @@ from momsafe_cli.robot.arm import (
 #: Geometry codes of the compiled core.
 PLANE = 0
 CIRCLE = 1
-GEOMETRIES = {"plane": PLANE, "circle": CIRCLE}
+#: A limb capsule in 3-D struck by the tool point (the loop over a URDF chain only,
+#: docs/model.md §12).
+CAPSULE = 2
+GEOMETRIES = {"plane": PLANE, "circle": CIRCLE, "capsule": CAPSULE}
 
 
 @njit(cache=True, inline="always")

@@ -45,8 +45,8 @@ class Segment:
     ----------
     t0, t1 : float
         Start and end time [s], t1 > t0.
-    start, end : (float, float)
-        Start and end position [m].
+    start, end : (float, float) or (float, float, float)
+        Start and end position [m] (three coordinates in a spatial scenario).
     profile : str
         ``"quintic"`` (rest to rest, s = 10τ³ − 15τ⁴ + 6τ⁵) or ``"linear"`` (constant velocity).
     name : str
@@ -105,7 +105,12 @@ class ScenarioConfig:
     limb_center : (float, float)
         Centre of the limb cross-section [m] (``circle``).
     limb_radius : float
-        Its radius [m] (``circle``).
+        Its radius [m] (``circle``, ``capsule``).
+    limb_axis : tuple
+        ``capsule``: the two ends of the limb capsule's axis, (a, b), each (x, y, z) [m].
+    robot : str or None
+        The robot a spatial scenario is written for (a name of ``momsafe robots``): its runs
+        go through the loop over that robot's chain (docs/model.md §12).
     environment : {"tissue", "spring", "rigid"}
         What the arm touches (:mod:`momsafe_cli.sim.environment`).
     human : {"clamped", "free"}
@@ -131,6 +136,8 @@ class ScenarioConfig:
     environment: str = "tissue"
     human: str = "clamped"
     description: str = ""
+    limb_axis: tuple = ()
+    robot: str | None = None
 
     def __post_init__(self):
         if not self.segments:
@@ -151,7 +158,9 @@ class ScenarioConfig:
         norm = math.hypot(*self.normal)
         if not (math.isfinite(norm) and abs(norm - 1.0) < 1e-9):
             raise ParameterError(f"the contact normal must be a unit vector, got {self.normal}")
-        if self.geometry == "circle" and not (math.isfinite(self.limb_radius)
+        if self.geometry == "capsule" and len(self.limb_axis) != 2:
+            raise ParameterError("a limb capsule needs the two ends of its axis")
+        if self.geometry in ("circle", "capsule") and not (math.isfinite(self.limb_radius)
                                               and self.limb_radius > 0):
             raise ParameterError(f"a limb cross-section needs a radius > 0 [m], got "
                                  f"{quote(self.limb_radius)}")
@@ -169,8 +178,26 @@ class ScenarioConfig:
     def with_duration(self, duration: float) -> ScenarioConfig:
         return _replace(self, duration=float(duration))
 
+    @property
+    def task_dim(self) -> int:
+        """Coordinates of the path [-]: 2 (the planar 2R's) or 3 (a spatial arm's)."""
+        return len(self.normal)
+
+    def limb_gap(self, point) -> float:
+        """Distance [m] of ``point`` (x, y, z) from the limb capsule's axis (``capsule``)."""
+        a, b = (np.asarray(e, dtype=float) for e in self.limb_axis)
+        d = b - a
+        p = np.asarray(point, dtype=float)
+        f = float(np.clip((p - a) @ d / (d @ d), 0.0, 1.0))
+        return float(np.linalg.norm(p - a - f * d))
+
     def segment_array(self) -> np.ndarray:
-        """Segments packed as rows (t0, t1, x0, y0, x1, y1, kind) for the compiled core."""
+        """Segments packed as rows (t0, t1, x0, y0, x1, y1, kind) for the compiled core, and
+        (z0, z1) after them in a spatial scenario."""
+        if self.task_dim == 3:
+            return np.array([[s.t0, s.t1, s.start[0], s.start[1], s.end[0], s.end[1],
+                              _KINDS[s.profile], s.start[2], s.end[2]]
+                             for s in self.segments], dtype=float)
         return np.array([[s.t0, s.t1, *s.start, *s.end, _KINDS[s.profile]]
                          for s in self.segments], dtype=float)
 
@@ -183,6 +210,8 @@ class ScenarioConfig:
                 "limb_center_m": list(self.limb_center), "limb_radius_m": self.limb_radius,
                 "environment": self.environment, "human": self.human,
                 "description": self.description,
+                **({"limb_axis_m": [list(e) for e in self.limb_axis], "robot": self.robot}
+                   if self.robot is not None else {}),
                 "segments": [{"name": s.name, "t0_s": s.t0, "t1_s": s.t1,
                               "start_m": list(s.start), "end_m": list(s.end),
                               "profile": s.profile} for s in self.segments]}
@@ -202,7 +231,9 @@ class ScenarioConfig:
                    limb_center=tuple(d.get("limb_center_m", (0.0, 0.0))),
                    limb_radius=d.get("limb_radius_m", 0.0),
                    environment=d.get("environment", "tissue"),
-                   human=d.get("human", "clamped"), description=d.get("description", ""))
+                   human=d.get("human", "clamped"), description=d.get("description", ""),
+                   limb_axis=tuple(tuple(e) for e in d.get("limb_axis_m", ())),
+                   robot=d.get("robot"))
 
 
 def _replace(obj, **kw):
@@ -375,6 +406,73 @@ def with_approach_speed(sc: ScenarioConfig, approach_speed: float) -> ScenarioCo
                        duration=sc.duration, approach_start=approach.t0)
 
 
+#: Natural start poses of the shipped spatial robots [rad]: the Panda's "ready" pose
+#: (franka_ros), the UR5 with its tool pointing down in front of the base.
+ARM_POSES = {"panda": (0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4),
+             "ur5": (0.0, -math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 2, 0.0)}
+#: Radius of the upper arm's capsule [m] (the limb of ``link-clamp``) and its half-length.
+UPPER_ARM_RADIUS, UPPER_ARM_HALF_LENGTH = LINK_CLAMP_LIMB[1], 0.15
+
+
+def arm_clamp(robot: str, approach_speed: float = 0.25, duration: float = 20.0,
+              gap: float = 0.05, compression: float = 0.0324,
+              approach_start: float = 1.0) -> ScenarioConfig:
+    """``<robot>-clamp``: from the robot's natural pose (:data:`ARM_POSES`, at rest) the tool
+    point moves straight down (−z) at ``approach_speed`` onto a clamped upper arm lying on a
+    rigid support along y, its axis ``gap`` + the limb's radius below the tool; the path ends
+    ``compression`` inside the limb's surface and holds (docs/model.md §12).
+
+    Parameters
+    ----------
+    robot : str
+        A shipped robot with a pose in :data:`ARM_POSES`.
+    approach_speed : float
+        Speed of the approach, the contact velocity v_c [m/s].
+    duration : float
+        Simulated time [s].
+    gap : float
+        Free travel before the contact [m], > 0.
+    compression : float
+        Commanded penetration at the end of the approach [m], > 0 (the paper's 32.4 mm).
+    approach_start : float
+        Start of the approach [s] (the arm rests at its pose before).
+    """
+    from momsafe_cli.robot.registry import load_robot
+
+    check_range("velocity", approach_speed)
+    q0 = ARM_POSES[robot]
+    p0 = tuple(float(v) for v in load_robot(robot).tool_position(np.array(q0)))
+    r = UPPER_ARM_RADIUS
+    centre = (p0[0], p0[1], p0[2] - gap - r)
+    axis = ((centre[0], centre[1] - UPPER_ARM_HALF_LENGTH, centre[2]),
+            (centre[0], centre[1] + UPPER_ARM_HALF_LENGTH, centre[2]))
+    p1 = (p0[0], p0[1], p0[2] - gap - compression)
+    t1 = approach_start + (gap + compression) / approach_speed
+    t_contact = approach_start + gap / approach_speed
+    segs = (Segment(approach_start, t1, p0, p1, "linear", "approach"),)
+    return ScenarioConfig(f"{robot}-clamp", segs, 0.0, float(duration), theta0=q0,
+                          free_motion_end=t_contact, safe_stop_armed_from=approach_start,
+                          approach_speed=float(approach_speed), geometry="capsule",
+                          normal=(0.0, 0.0, -1.0), limb_center=centre, limb_radius=r,
+                          limb_axis=axis, robot=robot,
+                          description=f"the {robot}'s tool down onto a clamped upper arm on a "
+                                      f"support, from its natural pose (3-D)")
+
+
+def panda_clamp(approach_speed: float = 0.25, duration: float = 20.0) -> ScenarioConfig:
+    """``panda-clamp``: :func:`arm_clamp` on the Franka Panda."""
+    return arm_clamp("panda", approach_speed, duration)
+
+
+def ur5_clamp(approach_speed: float = 0.25, duration: float = 20.0) -> ScenarioConfig:
+    """``ur5-clamp``: :func:`arm_clamp` on the UR5."""
+    return arm_clamp("ur5", approach_speed, duration)
+
+
+#: Spatial scenarios, each run on its robot's chain (not in maps or the pipeline yet: those
+#: resume runs from snapshots, which the chain's loop does not take).
+ARM_SCENARIOS = {"panda-clamp": panda_clamp, "ur5-clamp": ur5_clamp}
+
 #: Named scenarios.
 SCENARIOS = {"paper-clamp": paper_clamp, "rigid-clamp": rigid_clamp, "iso-clamp": iso_clamp,
              "oblique-clamp": oblique_clamp, "link-clamp": link_clamp, "free-bump": free_bump}
@@ -382,17 +480,17 @@ SCENARIOS = {"paper-clamp": paper_clamp, "rigid-clamp": rigid_clamp, "iso-clamp"
 
 def scenario_descriptions() -> dict:
     """Scenario name -> its one-line description (``momsafe simulate --list-scenarios``)."""
-    return {name: build().description for name, build in SCENARIOS.items()}
+    return {name: build().description
+            for name, build in (*SCENARIOS.items(), *ARM_SCENARIOS.items())}
 
 
 def get_scenario(name: str, **kw) -> ScenarioConfig:
     """Build a named scenario; an unknown name lists the valid ones."""
-    try:
-        return SCENARIOS[name](**kw)
-    except KeyError:
+    build = SCENARIOS.get(name) or ARM_SCENARIOS.get(name)
+    if build is None:
         raise ParameterError(f"unknown scenario {quote(name)}; valid: "
-                             f"{', '.join(sorted(SCENARIOS))}"
-                             ) from None
+                             f"{', '.join(sorted([*SCENARIOS, *ARM_SCENARIOS]))}")
+    return build(**kw)
 
 
 @njit(cache=True, inline="always")
@@ -404,6 +502,8 @@ def compression_mm(x, surface_x):
 
 #: Columns of :meth:`ScenarioConfig.segment_array`.
 SEG_T0, SEG_T1, SEG_X0, SEG_Y0, SEG_X1, SEG_Y1, SEG_KIND = range(7)
+#: ... and of a spatial path's z0, z1.
+SEG_Z0, SEG_Z1 = 7, 8
 
 
 @njit(cache=True, inline="always")
@@ -448,6 +548,35 @@ def desired_from(t, seg, i):
     dx = seg[i, SEG_X1] - seg[i, SEG_X0]
     dy = seg[i, SEG_Y1] - seg[i, SEG_Y0]
     return seg[i, SEG_X0] + s * dx, seg[i, SEG_Y0] + s * dy, ds * dx, ds * dy, i
+
+
+@njit(cache=True, inline="always")
+def desired_from3(t, seg, i):
+    """:func:`desired_from` of a spatial path (a :meth:`ScenarioConfig.segment_array` with
+    z0, z1 after the planar columns): (x_d, y_d, z_d, x_d', y_d', z_d', i) [m, m/s, -]."""
+    n = seg.shape[0]
+    while i < n and t > seg[i, SEG_T1]:
+        i += 1
+    if i == n:
+        return seg[n - 1, SEG_X1], seg[n - 1, SEG_Y1], seg[n - 1, SEG_Z1], 0.0, 0.0, 0.0, i
+    t0 = seg[i, SEG_T0]
+    if t < t0:
+        if i == 0:
+            return seg[0, SEG_X0], seg[0, SEG_Y0], seg[0, SEG_Z0], 0.0, 0.0, 0.0, i
+        return seg[i - 1, SEG_X1], seg[i - 1, SEG_Y1], seg[i - 1, SEG_Z1], 0.0, 0.0, 0.0, i
+    T = seg[i, SEG_T1] - t0
+    tau = (t - t0) / T
+    if seg[i, SEG_KIND] == QUINTIC:
+        s = tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau)
+        ds = 30.0 * tau * tau * (1.0 - 2.0 * tau + tau * tau) / T
+    else:
+        s = tau
+        ds = 1.0 / T
+    dx = seg[i, SEG_X1] - seg[i, SEG_X0]
+    dy = seg[i, SEG_Y1] - seg[i, SEG_Y0]
+    dz = seg[i, SEG_Z1] - seg[i, SEG_Z0]
+    return (seg[i, SEG_X0] + s * dx, seg[i, SEG_Y0] + s * dy, seg[i, SEG_Z0] + s * dz,
+            ds * dx, ds * dy, ds * dz, i)
 
 
 @njit(cache=True)

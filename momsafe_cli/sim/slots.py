@@ -261,6 +261,23 @@ SUMMARY_SLOTS = (
     Slot("peak_bound", 1, "N*s", "peak of the bounded strategy's bound Λ"),
 )
 
+#: The loop over a URDF chain (:mod:`momsafe_cli.sim.chain_kernel`) reads the 2R's parameters
+#: and these after them: the limb of a spatial scenario and the null-space posture
+#: (docs/model.md §11.2, §12).
+CHAIN_PARAM_SLOTS = PARAM_SLOTS + (
+    _p("limb_a{}", TASK, "m", "one end of the limb capsule's axis (capsule geometry)"),
+    _p("limb_b{}", TASK, "m", "its other end"),
+    _p("control", 1, "-", "1: the controller drives the joints; 0: τ = 0 (the free chain)"),
+    _p("posture", 1, "-", "1: the posture torque N τ0 holds the redundant joints at θ_0"),
+    _p("kq_{}", JOINTS, "N*m/rad", "posture stiffness K_q"),
+    _p("dq_{}", JOINTS, "N*m*s/rad", "posture damping D_q"),
+)
+#: ... and its summary: the 2R's, then the figures only a chain gives.
+CHAIN_SUMMARY_SLOTS = SUMMARY_SLOTS + (
+    Slot("effective_mass_kg", 1, "kg", "the robot's effective mass along the contact normal at "
+                                       "the first contact, 1/(nᵀ J_c M⁻¹ J_cᵀ n)"),
+)
+
 #: The loop state carried from one step to the next, floats (stored as they are).  Squared
 #: peaks and sums hold squared norms whose roots the summary takes.  The last three are kept
 #: for the snapshot's users (maps/snapshot.py): what decides whether a run's L_index changes its
