@@ -184,6 +184,19 @@ def _dynamics(model, ws, q, qd, J3, tool_body, tool_point, p3, M, L, hb, g, dk):
 
 
 @njit(cache=True, nogil=True)
+def _plant(model, ws, q, qd, J3, tool_body, tool_point, p3, M, L, hb):
+    """What Heun's second evaluation needs at (q, q̇): the tool's J3, M's factor L and h
+    (:func:`_dynamics` without g and Cᵀq̇, which only the controller reads).  Returns False
+    where M is not positive definite."""
+    update_pose(model, q, ws)
+    point_position(ws, tool_body, tool_point, p3)
+    point_jacobian(model, ws, tool_body, p3, J3)
+    mass_matrix(model, ws, M)
+    bias_torque(model, ws, qd, hb)
+    return cholesky(M, L)
+
+
+@njit(cache=True, nogil=True)
 def _acceleration(L, hb, tau, J, f, out):
     """q̈ = M⁻¹ (τ + Jᵀ f − h) [rad/s^2] into ``out`` from M's factor L, h [N*m], τ [N*m] and
     a task force f [N] on the point of Jacobian J (m, n)."""
@@ -327,11 +340,10 @@ def run_chain_steps(model, ws, tw, tool_body, tool_point, m, P, po, seg, n, dt, 
     J3, J3p = np.zeros((3, nj)), np.zeros((3, nj))
     p3 = np.zeros(3)
     M, Lf = np.zeros((nj, nj)), np.zeros((nj, nj))
-    jb = np.zeros((16, nj))                # joint vectors
+    jb = np.zeros((15, nj))                # joint vectors
     hb, g, dk, acc, accp, qp, wp, pg = jb[0], jb[1], jb[2], jb[3], jb[4], jb[5], jb[6], jb[7]
-    rres, u_, tref, tau, te, jv, oq, gp = jb[8], jb[9], jb[10], jb[11], jb[12], jb[13], \
-        jb[14], jb[15]
-    dkp, tau0, tn, un, vn = np.zeros(nj), np.zeros(nj), np.zeros(nj), np.zeros(nj), np.zeros(nj)
+    rres, u_, tref, tau, te, jv, oq = jb[8], jb[9], jb[10], jb[11], jb[12], jb[13], jb[14]
+    tau0, tn, un, vn = np.zeros(nj), np.zeros(nj), np.zeros(nj), np.zeros(nj)
     n3, ca, cb, cpt = np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)
     Ar, Mbar = np.zeros((m, m)), np.zeros((m, m))
     tb = np.zeros((15, m))                 # task vectors
@@ -488,8 +500,7 @@ def run_chain_steps(model, ws, tw, tool_body, tool_point, m, P, po, seg, n, dt, 
         for i in range(nj):
             qp[i] = th[i] + dt * w[i]
             wp[i] = w[i] + dt * acc[i]
-        if not _dynamics(model, ws, qp, wp, J3p, tool_body, tool_point, p3, M, Lf, hb, gp,
-                         dkp):
+        if not _plant(model, ws, qp, wp, J3p, tool_body, tool_point, p3, M, Lf, hb):
             st[ostatus] = DIVERGED
             st[oreason] = REASON_NON_FINITE
             st[olast] = k + 1
