@@ -14,6 +14,7 @@ from pathlib import Path
 
 from momsafe_cli.errors import ConfigError
 from momsafe_cli.robot.chain import URDF_GRAVITY, ChainParams
+from momsafe_cli.robot.urdf import read_urdf
 
 
 @dataclass(frozen=True)
@@ -83,8 +84,6 @@ def load_robot(name_or_path, tool_link: str | None = None, gravity=None) -> Chai
     URDFError
         A file that cannot be read as a serial chain (names file, line, element).
     """
-    from momsafe_cli.robot.urdf import read_urdf
-
     key = str(name_or_path)
     entry = ROBOTS.get(key)
     if entry is not None:

@@ -19,6 +19,7 @@ from momsafe_cli.errors import ParameterError
 from momsafe_cli.robot.chain import ChainParams
 from momsafe_cli.robot.registry import load_robot
 from momsafe_cli.sim import slots
+from momsafe_cli.sim.chain_kernel import run_chain_steps, state_initial
 
 
 @lru_cache(maxsize=8)
@@ -129,8 +130,6 @@ def run_chain_arrays(config, stride: int):
 def run_packed(config, chain: ChainParams, dims: slots.Dims, P: np.ndarray, stride: int):
     """:func:`run_chain_arrays` with the packed parameters ``P`` given (a test changes one:
     ``control`` = 0 leaves the chain free)."""
-    from momsafe_cli.sim.chain_kernel import run_chain_steps, state_initial
-
     if not np.isfinite(P).all():
         bad = [n for n, v in zip(slots.names(slots.CHAIN_PARAM_SLOTS, dims), P)
                if not np.isfinite(v)]

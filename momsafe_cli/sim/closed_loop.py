@@ -19,6 +19,8 @@ import numpy as np
 from momsafe_cli.criteria import get_region
 from momsafe_cli.errors import ParameterError, SimulationError, quote
 from momsafe_cli.jsonsafe import finite_or_none
+from momsafe_cli.sim import slots
+from momsafe_cli.sim.chain_run import dims_of, robot_chain, run_chain_arrays
 from momsafe_cli.sim.config import CASES, MAX_RECORDED_SAMPLES, SimConfig
 from momsafe_cli.sim.contact_end import MAX_CLASSIFY_RECORD_DT, contact_end
 from momsafe_cli.sim.kernel import (
@@ -82,8 +84,6 @@ def _run_arrays(config: SimConfig, stride: int, state: np.ndarray | None = None)
     if config.robot is not None:   # the loop over the robot's URDF chain
         if state is not None:
             raise ParameterError("a run over a URDF chain cannot resume from a snapshot")
-        from momsafe_cli.sim.chain_run import run_chain_arrays
-
         return run_chain_arrays(config, stride)
     announce_compile()
     n = config.n_steps
@@ -119,9 +119,6 @@ def _layout(config: SimConfig) -> tuple[dict, dict, tuple]:
     and task axis labels: the 2R kernel's, or the chain loop's at the robot's dimensions."""
     if config.robot is None:
         return SIGNAL_COLS, S_INDEX, ("x", "y")
-    from momsafe_cli.sim import slots
-    from momsafe_cli.sim.chain_run import dims_of, robot_chain
-
     dims = dims_of(robot_chain(str(config.robot)), config)
     names = slots.names(slots.CHAIN_SUMMARY_SLOTS, dims)
     return (slots.columns(slots.SIGNAL_SLOTS, dims), {n: i for i, n in enumerate(names)},

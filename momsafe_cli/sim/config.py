@@ -16,6 +16,7 @@ from momsafe_cli.criteria import get_region
 from momsafe_cli.errors import ParameterError, quote
 from momsafe_cli.ranges import check_range
 from momsafe_cli.robot.arm import ARM_FIELDS, TABLE_II, ArmParams
+from momsafe_cli.sim.chain_run import check_supported, robot_chain
 from momsafe_cli.sim.contact import GEOMETRIES
 from momsafe_cli.sim.environment import (
     LINEAR,
@@ -373,8 +374,6 @@ class SimConfig:
                 f"{rate:g} 1/s, use dt <= {MAX_STEP_RATE / rate:g} s")
         object.__setattr__(self, "auto_step", bool(self.auto_step))
         if self.robot is not None:
-            from momsafe_cli.sim.chain_run import check_supported, robot_chain
-
             # an unknown robot, a bad URDF or what the chain's loop cannot run: one line
             check_supported(self, robot_chain(str(self.robot)))
         if self.auto_step:   # a stable step, refined until it resolves the contact

@@ -26,6 +26,7 @@ from numba import njit
 
 from momsafe_cli.errors import ParameterError, quote
 from momsafe_cli.ranges import check_range
+from momsafe_cli.robot.registry import load_robot
 from momsafe_cli.sim.contact import GEOMETRIES
 from momsafe_cli.sim.environment import ENVIRONMENTS
 
@@ -437,8 +438,6 @@ def arm_clamp(robot: str, approach_speed: float = 0.25, duration: float = 20.0,
     approach_start : float
         Start of the approach [s] (the arm rests at its pose before).
     """
-    from momsafe_cli.robot.registry import load_robot
-
     check_range("velocity", approach_speed)
     q0 = ARM_POSES[robot]
     p0 = tuple(float(v) for v in load_robot(robot).tool_position(np.array(q0)))
