@@ -8,7 +8,8 @@ import pytest
 
 from momsafe_cli.robot.chain import total_energy
 from momsafe_cli.sim import slots
-from momsafe_cli.sim.chain_run import dims_of, packed, robot_chain, run_packed
+from momsafe_cli.sim.chain_kernel import run_packed
+from momsafe_cli.sim.chain_run import dims_of, packed, robot_chain
 from momsafe_cli.sim.closed_loop import OUTCOMES, case_config, simulate
 from momsafe_cli.sim.config import CASES, SimConfig
 from momsafe_cli.sim.scenario import get_scenario

@@ -149,7 +149,8 @@ def test_list_scenarios():
     res = _run("simulate", "--list-scenarios", "--json")
     assert res.exit_code == 0
     names = [s["name"] for s in json.loads(res.stdout)]
-    assert names[0] == "paper-clamp" and "link-clamp" in names and len(names) == 6
+    assert names[0] == "paper-clamp" and "link-clamp" in names and len(names) == 8
+    assert names[-2:] == ["panda-clamp", "ur5-clamp"]            # the spatial ones last
     assert "free-bump" in _run("simulate", "--list-scenarios").stdout
 
 

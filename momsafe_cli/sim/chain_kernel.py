@@ -28,6 +28,7 @@ error), a free human, the 2R's circle (limb) geometry and pausing at a snapshot.
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 from numba import njit
@@ -35,6 +36,8 @@ from numba import njit
 from momsafe_cli.control import task, vector
 from momsafe_cli.control.bounded import retreat_goal, retreat_rate
 from momsafe_cli.control.residual import FIT_FLOOR, model_scale
+from momsafe_cli.control.task import make_task_workspace
+from momsafe_cli.errors import ParameterError
 from momsafe_cli.robot.chain import (
     bias_torque,
     cholesky,
@@ -46,7 +49,7 @@ from momsafe_cli.robot.chain import (
     point_position,
     update_pose,
 )
-from momsafe_cli.sim import slots
+from momsafe_cli.sim import chain_run, slots
 from momsafe_cli.sim.contact import CAPSULE
 from momsafe_cli.sim.contact3d import capsule_contact
 from momsafe_cli.sim.environment import environment_force
@@ -711,6 +714,51 @@ def _summarise(st, xo, summ, so, dt, bounded, x, v, w, e, peak_lc):
 def state_initial(dims: slots.Dims) -> np.ndarray:
     """The declared start values of the loop state at ``dims`` (:attr:`Slot.initial`)."""
     return np.array([s.initial for s in STATE_SLOTS for _c in s.components(dims)], dtype=float)
+
+
+def run_chain_arrays(config, stride: int):
+    """Run ``config`` over its robot's chain, recording every ``stride``-th step.
+
+    Returns
+    -------
+    status, step : int
+        As :func:`momsafe_cli.sim.kernel.run_steps` (OK, DIVERGED, SINGULAR).
+    rec : numpy.ndarray
+        The record, rows of :data:`~momsafe_cli.sim.slots.SIGNAL_SLOTS` at the robot's
+        dimensions (cut at a divergence).
+    summ : numpy.ndarray
+        The summary slots.
+    wall : float
+        Wall time of the compiled loop [s].
+    """
+    chain = chain_run.robot_chain(str(config.robot))
+    chain_run.check_supported(config, chain)
+    dims = chain_run.dims_of(chain, config)
+    return run_packed(config, chain, dims, chain_run.packed(config, chain, dims), stride)
+
+
+def run_packed(config, chain, dims: slots.Dims, P: np.ndarray, stride: int):
+    """:func:`run_chain_arrays` with the packed parameters ``P`` given (a test changes one:
+    ``control`` = 0 leaves the chain free)."""
+    if not np.isfinite(P).all():
+        bad = [n for n, v in zip(slots.names(slots.CHAIN_PARAM_SLOTS, dims), P)
+               if not np.isfinite(v)]
+        raise ParameterError(f"--robot {config.robot}: no value for {', '.join(bad)}")
+    n = config.n_steps
+    rec = np.zeros((slots.size(slots.SIGNAL_SLOTS, dims), n // stride + 1))
+    summ = np.full(slots.size(slots.CHAIN_SUMMARY_SLOTS, dims), np.nan)
+    st = state_initial(dims)
+    t0 = time.perf_counter()
+    status, step = run_chain_steps(
+        chain.arrays, chain.workspace(), make_task_workspace(chain.n, dims.task_dim),
+        chain.tool_body, chain.tool_point, dims.task_dim, P,
+        slots.offsets(slots.CHAIN_PARAM_SLOTS, dims), config.scenario.segment_array(), n, config.dt,
+        stride, rec, slots.offsets(slots.SIGNAL_SLOTS, dims), summ,
+        slots.offsets(slots.CHAIN_SUMMARY_SLOTS, dims), st, slots.offsets(slots.STATE_SLOTS, dims))
+    wall = time.perf_counter() - t0
+    if status != 0:
+        rec = rec[:, : (int(step) - 1) // stride + 1]
+    return int(status), int(step), rec, summ, wall
 
 
 # the compiled loop embeds the blocks of other modules: an edit there recompiles it

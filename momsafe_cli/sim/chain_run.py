@@ -1,6 +1,7 @@
-"""Run the closed loop over a robot read from its URDF (docs/model.md §12): the Python side of
-:func:`momsafe_cli.sim.chain_kernel.run_chain_steps` (the layouts at the robot's dimensions,
-the start values, the call).
+"""Describe a run of the closed loop over a robot read from its URDF (docs/model.md §12):
+the chain, what its loop supports, the slot dimensions and the packed parameters (plain
+Python: describing a run needs no compiled code; :func:`momsafe_cli.sim.chain_kernel.
+run_chain_arrays` runs it).
 
 ``SimConfig(robot=...)`` takes this path in :func:`momsafe_cli.sim.closed_loop.simulate`;
 without a robot the closed-form 2R kernel runs (the fast path and the regression reference).
@@ -9,17 +10,15 @@ The summaries and outcomes are the 2R's (``closed_loop._summaries``).
 
 from __future__ import annotations
 
-import time
 from functools import lru_cache
 
 import numpy as np
 
-from momsafe_cli.control.task import make_task_workspace, posture_gains
+from momsafe_cli.control.task import posture_gains
 from momsafe_cli.errors import ParameterError
 from momsafe_cli.robot.chain import ChainParams
 from momsafe_cli.robot.registry import load_robot
 from momsafe_cli.sim import slots
-from momsafe_cli.sim.chain_kernel import run_chain_steps, state_initial
 
 
 @lru_cache(maxsize=8)
@@ -104,48 +103,3 @@ def packed(config, chain: ChainParams, dims: slots.Dims) -> np.ndarray:
         values["reach"] = chain.reach          # the 2R's base is its first joint
     P = np.array([values[n] for n in slots.names(slots.CHAIN_PARAM_SLOTS, dims)], dtype=float)
     return P
-
-
-def run_chain_arrays(config, stride: int):
-    """Run ``config`` over its robot's chain, recording every ``stride``-th step.
-
-    Returns
-    -------
-    status, step : int
-        As :func:`momsafe_cli.sim.kernel.run_steps` (OK, DIVERGED, SINGULAR).
-    rec : numpy.ndarray
-        The record, rows of :data:`~momsafe_cli.sim.slots.SIGNAL_SLOTS` at the robot's
-        dimensions (cut at a divergence).
-    summ : numpy.ndarray
-        The summary slots.
-    wall : float
-        Wall time of the compiled loop [s].
-    """
-    chain = robot_chain(str(config.robot))
-    check_supported(config, chain)
-    dims = dims_of(chain, config)
-    return run_packed(config, chain, dims, packed(config, chain, dims), stride)
-
-
-def run_packed(config, chain: ChainParams, dims: slots.Dims, P: np.ndarray, stride: int):
-    """:func:`run_chain_arrays` with the packed parameters ``P`` given (a test changes one:
-    ``control`` = 0 leaves the chain free)."""
-    if not np.isfinite(P).all():
-        bad = [n for n, v in zip(slots.names(slots.CHAIN_PARAM_SLOTS, dims), P)
-               if not np.isfinite(v)]
-        raise ParameterError(f"--robot {config.robot}: no value for {', '.join(bad)}")
-    n = config.n_steps
-    rec = np.zeros((slots.size(slots.SIGNAL_SLOTS, dims), n // stride + 1))
-    summ = np.full(slots.size(slots.CHAIN_SUMMARY_SLOTS, dims), np.nan)
-    st = state_initial(dims)
-    t0 = time.perf_counter()
-    status, step = run_chain_steps(
-        chain.arrays, chain.workspace(), make_task_workspace(chain.n, dims.task_dim),
-        chain.tool_body, chain.tool_point, dims.task_dim, P,
-        slots.offsets(slots.CHAIN_PARAM_SLOTS, dims), config.scenario.segment_array(), n, config.dt,
-        stride, rec, slots.offsets(slots.SIGNAL_SLOTS, dims), summ,
-        slots.offsets(slots.CHAIN_SUMMARY_SLOTS, dims), st, slots.offsets(slots.STATE_SLOTS, dims))
-    wall = time.perf_counter() - t0
-    if status != 0:
-        rec = rec[:, : (int(step) - 1) // stride + 1]
-    return int(status), int(step), rec, summ, wall

@@ -20,7 +20,8 @@ from momsafe_cli.criteria import get_region
 from momsafe_cli.errors import ParameterError, SimulationError, quote
 from momsafe_cli.jsonsafe import finite_or_none
 from momsafe_cli.sim import slots
-from momsafe_cli.sim.chain_run import dims_of, robot_chain, run_chain_arrays
+from momsafe_cli.sim.chain_kernel import run_chain_arrays
+from momsafe_cli.sim.chain_run import dims_of, robot_chain
 from momsafe_cli.sim.config import CASES, MAX_RECORDED_SAMPLES, SimConfig
 from momsafe_cli.sim.contact_end import MAX_CLASSIFY_RECORD_DT, contact_end
 from momsafe_cli.sim.kernel import (

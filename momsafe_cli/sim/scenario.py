@@ -488,7 +488,8 @@ def get_scenario(name: str, **kw) -> ScenarioConfig:
     build = SCENARIOS.get(name) or ARM_SCENARIOS.get(name)
     if build is None:
         raise ParameterError(f"unknown scenario {quote(name)}; valid: "
-                             f"{', '.join(sorted([*SCENARIOS, *ARM_SCENARIOS]))}")
+                             f"{', '.join(sorted(SCENARIOS))}; on their robots: "
+                             f"{', '.join(sorted(ARM_SCENARIOS))}")
     return build(**kw)
 
 
