@@ -16,6 +16,7 @@ from momsafe_cli.criteria import get_region
 from momsafe_cli.errors import ParameterError, quote
 from momsafe_cli.ranges import check_range
 from momsafe_cli.robot.arm import ARM_FIELDS, TABLE_II, ArmParams
+from momsafe_cli.sim.chain_run import check_supported, robot_chain
 from momsafe_cli.sim.contact import GEOMETRIES
 from momsafe_cli.sim.environment import (
     LINEAR,
@@ -244,6 +245,9 @@ def commanded_compression_mm(scenario: ScenarioConfig, l1: float = TABLE_II.l1,
     ``link-clamp``)."""
     if not scenario.segments:
         return 0.0
+    if scenario.geometry == "capsule":   # the tool point into the limb capsule
+        return max(0.0, 1000.0 * (scenario.limb_radius - scenario.limb_gap(
+            scenario.segments[-1].end)))
     ex, ey = scenario.segments[-1].end
     if scenario.geometry != "plane":
         elbow, tip = _elbow_up_links(ex, ey, l1, l2)
@@ -310,6 +314,10 @@ class SimConfig:
         :meth:`contact_stiffness`, docs/model.md §5.2): on by default; off for a step the
         user chose, which is kept (:attr:`step_warning` says when it cannot resolve the
         contact).
+    robot : str or None
+        A shipped robot's name or a URDF path: the run goes through the loop over that
+        chain (:mod:`momsafe_cli.sim.chain_kernel`, docs/model.md §12); None: the
+        closed-form 2R kernel (the fast path).
     """
 
     scenario: ScenarioConfig = field(default_factory=paper_clamp)
@@ -331,8 +339,14 @@ class SimConfig:
     residual: ResidualParams = RESIDUAL_DEFAULTS
     bounded: BoundedParams = BOUNDED_DEFAULTS
     auto_step: bool = True
+    robot: str | None = None
 
     def __post_init__(self):
+        if self.robot is None and self.scenario.robot is not None:
+            object.__setattr__(self, "robot", self.scenario.robot)   # a spatial scenario
+        if self.robot is None and self.scenario.geometry == "capsule":
+            raise ParameterError(f"scenario {self.scenario.name}: a limb capsule needs a "
+                                 f"robot (--robot)")
         check_range("tissue_scale", self.tissue_scale)
         check_range("velocity", self.scenario.approach_speed)
         get_region(self.region)  # an unknown region lists the valid ones
@@ -359,6 +373,9 @@ class SimConfig:
                 f"step dt = {self.dt:g} s is too large for stability: the fastest loop rate is "
                 f"{rate:g} 1/s, use dt <= {MAX_STEP_RATE / rate:g} s")
         object.__setattr__(self, "auto_step", bool(self.auto_step))
+        if self.robot is not None:
+            # an unknown robot, a bad URDF or what the chain's loop cannot run: one line
+            check_supported(self, robot_chain(str(self.robot)))
         if self.auto_step:   # a stable step, refined until it resolves the contact
             object.__setattr__(self, "dt", contact_step(self.contact_stiffness(),
                                                         base=float(self.dt)))
@@ -388,7 +405,7 @@ class SimConfig:
             raise ParameterError(f"{self.n_steps // self.stride + 1:,} recorded samples is more "
                                  f"than {MAX_RECORDED_SAMPLES:,}: enlarge record_dt")
         reach = self.arm.l1 + self.arm.l2
-        for s in self.scenario.segments:
+        for s in self.scenario.segments if self.robot is None else ():   # the 2R's workspace
             for p in (s.start, s.end):
                 r = math.hypot(*p)
                 if r > reach + 1e-12 or r < abs(self.arm.l1 - self.arm.l2):
@@ -481,7 +498,8 @@ class SimConfig:
                 "tissue_scale": self.tissue_scale, "body_region": self.region,
                 "nonideal": self.nonideal.to_dict(), "observer": self.observer_name,
                 "residual": self.residual.to_dict(), "bounded": self.bounded.to_dict(),
-                "auto_step": self.auto_step, "step_rule": self.step_rule()}
+                "auto_step": self.auto_step, "step_rule": self.step_rule(),
+                **({"robot": self.robot} if self.robot is not None else {})}
 
     @classmethod
     def from_dict(cls, d: dict) -> SimConfig:
@@ -501,7 +519,7 @@ class SimConfig:
                    residual=ResidualParams.from_dict(d.get("residual")),
                    bounded=BoundedParams.from_dict(d.get("bounded")),
                    # files before the rule recorded the step they ran at: keep it
-                   auto_step=d.get("auto_step", False))
+                   auto_step=d.get("auto_step", False), robot=d.get("robot"))
 
     def packed(self) -> np.ndarray:
         """The packed parameter vector of the compiled core, in ``slots.P_NAMES`` order."""
