@@ -54,6 +54,7 @@ def _compile_notice_said():
     from momsafe_cli.sim import closed_loop
 
     closed_loop._compile_checked.set()
+    closed_loop._chain_compile_checked.set()
     yield
 
 

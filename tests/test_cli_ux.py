@@ -650,6 +650,11 @@ def test_a_cold_compiled_core_is_announced_once_with_its_time(tmp_path):
                             "'momsafe_cli').setLevel(logging.ERROR); " + code], env=env,
                            capture_output=True, text=True, timeout=120)
     assert quiet.stderr == ""
+    chain = subprocess.run([sys.executable, "-c", code.replace("a(); a();", "a(chain=True); "
+                            "a(chain=True); a();")], env=env, capture_output=True, text=True,
+                           timeout=120)
+    assert chain.stderr == (closed_loop.CHAIN_COMPILE_NOTICE + "\n"
+                            + closed_loop.COMPILE_NOTICE + "\n")
 
 
 def test_a_compiled_core_is_not_announced(capsys, monkeypatch):

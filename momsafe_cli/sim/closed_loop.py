@@ -20,7 +20,7 @@ from momsafe_cli.criteria import get_region
 from momsafe_cli.errors import ParameterError, SimulationError, quote
 from momsafe_cli.jsonsafe import finite_or_none
 from momsafe_cli.sim import slots
-from momsafe_cli.sim.chain_kernel import run_chain_arrays
+from momsafe_cli.sim.chain_kernel import run_chain_arrays, run_chain_steps
 from momsafe_cli.sim.chain_run import dims_of, robot_chain
 from momsafe_cli.sim.config import CASES, MAX_RECORDED_SAMPLES, SimConfig
 from momsafe_cli.sim.contact_end import MAX_CLASSIFY_RECORD_DT, contact_end
@@ -45,27 +45,35 @@ from momsafe_cli.tissue.model import TissueParams
 #: wall, 15 s CPU, on a shared two-core machine; ``momsafe_cli.sim.kernel``, cached on disk).
 COMPILE_NOTICE = ("momsafe: compiling the simulation core for its first use (about 30 s, "
                   "once: it is cached on disk for every later run)")
+#: The same for the loop over a URDF chain (``momsafe_cli.sim.chain_kernel``; measured: about
+#: 50 s on a shared two-core machine).
+CHAIN_COMPILE_NOTICE = ("momsafe: compiling the simulation core for URDF arms for its first "
+                        "use (about 50 s, once: it is cached on disk for every later run)")
 _compile_checked = threading.Event()
+_chain_compile_checked = threading.Event()
 
 
-def announce_compile() -> None:
-    """Say on stderr, once per process, that the compiled core is about to be built, when its
-    on-disk cache holds nothing this process can load (a fresh install, or a changed model
-    source: ``kernel._stamp_with_dependencies``).  Silent with ``-q`` (momsafe's loggers
-    above WARNING) and when the cache cannot be inspected (another numba layout)."""
-    if _compile_checked.is_set():
+def announce_compile(chain: bool = False) -> None:
+    """Say on stderr, once per process, that the compiled core (``chain``: the loop over a
+    URDF chain) is about to be built, when its on-disk cache holds nothing this process can
+    load (a fresh install, or a changed model source: ``kernel._stamp_with_dependencies``).
+    Silent with ``-q`` (momsafe's loggers above WARNING) and when the cache cannot be
+    inspected (another numba layout)."""
+    checked = _chain_compile_checked if chain else _compile_checked
+    if checked.is_set():
         return
-    _compile_checked.set()
+    checked.set()
     if logging.getLogger("momsafe_cli").getEffectiveLevel() > logging.WARNING:
         return
-    dispatchers: tuple[Any, ...] = (run_closed_loop, run_steps)
+    dispatchers: tuple[Any, ...] = (run_chain_steps,) if chain else (run_closed_loop,
+                                                                     run_steps)
     try:
         cold = any(not d.signatures and not d._cache._cache_file._load_index()
                    for d in dispatchers)
     except Exception:  # noqa: BLE001 - numba internals: never fail a run over a notice
         return
     if cold:
-        print(COMPILE_NOTICE, file=sys.stderr, flush=True)
+        print(CHAIN_COMPILE_NOTICE if chain else COMPILE_NOTICE, file=sys.stderr, flush=True)
 
 
 def classify_stride(config: SimConfig) -> int:
@@ -85,6 +93,7 @@ def _run_arrays(config: SimConfig, stride: int, state: np.ndarray | None = None)
     if config.robot is not None:   # the loop over the robot's URDF chain
         if state is not None:
             raise ParameterError("a run over a URDF chain cannot resume from a snapshot")
+        announce_compile(chain=True)
         return run_chain_arrays(config, stride)
     announce_compile()
     n = config.n_steps
