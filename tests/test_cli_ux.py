@@ -621,6 +621,12 @@ def test_completion_offers_regions_scenarios_strategies_and_axes():
     scenarios = _complete("momsafe simulate --scenario ", 3)
     assert [s.split(",")[1] for s in scenarios] == [*SCENARIOS, *ARM_SCENARIOS]
     assert _complete("momsafe map --scenario link", 3) == ["plain,link-clamp"]
+    from momsafe_cli.sim.scenario import ARM_SCENARIOS
+
+    spatial = [s.split(",")[1] for s in _complete("momsafe simulate --scenario ", 3)]
+    assert set(ARM_SCENARIOS) <= set(spatial)                # simulate runs them on their arm
+    planar = [s.split(",")[1] for s in _complete("momsafe map --scenario ", 3)]
+    assert planar == list(SCENARIOS)                         # a map runs no URDF arm
     for command in ("simulate", "map"):
         assert _complete(f"momsafe {command} --strategy no", 3) == ["plain,none",
                                                                     "plain,no-compensator"]

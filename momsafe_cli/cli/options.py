@@ -208,11 +208,14 @@ def _complete_regions(ctx, param, incomplete):
 
 
 def _complete_scenarios(ctx, param, incomplete):
+    """The scenario names with their descriptions; a map's only the planar ones (it runs no
+    URDF arm)."""
     from click.shell_completion import CompletionItem
 
     from momsafe_cli.sim.scenario import scenario_descriptions
 
-    return [CompletionItem(n, help=d) for n, d in scenario_descriptions().items()
+    spatial = ctx.command.name != "map"
+    return [CompletionItem(n, help=d) for n, d in scenario_descriptions(spatial).items()
             if n.startswith(incomplete)]
 
 

@@ -477,10 +477,11 @@ SCENARIOS = {"paper-clamp": paper_clamp, "rigid-clamp": rigid_clamp, "iso-clamp"
              "oblique-clamp": oblique_clamp, "link-clamp": link_clamp, "free-bump": free_bump}
 
 
-def scenario_descriptions() -> dict:
-    """Scenario name -> its one-line description (``momsafe simulate --list-scenarios``)."""
-    return {name: build().description
-            for name, build in (*SCENARIOS.items(), *ARM_SCENARIOS.items())}
+def scenario_descriptions(spatial: bool = True) -> dict:
+    """Scenario name -> its one-line description (``momsafe simulate --list-scenarios``);
+    without ``spatial`` only the planar ones (what maps and pipelines run)."""
+    builders = (*SCENARIOS.items(), *(ARM_SCENARIOS.items() if spatial else ()))
+    return {name: build().description for name, build in builders}
 
 
 def get_scenario(name: str, **kw) -> ScenarioConfig:
