@@ -507,6 +507,50 @@ SEG_T0, SEG_T1, SEG_X0, SEG_Y0, SEG_X1, SEG_Y1, SEG_KIND = range(7)
 SEG_Z0, SEG_Z1 = 7, 8
 
 
+#: Where :func:`path_phase` finds the setpoint: moving along a segment, resting at a
+#: segment's end (between segments, after the last) or at its start (before the first).
+MOVING, AT_END, AT_START = 0, 1, 2
+
+
+@njit(cache=True, inline="always")
+def path_phase(t, seg, i):
+    """The segment of the path at time t [s] and the progress along it, searching from row
+    ``i`` on (t only grows in a run): (i, row, where, s [-], ds/dt [1/s]) with ``where`` one
+    of :data:`MOVING`, :data:`AT_END`, :data:`AT_START`; s is quintic (rest to rest) or
+    linear in time by the segment's kind."""
+    n = seg.shape[0]
+    while i < n and t > seg[i, SEG_T1]:
+        i += 1
+    if i == n:
+        return i, n - 1, AT_END, 0.0, 0.0
+    t0 = seg[i, SEG_T0]
+    if t < t0:
+        if i == 0:
+            return i, 0, AT_START, 0.0, 0.0
+        return i, i - 1, AT_END, 0.0, 0.0
+    T = seg[i, SEG_T1] - t0
+    tau = (t - t0) / T
+    if seg[i, SEG_KIND] == QUINTIC:
+        s = tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau)
+        ds = 30.0 * tau * tau * (1.0 - 2.0 * tau + tau * tau) / T
+    else:
+        s = tau
+        ds = 1.0 / T
+    return i, i, MOVING, s, ds
+
+
+@njit(cache=True, inline="always")
+def path_coordinate(seg, row, where, s, ds, c0, c1):
+    """One coordinate of the setpoint and its rate [m, m/s] from :func:`path_phase`, for the
+    segment table's start and end columns ``c0``, ``c1``."""
+    if where == AT_END:
+        return seg[row, c1], 0.0
+    if where == AT_START:
+        return seg[row, c0], 0.0
+    d = seg[row, c1] - seg[row, c0]
+    return seg[row, c0] + s * d, ds * d
+
+
 @njit(cache=True, inline="always")
 def desired_from(t, seg, i):
     """Desired position and velocity at time t [s], searching the segments from row ``i`` on.
@@ -528,56 +572,21 @@ def desired_from(t, seg, i):
         Before the first segment the setpoint is its start, between segments the previous end
         (hold), after the last its end.
     """
-    n = seg.shape[0]
-    while i < n and t > seg[i, SEG_T1]:
-        i += 1
-    if i == n:
-        return seg[n - 1, SEG_X1], seg[n - 1, SEG_Y1], 0.0, 0.0, i
-    t0 = seg[i, SEG_T0]
-    if t < t0:
-        if i == 0:
-            return seg[0, SEG_X0], seg[0, SEG_Y0], 0.0, 0.0, i
-        return seg[i - 1, SEG_X1], seg[i - 1, SEG_Y1], 0.0, 0.0, i
-    T = seg[i, SEG_T1] - t0
-    tau = (t - t0) / T
-    if seg[i, SEG_KIND] == QUINTIC:
-        s = tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau)
-        ds = 30.0 * tau * tau * (1.0 - 2.0 * tau + tau * tau) / T
-    else:
-        s = tau
-        ds = 1.0 / T
-    dx = seg[i, SEG_X1] - seg[i, SEG_X0]
-    dy = seg[i, SEG_Y1] - seg[i, SEG_Y0]
-    return seg[i, SEG_X0] + s * dx, seg[i, SEG_Y0] + s * dy, ds * dx, ds * dy, i
+    i, row, where, s, ds = path_phase(t, seg, i)
+    x, vx = path_coordinate(seg, row, where, s, ds, SEG_X0, SEG_X1)
+    y, vy = path_coordinate(seg, row, where, s, ds, SEG_Y0, SEG_Y1)
+    return x, y, vx, vy, i
 
 
 @njit(cache=True, inline="always")
 def desired_from3(t, seg, i):
     """:func:`desired_from` of a spatial path (a :meth:`ScenarioConfig.segment_array` with
     z0, z1 after the planar columns): (x_d, y_d, z_d, x_d', y_d', z_d', i) [m, m/s, -]."""
-    n = seg.shape[0]
-    while i < n and t > seg[i, SEG_T1]:
-        i += 1
-    if i == n:
-        return seg[n - 1, SEG_X1], seg[n - 1, SEG_Y1], seg[n - 1, SEG_Z1], 0.0, 0.0, 0.0, i
-    t0 = seg[i, SEG_T0]
-    if t < t0:
-        if i == 0:
-            return seg[0, SEG_X0], seg[0, SEG_Y0], seg[0, SEG_Z0], 0.0, 0.0, 0.0, i
-        return seg[i - 1, SEG_X1], seg[i - 1, SEG_Y1], seg[i - 1, SEG_Z1], 0.0, 0.0, 0.0, i
-    T = seg[i, SEG_T1] - t0
-    tau = (t - t0) / T
-    if seg[i, SEG_KIND] == QUINTIC:
-        s = tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau)
-        ds = 30.0 * tau * tau * (1.0 - 2.0 * tau + tau * tau) / T
-    else:
-        s = tau
-        ds = 1.0 / T
-    dx = seg[i, SEG_X1] - seg[i, SEG_X0]
-    dy = seg[i, SEG_Y1] - seg[i, SEG_Y0]
-    dz = seg[i, SEG_Z1] - seg[i, SEG_Z0]
-    return (seg[i, SEG_X0] + s * dx, seg[i, SEG_Y0] + s * dy, seg[i, SEG_Z0] + s * dz,
-            ds * dx, ds * dy, ds * dz, i)
+    i, row, where, s, ds = path_phase(t, seg, i)
+    x, vx = path_coordinate(seg, row, where, s, ds, SEG_X0, SEG_X1)
+    y, vy = path_coordinate(seg, row, where, s, ds, SEG_Y0, SEG_Y1)
+    z, vz = path_coordinate(seg, row, where, s, ds, SEG_Z0, SEG_Z1)
+    return x, y, z, vx, vy, vz, i
 
 
 @njit(cache=True)
