@@ -175,22 +175,22 @@ def _alive(pid: int) -> bool:
     return stat[stat.rindex(")") + 2:].split()[0] != "Z"  # a zombie is dead (not reaped yet)
 
 
-@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc (Linux)")
-def test_pool_workers_exit_when_the_main_process_is_killed(tmp_path):
-    root, spec = _project(tmp_path)
-    # No pipes: a surviving worker would hold them open.
-    proc = _start("run", spec, "--out-dir", tmp_path / "out", "--workers", "2",
-                  output=subprocess.DEVNULL)
+def _kill_leaves_no_worker(proc, find, want: int, grace: float, what: str,
+                           exact: bool = False) -> None:
+    """Wait until ``find(proc.pid)`` lists ``want`` workers (``exact``: exactly so many),
+    SIGKILL ``proc`` and assert that none of them outlives it by ``grace`` seconds (any left
+    are killed after)."""
     workers: list[int] = []
     try:
         deadline = time.time() + 120
-        while time.time() < deadline and len(workers) < 2 and proc.poll() is None:
-            workers = _children(proc.pid)
-            time.sleep(0.05)
-        assert len(workers) == 2, "the pool did not start"
+        while time.time() < deadline and len(workers) < want and proc.poll() is None:
+            workers = find(proc.pid)
+            time.sleep(0.02)
+        assert (len(workers) == want if exact else len(workers) >= want), \
+            f"{what} did not start ({proc.poll()})"
         proc.send_signal(signal.SIGKILL)
         proc.wait()
-        deadline = time.time() + 5
+        deadline = time.time() + grace
         while time.time() < deadline and any(_alive(w) for w in workers):
             time.sleep(0.1)
         assert [w for w in workers if _alive(w)] == []
@@ -200,6 +200,15 @@ def test_pool_workers_exit_when_the_main_process_is_killed(tmp_path):
         for w in workers:
             if _alive(w):
                 os.kill(w, signal.SIGKILL)
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc (Linux)")
+def test_pool_workers_exit_when_the_main_process_is_killed(tmp_path):
+    root, spec = _project(tmp_path)
+    # No pipes: a surviving worker would hold them open.
+    proc = _start("run", spec, "--out-dir", tmp_path / "out", "--workers", "2",
+                  output=subprocess.DEVNULL)
+    _kill_leaves_no_worker(proc, _children, 2, 5, "the pool", exact=True)
 
 
 _PARENT = """
@@ -376,24 +385,6 @@ def test_page_workers_exit_when_the_report_is_killed(report_run, tmp_path, monke
             else [sys.executable, "-c", _WITH_A_THREAD])
     proc = subprocess.Popen([*head, str(run)], env=_env(), stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)   # no pipes: a survivor holds them
-    workers: list[int] = []
-    try:
-        # every worker started (fork server: the server and its workers), pages being drawn
-        want = n + (start == "forkserver")
-        deadline = time.time() + 120
-        while time.time() < deadline and len(workers) < want and proc.poll() is None:
-            workers = _descendants(proc.pid)
-            time.sleep(0.02)
-        assert len(workers) >= want, f"the page workers did not start ({proc.poll()})"
-        proc.send_signal(signal.SIGKILL)
-        proc.wait()
-        deadline = time.time() + 10
-        while time.time() < deadline and any(_alive(w) for w in workers):
-            time.sleep(0.1)
-        assert [w for w in workers if _alive(w)] == []
-    finally:
-        proc.kill()
-        proc.wait()
-        for w in workers:
-            if _alive(w):
-                os.kill(w, signal.SIGKILL)
+    # every worker started (fork server: the server and its workers), pages being drawn
+    _kill_leaves_no_worker(proc, _descendants, n + (start == "forkserver"), 10,
+                           "the page workers")
